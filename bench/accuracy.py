@@ -78,8 +78,9 @@ def _job(a: tuple[str, int, float]) -> tuple[list[Sample], list[Sample], float, 
     return res.samples, res.central, res.cpu_fuser, res.cpu_central
 
 
-def pair_figures(runs: list[list[Sample]], l: int, i: int) -> dict[str, Any]:
-    ss = [s for r in runs for s in r if s.l == l and s.i == i and s.t >= T_FROM]
+def pair_figures(runs: list[list[Sample]], l: int, i: int, t_from: float) -> dict[str, Any]:
+    """RMSE and Monte Carlo ANEES of l's estimates of i pooled over runs, samples t ≥ t_from."""
+    ss = [s for r in runs for s in r if s.l == l and s.i == i and s.t >= t_from]
     if not ss:
         return {"n": 0}
     E = np.array([s.err for s in ss])
@@ -88,8 +89,22 @@ def pair_figures(runs: list[list[Sample]], l: int, i: int) -> dict[str, Any]:
         "rmse_position_m": float(np.sqrt(np.mean(np.sum(E[:, :3] ** 2, axis=1)))),
         "rmse_heading_rad": float(np.sqrt(np.mean(E[:, 3] ** 2))),
     }
-    out.update({f"mc_{k}": v for k, v in mc_nees(runs, l, i, T_FROM).items()})
+    out.update({f"mc_{k}": v for k, v in mc_nees(runs, l, i, t_from).items()})
     return out
+
+
+def _pair_block(
+    dist: list[list[Sample]], cen: list[list[Sample]], i: int, t_from: float
+) -> dict[str, Any]:
+    d = pair_figures(dist, 1, i, t_from)
+    c = pair_figures(cen, 1, i, t_from) if any(cen) else {"n": 0}
+    ratio = {}
+    if d.get("n") and c.get("n"):
+        ratio = {
+            "position": d["rmse_position_m"] / c["rmse_position_m"],
+            "heading": d["rmse_heading_rad"] / c["rmse_heading_rad"],
+        }
+    return {"distributed": d, "centralized": c, "ratio": ratio}
 
 
 def study(name: str, runs: int, t_end: float, seed: int, workers: int) -> dict[str, Any]:
@@ -102,30 +117,22 @@ def study(name: str, runs: int, t_end: float, seed: int, workers: int) -> dict[s
     dist = [r[0] for r in res]
     cen = [r[1] for r in res]
     targets = sorted({s.i for r in dist for s in r if s.l == 1})
-    pairs = {}
-    for i in targets:
-        d = pair_figures(dist, 1, i)
-        c = pair_figures(cen, 1, i) if any(cen) else {"n": 0}
-        ratio = {}
-        if d.get("n") and c.get("n"):
-            ratio = {
-                "position": d["rmse_position_m"] / c["rmse_position_m"],
-                "heading": d["rmse_heading_rad"] / c["rmse_heading_rad"],
-            }
-        pairs[f"1->{i}"] = {"distributed": d, "centralized": c, "ratio": ratio}
+    t_steady = t_end / 2.0
     return {
         "runs": runs,
         "t_end_s": t_end,
+        "t_steady_s": t_steady,
         "seeds": [j[1] for j in jobs],
-        "pairs": pairs,
+        "pairs": {f"1->{i}": _pair_block(dist, cen, i, T_FROM) for i in targets},
+        "pairs_steady": {f"1->{i}": _pair_block(dist, cen, i, t_steady) for i in targets},
         "cpu_s_fusers_per_run": float(np.mean([r[2] for r in res])),
         "cpu_s_centralized_per_run": float(np.mean([r[3] for r in res])),
     }
 
 
-def _rows(st: dict[str, Any]) -> list[list[str]]:
+def _rows(st: dict[str, Any], key: str = "pairs") -> list[list[str]]:
     rows = []
-    for p, v in st["pairs"].items():
+    for p, v in st[key].items():
         d, c, r = v["distributed"], v["centralized"], v["ratio"]
         band = d.get("mc_band_95")
         rows.append(
@@ -248,13 +255,14 @@ def main(argv: list[str] | None = None) -> int:
     print("6.3.2 done", flush=True)
     mr, mr_lines = mrclam_section()
 
-    def ratio_summary(st: dict[str, Any]) -> str:
-        rp = [v["ratio"]["position"] for v in st["pairs"].values() if v["ratio"]]
-        rh = [v["ratio"]["heading"] for v in st["pairs"].values() if v["ratio"]]
+    def ratio_summary(st: dict[str, Any], key: str = "pairs") -> str:
+        rp = [v["ratio"]["position"] for v in st[key].values() if v["ratio"]]
+        rh = [v["ratio"]["heading"] for v in st[key].values() if v["ratio"]]
         if not rp:
             return "no centralized reference"
+        when = f"t ≥ {T_FROM:.0f} s" if key == "pairs" else f"t ≥ {st['t_steady_s']:.0f} s"
         return (
-            f"distributed/centralized RMSE ratio, median over pairs: position "
+            f"distributed/centralized RMSE ratio ({when}), median over pairs: position "
             f"{np.median(rp):.2f} (range {min(rp):.2f}-{max(rp):.2f}), heading "
             f"{np.median(rh):.2f} (range {min(rh):.2f}-{max(rh):.2f})"
         )
@@ -277,7 +285,11 @@ def main(argv: list[str] | None = None) -> int:
             "centralized EKF on all odometry and identified measurements (relative to robot "
             f"1). Statistics of robot 1's estimates after {T_FROM:.0f} s, pooled over seeded "
             "runs; ANEES = time mean of the Monte Carlo mean 4-D pose NEES (ideal 4, band = "
-            "95 % χ² interval of that mean); ratio = distributed / centralized.",
+            "95 % χ² interval of that mean); ratio = distributed / centralized. The "
+            "centralized EKF is initialised at the true relative poses (it has no global "
+            "initialisation of its own), the fusers from nothing (§5.3.1 births, Algorithm 1 "
+            "registration): early ratios include the fusers' convergence, the second-half "
+            "tables compare steady states.",
             "",
             f"### §5.4.3 Monte Carlo (6 robots, 2 Hz exchange; {s543['runs']} runs × "
             f"{s543['t_end_s']:.0f} s)",
@@ -286,12 +298,29 @@ def main(argv: list[str] | None = None) -> int:
             "",
             ratio_summary(s543) + ".",
             "",
+            f"Second half of each run only (t ≥ {s543['t_steady_s']:.0f} s):",
+            "",
+            table(HEADER, _rows(s543, "pairs_steady")),
+            "",
+            ratio_summary(s543, "pairs_steady") + ".",
+            "",
             f"### §5.4.2 multi-rate exchange, CI fusion (3 robots; {s542['runs']} runs × "
             f"{s542['t_end_s']:.0f} s)",
             "",
             table(HEADER, _rows(s542)),
             "",
             ratio_summary(s542) + ".",
+            "",
+            "The fusers start with no knowledge of the others' headings and learn them "
+            "from the 0.3-1 Hz lists (robot 3 broadcasts every 3.3 s), so in the first "
+            "tens of seconds their heading errors include convergence (and, in some runs, "
+            "a wrong heading hypothesis held for a while: see the ANEES), while the "
+            "centralized EKF starts at the true poses. Second half of each run only "
+            f"(t ≥ {s542['t_steady_s']:.0f} s):",
+            "",
+            table(HEADER, _rows(s542, "pairs_steady")),
+            "",
+            ratio_summary(s542, "pairs_steady") + ".",
             "",
             f"### §6.3.2 anonymous measurements, simulation 2 (5 robots; {s632['runs']} runs × "
             f"{s632['t_end_s']:.0f} s) — distributed only",

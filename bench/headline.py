@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+import statistics
 from pathlib import Path
 from typing import Any
 
@@ -188,6 +189,21 @@ def _driver(d: Path) -> list[str]:
     return out
 
 
+def _ratio_cell(st: dict[str, Any], key: str) -> str:
+    """Median distributed/centralized RMSE ratios and mean ANEES of one accuracy study."""
+    pairs = st.get(key, {}).values()
+    rp = [v["ratio"]["position"] for v in pairs if v["ratio"]]
+    rh = [v["ratio"]["heading"] for v in pairs if v["ratio"]]
+    an = [v["distributed"]["mc_anees"] for v in pairs if v["distributed"].get("mc_anees")]
+    cn = [v["centralized"]["mc_anees"] for v in pairs if v["centralized"].get("mc_anees")]
+    if not rp:
+        return "—"
+    return (
+        f"position {fmt(statistics.median(rp))}, heading {fmt(statistics.median(rh))}, ANEES "
+        f"{fmt(sum(an) / len(an)) if an else '—'} vs {fmt(sum(cn) / len(cn)) if cn else '—'}"
+    )
+
+
 def _accuracy(d: Path) -> list[str]:
     out: list[str] = []
     ac = _load(d, "accuracy")
@@ -198,39 +214,35 @@ def _accuracy(d: Path) -> list[str]:
             ("thesis_5_4_2_multi_rate", "§5.4.2 multi-rate"),
         ):
             st = ac[key]
-            rp = [v["ratio"]["position"] for v in st["pairs"].values() if v["ratio"]]
-            rh = [v["ratio"]["heading"] for v in st["pairs"].values() if v["ratio"]]
-            an = [
-                v["distributed"].get("mc_anees")
-                for v in st["pairs"].values()
-                if v["distributed"].get("mc_anees") is not None
-            ]
-            cn = [
-                v["centralized"].get("mc_anees")
-                for v in st["pairs"].values()
-                if v["centralized"].get("mc_anees") is not None
-            ]
-            if rp:
-                rp.sort()
-                rh.sort()
-                cells.append(
-                    f"{label} ({st['runs']} runs): position RMSE ratio median "
-                    f"{fmt(rp[len(rp) // 2])}, heading {fmt(rh[len(rh) // 2])}, ANEES "
-                    f"{fmt(sum(an) / len(an)) if an else '—'} vs "
-                    f"{fmt(sum(cn) / len(cn)) if cn else '—'} (ideal 4)"
-                )
+            cell = f"{label} ({st['runs']} runs) after {fmt(ac['t_from_s'], 0)} s: " + _ratio_cell(
+                st, "pairs"
+            )
+            if "pairs_steady" in st:
+                cell += f"; second half: {_ratio_cell(st, 'pairs_steady')}"
+            cells.append(cell)
         mr = ac.get("mrclam_dataset6")
         if mr:
             cells.append(
-                f"MRCLAM 6 ({fmt(mr.get('duration_s'), 0)} s): fuser "
+                f"MRCLAM 6 robot-to-robot only ({fmt(mr.get('duration_s'), 0)} s): fuser "
                 f"{fmt(mr['distributed_mean'].get('rmse_position'), 3)} m "
                 f"(coverage {fmt(mr['distributed_mean'].get('coverage'))}) vs centralized "
                 f"{fmt(mr['centralized_mean'].get('rmse_position'), 3)} m (coverage "
-                f"{fmt(mr['centralized_mean'].get('coverage'))})"
+                f"{fmt(mr['centralized_mean'].get('coverage'))}), scored where each has an "
+                "estimate"
+            )
+        mj = _load(d, "mrclam")
+        b = (mj or {}).get("configs", {}).get("b_map", {}).get("absolute_mean")
+        if b:
+            cells.append(
+                "MRCLAM 6 with the known map (fuser + landmark EKF): mean absolute error "
+                f"{fmt(b.get('mean_position_error'), 3)} m vs LS-Cen 0.124 m (CoLo's published "
+                "centralized figure)"
             )
         out.append(
-            "* **Accuracy, distributed / centralized** (robot 1's estimates, RMSE ratio > 1 = "
-            f"fuser worse): {'; '.join(cells)}."
+            "* **Accuracy, distributed / centralized** (robot 1's estimates, RMSE ratio "
+            "distributed / centralized, > 1 = fuser worse; ANEES fuser vs centralized, ideal 4; "
+            f"the centralized EKF starts at the true poses, the fusers from nothing): "
+            f"{'; '.join(cells)}."
         )
     else:
         out.append("* Accuracy: no result.")
