@@ -37,7 +37,6 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
@@ -54,6 +53,7 @@ from relloc_filters.core.attitude.service import (
     AttitudeServiceConfig,
 )
 from relloc_filters.geometry import quat_wxyz_to_xyzw
+from relloc_filters.rosutil import publish_diagnostics, spin
 
 _D = ParameterType.PARAMETER_DOUBLE
 _B = ParameterType.PARAMETER_BOOL
@@ -250,24 +250,11 @@ class AttitudeNode(Node):
         else:
             st.level, st.message = DiagnosticStatus.OK, "ok"
         st.values = [KeyValue(key=k, value=v) for k, v in values.items()]
-        arr = DiagnosticArray()
-        arr.header.stamp = self.get_clock().now().to_msg()
-        arr.status = [st]
-        self.diag_pub.publish(arr)
+        publish_diagnostics(self, self.diag_pub, st)
 
 
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = AttitudeNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    spin(AttitudeNode, args)
 
 
 if __name__ == "__main__":

@@ -37,7 +37,6 @@ import math
 from typing import Any
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import (
@@ -56,6 +55,7 @@ from relloc_filters.core.relpose.tracker import (
     TrackerConfig,
 )
 from relloc_filters.geometry import quat_wxyz_to_xyzw, quat_xyzw_to_wxyz
+from relloc_filters.rosutil import publish_diagnostics, spin
 from relloc_msgs.msg import RangeBearing, RelativePose, RelativePoseArray
 
 _D = ParameterType.PARAMETER_DOUBLE
@@ -395,24 +395,11 @@ class RelativePoseNode(Node):
             **{k: str(v) for k, v in counters.items()},
         }
         st.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
-        arr = DiagnosticArray()
-        arr.header.stamp = self.get_clock().now().to_msg()
-        arr.status = [st]
-        self.diag_pub.publish(arr)
+        publish_diagnostics(self, self.diag_pub, st)
 
 
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = RelativePoseNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    spin(RelativePoseNode, args)
 
 
 if __name__ == "__main__":

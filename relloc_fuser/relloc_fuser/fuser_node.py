@@ -26,7 +26,6 @@ import math
 from collections import Counter
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
@@ -41,6 +40,7 @@ from relloc_filters.geometry import (
     polar_to_cartesian_cov,
     quat_wxyz_yaw,
 )
+from relloc_filters.rosutil import publish_diagnostics, spin
 from relloc_fuser.auth import TeamKey
 from relloc_fuser.core.fuser import Fuser, Measurement
 from relloc_fuser.core.intake import TrackListIntake, seal
@@ -364,24 +364,11 @@ class FuserNode(Node):
         st.values = kv
         st.level = DiagnosticStatus.OK if self.fuser.mixtures else DiagnosticStatus.WARN
         st.message = f"{len(self.fuser.mixtures)} robots tracked"
-        arr = DiagnosticArray()
-        arr.header.stamp = self.get_clock().now().to_msg()
-        arr.status = [st]
-        self.diag_pub.publish(arr)
+        publish_diagnostics(self, self.diag_pub, st)
 
 
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = FuserNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    spin(FuserNode, args)
 
 
 _ = Parameter  # re-exported type for launch files that set parameters programmatically

@@ -31,13 +31,13 @@ import math
 from collections import Counter
 from typing import Any
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 
+from relloc_filters.rosutil import publish_diagnostics, spin
 from relloc_filters.validation import Rejected, StampGuard
 from relloc_fuser.msg_conv import sec_to_stamp, stamp_to_sec
 from relloc_fuser.selfloc.ekf import FUSED, EkfSlam, LandmarkEKF, SelfLocParams
@@ -227,24 +227,11 @@ class SelfLocNode(Node):
         st.values = kv
         st.level = DiagnosticStatus.OK if f.initialized else DiagnosticStatus.WARN
         st.message = f"{self.mode}: " + ("localized" if f.initialized else "not localized yet")
-        arr = DiagnosticArray()
-        arr.header.stamp = self.get_clock().now().to_msg()
-        arr.status = [st]
-        self.diag_pub.publish(arr)
+        publish_diagnostics(self, self.diag_pub, st)
 
 
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = SelfLocNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    spin(SelfLocNode, args)
 
 
 if __name__ == "__main__":

@@ -21,13 +21,12 @@ import threading
 import time
 from typing import Any
 
-import rclpy
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
 from relloc_filters.geometry import quat_wxyz_yaw
+from relloc_filters.rosutil import spin
 from relloc_sensor_driver.core.calibration import NodeCalibration
 from relloc_sensor_driver.core.emulator import Faults, Noise, PtyLink, build_emulator, pump
 
@@ -108,18 +107,7 @@ class EmulatorBridge(Node):
 
 
 def main(args: Any = None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = EmulatorBridge()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
+    spin(EmulatorBridge, args, on_exit=EmulatorBridge.close)
 
 
 if __name__ == "__main__":

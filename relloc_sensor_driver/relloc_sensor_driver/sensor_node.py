@@ -22,7 +22,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import (
     FloatingPointRange,
@@ -30,10 +29,10 @@ from rcl_interfaces.msg import (
     ParameterDescriptor,
     ParameterType,
 )
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, qos_profile_system_default
 
+from relloc_filters.rosutil import publish_diagnostics, spin
 from relloc_msgs.msg import RangeBearing, RawSensorFrame
 
 from .core.calibration import (
@@ -505,25 +504,11 @@ class SensorNode(Node):
                     ),
                 )
             )
-        arr = DiagnosticArray()
-        arr.header.stamp = self.get_clock().now().to_msg()
-        arr.status = statuses
-        self._pub_diag.publish(arr)
+        publish_diagnostics(self, self._pub_diag, *statuses)
 
 
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    node: SensorNode | None = None
-    try:
-        node = SensorNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.stop()
-            node.destroy_node()
-        rclpy.try_shutdown()
+    spin(SensorNode, args, on_exit=SensorNode.stop)
 
 
 if __name__ == "__main__":

@@ -12,11 +12,11 @@ from __future__ import annotations
 
 import collections
 
-import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 
+from relloc_filters.rosutil import spin
 from relloc_msgs.msg import RangeBearing
 
 
@@ -61,19 +61,12 @@ class EchoNode(Node):
         )
 
 
+def _print_summary(node: EchoNode) -> None:
+    print(node.summary(), flush=True)
+
+
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = EchoNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            print(node.summary(), flush=True)
-            node.destroy_node()
-        rclpy.try_shutdown()
+    spin(EchoNode, args, on_exit=_print_summary)
 
 
 if __name__ == "__main__":

@@ -38,12 +38,12 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterUninitializedException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
 from rosgraph_msgs.msg import Clock as ClockMsg
 
+from relloc_filters.rosutil import publish_diagnostics, spin
 from relloc_sim import convert
 from relloc_sim.core.events import (
     Event,
@@ -361,33 +361,25 @@ class SimNode(Node):
             **{f"published/{k}": str(v) for k, v in sorted(self.counts.items())},
         }
         st.values = [KeyValue(key=k, value=v) for k, v in values.items()]
-        arr = DiagnosticArray()
-        arr.header.stamp = self.get_clock().now().to_msg()
-        arr.status = [st]
-        self.diag_pub.publish(arr)
+        publish_diagnostics(self, self.diag_pub, st)
+
+
+def _on_error(exc: BaseException) -> int:
+    """Exit code for an exception that ended :func:`main`'s spin; re-raises real failures."""
+    if isinstance(exc, ScenarioError):
+        print(f"sim_node: invalid configuration: {exc}", file=sys.stderr)
+        return 2
+    if isinstance(exc, SystemExit):
+        return 0
+    # SIGINT/SIGTERM shut the context down; a publish racing with it fails
+    # with "context is invalid". That is a clean stop, anything else is not.
+    if isinstance(exc, Exception) and not rclpy.ok():
+        return 0
+    raise exc
 
 
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    node: SimNode | None = None
-    code = 0
-    try:
-        node = SimNode()
-        rclpy.spin(node)
-    except ScenarioError as e:
-        print(f"sim_node: invalid configuration: {e}", file=sys.stderr)
-        code = 2
-    except (KeyboardInterrupt, ExternalShutdownException, SystemExit):
-        pass
-    except Exception:
-        # SIGINT/SIGTERM shut the context down; a publish racing with it fails
-        # with "context is invalid". That is a clean stop, anything else is not.
-        if rclpy.ok():
-            raise
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    code = spin(SimNode, args, on_error=_on_error)
     if code:
         sys.exit(code)
 
