@@ -12,7 +12,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import minimize_scalar
 
 from relloc_filters.geometry import wrap_angle
 
@@ -92,27 +91,93 @@ def ci_posterior_logdet(P: FloatArray, R: FloatArray, H: FloatArray, w: float) -
     return float(logdet) if sign > 0 else math.inf
 
 
-def ci_weight(P: FloatArray, R: FloatArray, H: FloatArray, eps: float = 1e-4) -> float:
-    """ω = argmin_{0≤ω≤1} |(ωP⁻¹ + (1−ω)HᵀR⁻¹H)⁻¹|, eq. (5.10).
+def _ci_eigenvalues(P: FloatArray, R: FloatArray, H: FloatArray) -> FloatArray:
+    """The n eigenvalues λ_k ≥ 0 of Lᵀ Hᵀ R⁻¹ H L (P = L Lᵀ), ascending.
+
+    Computed as those of the m×m matrix C⁻¹ H P Hᵀ C⁻ᵀ (R = C Cᵀ), which has
+    the same non-zero eigenvalues (AB and BA), plus n − m zeros. When R is
+    not positive definite the n×n form of the original derivation is used.
+    """
+    n, m = P.shape[0], R.shape[0]
+    try:
+        C = np.linalg.cholesky(0.5 * (R + R.T))
+    except np.linalg.LinAlgError:
+        L = np.linalg.cholesky(0.5 * (P + P.T))
+        HL = H @ L
+        M = HL.T @ np.linalg.solve(R, HL)
+        return np.clip(np.linalg.eigvalsh(0.5 * (M + M.T)), 0.0, None)
+    A = np.linalg.solve(C, H @ P @ H.T)  # C⁻¹ H P Hᵀ
+    M = np.linalg.solve(C, A.T)  # C⁻¹ (C⁻¹ H P Hᵀ)ᵀ = C⁻¹ H P Hᵀ C⁻ᵀ
+    lam = np.clip(np.linalg.eigvalsh(0.5 * (M + M.T)), 0.0, None)
+    if n > m:
+        lam = np.concatenate([np.zeros(n - m), lam])
+    return lam
+
+
+def ci_weight(
+    P: FloatArray, R: FloatArray, H: FloatArray, eps: float = 1e-4, tol: float = 1e-9
+) -> float:
+    """ω = argmin_{0≤ω≤1} |(ωP⁻¹ + (1−ω)HᵀR⁻¹H)⁻¹|, eq. (5.10), thesis §5.3.6.
 
     With P = L Lᵀ and λ_k the n eigenvalues of (HL)ᵀ R⁻¹ (HL) (n − m of them
-    zero), the objective is log|P| − Σ_k log(ω + (1−ω) λ_k) (equal to :func:`ci_posterior_logdet`,
-    checked in the tests), so each evaluation is a sum over m numbers. It is
-    minimised by scipy ``minimize_scalar`` (method "bounded") on [eps, 1−eps];
-    the end points are excluded because P/ω or R/(1−ω) diverge there.
+    zero), the objective is log|P| + f(ω) with
+
+        f(ω) = −Σ_k log(λ_k + ω(1−λ_k)),
+        f′(ω) = −Σ_k (1−λ_k)/(λ_k + ω(1−λ_k)),
+        f″(ω) = Σ_k ((1−λ_k)/(λ_k + ω(1−λ_k)))² ≥ 0
+
+    (equal to :func:`ci_posterior_logdet`, checked in the tests): f is convex
+    on (0, 1] (each term is minus the log of a positive affine function), so
+    its minimum on [eps, 1−eps] is the end point where f′ does not change
+    sign, or else the unique root of the increasing f′. That root is found by
+    Newton's method on f′ safeguarded by bisection: the bracket [lo, hi] with
+    f′(lo) < 0 < f′(hi) shrinks every step, and a Newton step leaving it, or
+    one after a step that did not halve |f′|, is replaced by its midpoint, so
+    it cannot diverge and converges quadratically near the root (3-6
+    iterations; it stops when the step is below ``tol`` in ω). The end points
+    are excluded because P/ω or R/(1−ω) diverge there.
+
+    Edge cases: all λ_k = 0 (no information in the measurement) gives
+    f′ < 0 everywhere, ω = 1 − eps; all λ_k = 1 makes f constant, any ω is
+    optimal and 0.5 is returned.
     """
-    L = np.linalg.cholesky(0.5 * (P + P.T))
-    HL = H @ L
-    M = HL.T @ np.linalg.solve(R, HL)
-    lam = np.clip(np.linalg.eigvalsh(0.5 * (M + M.T)), 0.0, None)
+    lam = _ci_eigenvalues(P, R, H)
+    a = 1.0 - lam  # f′(ω) = −Σ a/(λ + ω a)
+    if not np.any(np.abs(a) > 1e-12):
+        return 0.5
+    lo, hi = eps, 1.0 - eps
 
-    def objective(w: float) -> float:
-        return -float(np.sum(np.log(w + (1.0 - w) * lam)))
+    def d1(w: float) -> float:
+        return -float(np.sum(a / (lam + w * a)))
 
-    res = minimize_scalar(
-        objective, bounds=(eps, 1.0 - eps), method="bounded", options={"xatol": 1e-5}
-    )
-    return float(res.x)
+    g_lo = d1(lo)
+    if g_lo >= 0.0:
+        return lo
+    g_hi = d1(hi)
+    if g_hi <= 0.0:
+        return hi
+    # rtsafe (Numerical Recipes §9.4): Newton, bisection when the step leaves
+    # the bracket or the previous step did not at least halve |f′|
+    w = 0.5 * (lo + hi)
+    dx_old = hi - lo
+    for _ in range(100):
+        q = a / (lam + w * a)
+        g = -float(np.sum(q))
+        h = float(np.sum(q * q))
+        if g < 0.0:
+            lo = w
+        elif g > 0.0:
+            hi = w
+        else:
+            return w
+        w_new = w - g / h
+        if not lo < w_new < hi or abs(2.0 * g) > abs(dx_old * h):
+            w_new = 0.5 * (lo + hi)
+        dx_old = w_new - w
+        if abs(dx_old) < tol:
+            return w_new
+        w = w_new
+    return w
 
 
 def ci_update(
