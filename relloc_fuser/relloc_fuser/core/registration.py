@@ -32,7 +32,8 @@ Decisions where the thesis is vague:
   A failed registration is simply re-attempted at the next exchange.
 * The covariance of x̃ (needed to create tracks of robots the local robot has
   never seen) is propagated to first order from the position covariances of
-  the four sampled tracks (numerical Jacobian of the closed form, 12 inputs).
+  the four sampled tracks (analytic Jacobian of the closed form, 12 inputs;
+  a test checks it against the numerical one).
 """
 
 from __future__ import annotations
@@ -44,7 +45,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from relloc_filters.geometry import rot_z, wrap_angle
+from relloc_filters.geometry import rot_z
 
 FloatArray = NDArray[np.float64]
 
@@ -70,29 +71,54 @@ class Registration:
     residual: float
 
 
+_TWO_PI = 2.0 * math.pi
+
+
+def _wrap(a: float) -> float:
+    """Scalar :func:`relloc_filters.geometry.wrap_angle` (same formula, no array round trip)."""
+    return math.pi - (math.pi - a) % _TWO_PI
+
+
 def _closed_form(p1: FloatArray, p2: FloatArray, p3: FloatArray, p4: FloatArray) -> FloatArray:
+    """Step 2.2: x̃ = (p̃, θ̃) (4,) from the correspondences p1 ↔ p3, p2 ↔ p4."""
     d12 = p2 - p1
     d34 = p4 - p3
-    th = wrap_angle(math.atan2(d12[1], d12[0]) - math.atan2(d34[1], d34[0]))
+    th = _wrap(math.atan2(d12[1], d12[0]) - math.atan2(d34[1], d34[0]))
     pt = p2 - rot_z(th) @ p4
     return np.array([pt[0], pt[1], pt[2], th])
 
 
-def _closed_form_cov(pts: list[RegPoint], pose: FloatArray) -> FloatArray:
-    v = np.concatenate([q.p for q in pts])
+def _closed_form_jacobian(
+    p1: FloatArray, p2: FloatArray, p3: FloatArray, p4: FloatArray, th: float
+) -> FloatArray:
+    """∂x̃/∂(p1, p2, p3, p4) (4, 12) of :func:`_closed_form`, analytically.
+
+    With ∂atan2(y, x)/∂(x, y) = (−y, x)/(x² + y²):
+    ∂θ̃/∂p2 = −∂θ̃/∂p1 = (−y12, x12, 0)/|d12|²,
+    ∂θ̃/∂p4 = −∂θ̃/∂p3 = −(−y34, x34, 0)/|d34|², and from p̃ = p2 − R_θ̃ p4:
+    ∂p̃/∂p_k = δ_k2 I − δ_k4 R_θ̃ − (R′_θ̃ p4) ∂θ̃/∂p_k.
+    """
+    d12 = p2 - p1
+    d34 = p4 - p3
+    g12 = np.array([-d12[1], d12[0], 0.0]) / float(d12[0] ** 2 + d12[1] ** 2)
+    g34 = np.array([-d34[1], d34[0], 0.0]) / float(d34[0] ** 2 + d34[1] ** 2)
+    c, s = math.cos(th), math.sin(th)
+    dRp4 = np.array([-s * p4[0] - c * p4[1], c * p4[0] - s * p4[1], 0.0])  # R′_θ p4
     J = np.zeros((4, 12))
-    h = 1e-6
-    for k in range(12):
-        dv = v.copy()
-        dv[k] += h
-        g = _closed_form(dv[0:3], dv[3:6], dv[6:9], dv[9:12])
-        d = g - pose
-        d[3] = wrap_angle(d[3])
-        J[:, k] = d / h
-    Pin = np.zeros((12, 12))
+    J[3, 0:3], J[3, 3:6], J[3, 6:9], J[3, 9:12] = -g12, g12, g34, -g34
+    J[:3, :] = -np.outer(dRp4, J[3, :])
+    J[:3, 3:6] += np.eye(3)
+    J[:3, 9:12] -= rot_z(th)
+    return J
+
+
+def _closed_form_cov(pts: list[RegPoint], pose: FloatArray) -> FloatArray:
+    """First-order covariance (4, 4) of x̃ from the position covariances of the 4 sampled points."""
+    J = _closed_form_jacobian(pts[0].p, pts[1].p, pts[2].p, pts[3].p, float(pose[3]))
+    P = np.zeros((4, 4))
     for n, q in enumerate(pts):
-        Pin[3 * n : 3 * n + 3, 3 * n : 3 * n + 3] = q.P
-    P = J @ Pin @ J.T
+        Jn = J[:, 3 * n : 3 * n + 3]
+        P += Jn @ q.P @ Jn.T
     return 0.5 * (P + P.T) + 1e-9 * np.eye(4)
 
 
@@ -129,26 +155,35 @@ def ransac_register(
         idx = rng.choice(len(pairs), size=max_iterations, replace=False)
         pairs = [pairs[int(k)] for k in idx]
     tol2 = distance_tol**2
+    # the correspondences as arrays: positions (K, 3) and covariances (K, 3, 3)
+    A = np.array([a.p for a, _ in corr])
+    B = np.array([b.p for _, b in corr])
+    PA = np.array([a.P for a, _ in corr]) + tol2 * np.eye(3)
+    PB = np.array([b.P for _, b in corr])
+    rid = [a.robot_id for a, _ in corr]
+    keys = [(a.key, b.key) for a, b in corr]
     sols: list[Registration] = []
     for (a1, b1), (a2, b2) in pairs:
         d12 = (a2.p - a1.p)[:2]
         d34 = (b2.p - b1.p)[:2]
-        n12, n34 = float(np.linalg.norm(d12)), float(np.linalg.norm(d34))
+        n12, n34 = math.hypot(d12[0], d12[1]), math.hypot(d34[0], d34[1])
         if min(n12, n34) < min_baseline or abs(n12 - n34) > distance_tol:
             continue
         pose = _closed_form(a1.p, a2.p, b1.p, b2.p)
         R = rot_z(pose[3])
+        # inlier test of every correspondence at once: e = p_a − (p̃ + R p_b),
+        # S = P_a + R P_b Rᵀ + tol² I
+        E = A - (pose[:3] + B @ R.T)
+        S = PA + R @ PB @ R.T
+        d2s = np.einsum("ki,ki->k", E, np.linalg.solve(S, E[:, :, None])[:, :, 0])
         inl: list[tuple[int, int]] = []
         robots: set[int] = set()
         res = 0.0
-        for a, b in corr:
-            e = a.p - (pose[:3] + R @ b.p)
-            S = a.P + R @ b.P @ R.T + tol2 * np.eye(3)
-            d2 = float(e @ np.linalg.solve(S, e))
-            if d2 < gate2 and a.robot_id not in robots:
-                inl.append((a.key, b.key))
-                robots.add(a.robot_id)
-                res += d2
+        for k in np.flatnonzero(d2s < gate2):
+            if rid[k] not in robots:
+                inl.append(keys[k])
+                robots.add(rid[k])
+                res += float(d2s[k])
         if len(robots) < min_inliers:
             continue
         P = _closed_form_cov([a1, a2, b1, b2], pose)
@@ -158,7 +193,7 @@ def ransac_register(
     for s in sols:
         dup = any(
             np.linalg.norm(s.pose[:3] - o.pose[:3]) < distance_tol
-            and abs(wrap_angle(s.pose[3] - o.pose[3])) < 0.1
+            and abs(_wrap(s.pose[3] - o.pose[3])) < 0.1
             for o in out
         )
         if not dup:
