@@ -94,9 +94,11 @@ def run_scenario(
             its navigation frame at 10 Hz with this σ [m] (σ/5 rad on heading).
         measuring: robots whose relative measurements are used (None: all).
         range_with_scan: §6.3.2 simulation 2 — identified ranges combined with the
-            observer's latest anonymous scan: the detections whose range agrees
-            (3σ + 5 cm) become candidate positions of the ranged robot, associated
-            by the multi-hypothesis rules restricted to it; scans are not used alone.
+            observer's anonymous scan of the same instant (or the next one within
+            0.15 s: the simulator emits a slot's range before its scan): the detections
+            whose range agrees (3σ + 5 cm) become candidate positions of the ranged
+            robot at the scan's time, associated by the multi-hypothesis rules
+            restricted to it; scans are not used alone.
     """
     sc = load_scenario(scenario) if isinstance(scenario, str) else scenario
     for r in sc.robots:
@@ -121,7 +123,7 @@ def run_scenario(
     csamples: list[Sample] = []
     next_rec: dict[int, float] = {}
     meas_set = set(measuring) if measuring is not None else set(ids)
-    last_scan: dict[int, ScanEvent] = {}
+    pending_ranges: dict[int, list[RangeBearingEvent]] = {}  # range_with_scan: await the scan
     cpu_f = cpu_c = 0.0
     t_now = 0.0
 
@@ -200,17 +202,7 @@ def run_scenario(
                 continue
             m = _measurement(ev, q_true.get(ev.observer_id))
             if range_with_scan:
-                scan = last_scan.get(ev.observer_id)
-                if scan is None or ev.t - scan.t > 0.15:
-                    continue
-                tol = 3.0 * math.sqrt(2.0 * (ev.range_var or 1e-4)) + 0.05
-                q_obs = q_true.get(ev.observer_id)
-                cands = [
-                    _measurement(d, q_obs) for d in scan.detections if abs(d.range - ev.range) < tol
-                ]
-                c0 = time.process_time()
-                fusers[ev.observer_id].correct_anonymous(ev.t, cands, robots=(ev.target_id,))
-                cpu_f += time.process_time() - c0
+                pending_ranges.setdefault(ev.observer_id, []).append(ev)
                 continue
             if central is not None and ev.target_id != 0:
                 c0 = time.process_time()
@@ -224,7 +216,21 @@ def run_scenario(
             if ev.observer_id not in meas_set or any(a <= ev.t < b for a, b in gaps):
                 continue
             if range_with_scan:
-                last_scan[ev.observer_id] = ev
+                q_obs = q_true.get(ev.observer_id)
+                for rng_ev in pending_ranges.pop(ev.observer_id, []):
+                    if ev.t - rng_ev.t > 0.15:
+                        continue
+                    tol = 3.0 * math.sqrt(2.0 * (rng_ev.range_var or 1e-4)) + 0.05
+                    cands = [
+                        _measurement(d, q_obs)
+                        for d in ev.detections
+                        if abs(d.range - rng_ev.range) < tol
+                    ]
+                    c0 = time.process_time()
+                    fusers[ev.observer_id].correct_anonymous(
+                        ev.t, cands, robots=(rng_ev.target_id,)
+                    )
+                    cpu_f += time.process_time() - c0
                 continue
             q_obs = q_true.get(ev.observer_id)
             ms = [_measurement(d, q_obs) for d in ev.detections]
