@@ -366,6 +366,44 @@ def test_registration_initialises_heading_through_fusion() -> None:
     assert abs(wrap_angle(e.x[3] - g12[3])) < 0.02
 
 
+def test_registration_hysteresis_keeps_converged_headings() -> None:
+    """§5.3.5 trigger with hysteresis (Fuser._registered): once a track's heading variance
+    fell below heading_init_var it is not re-registered while it stays below
+    trust_heading_var, although the prediction lifts it above heading_init_var between
+    1 Hz exchanges; above trust_heading_var it is registered again."""
+    g12 = np.array([3.0, 1.0, 0.0, 2.5])
+    g21 = pose_inverse(g12)
+    rng = np.random.default_rng(3)
+    f1, f2 = Fuser(1, seed=1), Fuser(2, seed=2)
+    R = np.eye(3) * 1e-4
+    registered, var_at_fuse = [], []
+    for k in range(100):
+        t = 0.1 * k
+        for f, g in ((f1, g12), (f2, g21)):
+            f.odometry(t, np.zeros(3), 0.0)
+            f.correct(t, [Measurement(3 - f.id, g[:3] + rng.normal(0, 0.01, 3), R)])
+        if k % 10 == 9:
+            lst2, lst1 = f2.track_list(t), f1.track_list(t)
+            var_at_fuse.append(f1.mixtures[2][0].heading_var)
+            registered.append(f1.fuse(lst2).registered)
+            f2.fuse(lst1)
+    p = f1.params
+    assert any(registered[:2]) and not any(registered[3:])
+    # the situation of the soak: above the thesis threshold at every exchange
+    assert min(var_at_fuse[3:]) > p.heading_init_var
+    assert max(var_at_fuse[3:]) < p.trust_heading_var
+    e = f1.estimates()[2]
+    assert abs(wrap_angle(e.x[3] - g12[3])) < 0.03
+    # a lost heading (variance above trust_heading_var) is registered again
+    tr = f1.mixtures[2][0]
+    tr.P[3, 3] = 2.0 * p.trust_heading_var
+    tr.x[3] = wrap_angle(g12[3] + 1.0)
+    f2.odometry(10.0, np.zeros(3), 0.0)
+    rep = f1.fuse(f2.track_list(10.0))
+    assert rep.registered
+    assert abs(wrap_angle(f1.estimates()[2].x[3] - g12[3])) < 0.05
+
+
 def test_register_platform_equivalent_measurement() -> None:
     """z_eq^{l,i} = ⊖x^{l*,l} ⊕ x^{l*,i*} ⊕ x^{i*,i} equals the true pose of i in l."""
     g_ll = np.array([1.0, 2.0, 0.0, 0.4])  # l in {L*}

@@ -168,6 +168,8 @@ class Fuser:
             reset_confirm=p.time_jump_confirm,
         )
         self._clock_seen: float | None = None
+        #: uids of the local tracks whose heading counts as registered (:meth:`_registered`)
+        self._heading_locked: set[int] = set()
 
     def check_clock(self, t: float) -> bool:
         """Watch the stamps of own inputs; True if time jumped back and the fuser was reset.
@@ -206,6 +208,51 @@ class Fuser:
         )
         self.rng, self.team, self.rejected, self.sequence, self.resets = keep
         self.quarantines, self.verdicts, self.max_position_std, self._clock = keep2
+
+    # ------------------------------------------------------------------
+    # heading initialization with hysteresis (trigger of Algorithm 1, §5.3.5)
+    # ------------------------------------------------------------------
+
+    def _registered(self, tr: Track) -> bool:
+        """Does the heading of local track ``tr`` need no (re-)registration? Hysteresis.
+
+        Thesis §5.3.5 registers a robot's tracks while the variance of their
+        orientation is above 0.003 rad² (``heading_init_var``): the purpose
+        is to replace the *random* heading mean a track is born with
+        (§5.3.1, variance π²/3) by the closed form of Algorithm 1; "the
+        fusion scheme only requires an adjustment of the mean". Read
+        literally, that re-registers converged tracks for ever here: the
+        turn-rate noise of the prediction (``turn_accel_psd`` 0.01 rad²/s³)
+        adds ≈ 0.0033 rad² per second, so at 1 Hz exchange a converged track
+        reaches ≈ 0.006 rad² by the time the next list arrives (its actual
+        heading error is ≈ 0.005 rad). Each list then ran RANSAC and
+        overwrote the filtered heading mean with the two-correspondence
+        closed form, whose own error (position noise over a baseline of a
+        few metres, ≈ 0.02-0.05 rad) is several times larger, and fused the
+        same list on top of it.
+
+        Our rule: a track becomes initialized when its heading variance
+        falls below ``heading_init_var`` (the thesis' criterion, unchanged
+        for new tracks and hypotheses) and stays initialized until the
+        variance exceeds ``trust_heading_var`` (0.05 rad², σ ≈ 13°: the
+        level at which communicated headings stop being fused, i.e. where
+        the fusion's linearisation is no longer trusted). A track that
+        never converged (random birth, re-headed motion hypothesis) is
+        registered exactly as before; a converged one only after it has
+        really lost its heading (no measurement or list for ~15 s). The
+        state is a set of track uids (merges keep the uid of the heaviest
+        component), rebuilt from the live tracks by :meth:`_update_locks`.
+        """
+        v = tr.heading_var
+        if v < self.params.heading_init_var:
+            return True
+        return tr.uid in self._heading_locked and v < self.params.trust_heading_var
+
+    def _update_locks(self) -> None:
+        """Recompute the hysteresis set of :meth:`_registered` over the live tracks."""
+        self._heading_locked = {
+            tr.uid for mix in self.mixtures.values() for tr in mix if self._registered(tr)
+        }
 
     # ------------------------------------------------------------------
     # prediction, §5.3.2
@@ -391,6 +438,8 @@ class Fuser:
             self.mixtures[target] = prune(mix + new, p.p_k, p.merge_distance2, p.max_components)
         if anon:
             self.correct_anonymous(t, anon)
+        else:
+            self._update_locks()
         return True
 
     def _position_update(
@@ -495,6 +544,7 @@ class Fuser:
                 self.mixtures[rid] = prune(
                     mix, p.p_k, p.merge_distance2, min(p.max_components, p.max_hypotheses)
                 )
+        self._update_locks()
         return True
 
     # ------------------------------------------------------------------
@@ -541,7 +591,8 @@ class Fuser:
         reordered lists (sequence not above the last one of that sender), and
         lists older than ``max_list_age``. The accepted list is predicted to the
         fuser's time with the sender's velocity, globally registered if the
-        sender's track is missing or not heading-initialized (Algorithm 1),
+        sender's track is missing or a component of it is not heading-initialized
+        (Algorithm 1; initialized with hysteresis, see :meth:`_registered`),
         then fused: navigation, mutual and indirect frame fusion (eq. 5.8) with
         CI (eq. 5.10) or SD (eq. 5.9), and finally the navigation frame
         register (Algorithm 2).
@@ -586,9 +637,10 @@ class Fuser:
         trust = p.trust_heading_var
 
         # -- global registration, Algorithm 1 ---------------------------------
+        self._update_locks()
         mix_i = self.mixtures.get(i, [])
         adjusted: set[int] = set()  # communicated tracks whose heading registration set
-        if not mix_i or any(not tr.heading_initialized(thr) for tr in mix_i):
+        if not mix_i or any(not self._registered(tr) for tr in mix_i):
             rep.registered = self._register(i, comm, nav_i, rep, adjusted)
 
         # -- fusion, eq. (5.8)-(5.10) ---------------------------------------------
@@ -642,6 +694,7 @@ class Fuser:
             self.mixtures[rid] = prune(
                 self.mixtures[rid], p.p_k, p.merge_distance2, p.max_components
             )
+        self._update_locks()
         return rep
 
     # ------------------------------------------------------------------
@@ -822,8 +875,9 @@ class Fuser:
         """Global track registration (Algorithm 1, §5.3.5) of the local set and i's set.
 
         On success: creates the track of i if missing (pose x̃^{l,i}, velocity from
-        i's navigation track); sets the heading mean of every non-initialized
-        local track of an inlier robot r to that of x̃ ⊕ x^{i,r}, and the
+        i's navigation track); sets the heading mean of every local track of an
+        inlier robot r that is not initialized (:meth:`_registered`, with
+        hysteresis) to that of x̃ ⊕ x^{i,r}, and the
         heading mean of every non-initialized communicated track x^{i,r} to
         that of ⊖x̃ ⊕ x^{l,r} (for r = l: −θ̃). Only means change, as the
         thesis says; the covariances stay large, and the fusion that follows
@@ -863,7 +917,7 @@ class Fuser:
         for lk, ck in s.inliers:
             if lk >= 0:
                 ltr = local_tracks[lk]
-                if not ltr.heading_initialized(thr):
+                if not self._registered(ltr):
                     g_c = np.zeros(4) if ck < 0 else comm[ck].x[:4]
                     ltr.x[THETA] = pose_compose(g, g_c)[3]
             if ck >= 0:
@@ -874,7 +928,7 @@ class Fuser:
                     adjusted.add(ck)
         # uninitialized local tracks of i that were not inliers (other hypotheses)
         for tr in self.mixtures.get(i, []):
-            if not tr.heading_initialized(thr) and np.linalg.norm(tr.x[:3] - g[:3]) < 3.0 * (
+            if not self._registered(tr) and np.linalg.norm(tr.x[:3] - g[:3]) < 3.0 * (
                 p.ransac_distance_tol + math.sqrt(np.trace(tr.P[:3, :3]))
             ):
                 tr.x[THETA] = g[3]

@@ -34,13 +34,17 @@ class FuserParams:
         max_components: cap on the components of one mixture (lowest weights dropped).
         heading_init_var: heading variance [rad²] under which a track counts as
             heading-initialized; above it global registration is triggered
-            (§5.3.5: 0.003 rad²).
+            (§5.3.5: 0.003 rad²) — for a local track, until its variance has
+            once fallen below it; from then on only above ``trust_heading_var``
+            (hysteresis, :meth:`relloc_fuser.core.fuser.Fuser._registered`).
         trust_heading_var: heading variance [rad²] under which a communicated
             track's heading is fused (mutual/indirect pose rows) and may start
             tracks; above it only its position is used. Looser than
             ``heading_init_var``: a robot that never measures (thesis §6.3.2's
             P01) learns its neighbours only from such tracks, and a Gaussian
-            with σ_θ ≈ 13° still linearises well over a few metres.
+            with σ_θ ≈ 13° still linearises well over a few metres. It is
+            also the level above which an initialized local track counts as
+            having lost its heading and is registered again.
         birth_heading_var: heading variance [rad²] of a new track, π²/3 is the
             variance of the uniform distribution on (−π, π] (§5.3.1).
         birth_speed_var: variance [m²/s²] of each unknown velocity component of a new track.
