@@ -288,10 +288,16 @@ class Fuser:
     def _drop_lost(self) -> None:
         """Delete components whose position standard deviation exceeds ``max_position_std``."""
         lim = self.max_position_std**2
+
+        def kept(P: FloatArray) -> bool:
+            # Gershgorin: no eigenvalue of a symmetric matrix exceeds max_i Σ_j |P_ij|,
+            # so the eigendecomposition is needed only near the limit
+            if float(np.abs(P).sum(axis=1).max()) < lim:
+                return True
+            return float(np.linalg.eigvalsh(P)[-1]) < lim
+
         for rid in list(self.mixtures):
-            mix = [
-                tr for tr in self.mixtures[rid] if float(np.linalg.eigvalsh(tr.P[:3, :3])[-1]) < lim
-            ]
+            mix = [tr for tr in self.mixtures[rid] if kept(tr.P[:3, :3])]
             if mix:
                 self.mixtures[rid] = mix
             else:

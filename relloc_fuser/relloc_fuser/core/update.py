@@ -18,6 +18,23 @@ from relloc_filters.geometry import wrap_angle
 FloatArray = NDArray[np.float64]
 
 _LOG2PI = math.log(2.0 * math.pi)
+_TWO_PI = 2.0 * math.pi
+_EYE: dict[int, FloatArray] = {}
+
+
+def _wrap(a: float) -> float:
+    """Scalar :func:`relloc_filters.geometry.wrap_angle` (same formula), no array round trip."""
+    return math.pi - (math.pi - a) % _TWO_PI
+
+
+def _eye(n: int) -> FloatArray:
+    """A shared, read-only identity matrix (n, n)."""
+    e = _EYE.get(n)
+    if e is None:
+        e = np.eye(n)
+        e.flags.writeable = False
+        _EYE[n] = e
+    return e
 
 
 @dataclass(frozen=True)
@@ -38,16 +55,19 @@ def innovation(
     H: FloatArray,
     angle_index: int | None = None,
 ) -> Innovation:
-    """Innovation, its covariance, Mahalanobis distance and Gaussian log-likelihood."""
+    """Innovation, its covariance, Mahalanobis distance and Gaussian log-likelihood.
+
+    Raises numpy.linalg.LinAlgError when S is not positive definite.
+    """
     nu = z - H @ x
     if angle_index is not None:
-        nu[angle_index] = wrap_angle(nu[angle_index])
+        nu[angle_index] = _wrap(float(nu[angle_index]))
     S = H @ P @ H.T + R
     S = 0.5 * (S + S.T)
     L = np.linalg.cholesky(S)
     a = np.linalg.solve(L, nu)
     d2 = float(a @ a)
-    logdet = 2.0 * float(np.sum(np.log(np.diag(L))))
+    logdet = 2.0 * math.fsum(map(math.log, L.diagonal().tolist()))
     ll = -0.5 * (d2 + logdet + len(z) * _LOG2PI)
     return Innovation(nu, S, d2, ll)
 
@@ -66,12 +86,18 @@ def kalman_update(
     Joseph form (I−KH)P(I−KH)ᵀ + KRKᵀ equals eq. (5.4)'s (I−KH)P for the
     optimal gain and stays symmetric positive definite in floating point.
     """
-    inn = innovation(x, P, z, R, H, angle_index)
-    K = np.linalg.solve(inn.S, H @ P).T
-    x_new = x + K @ inn.nu
+    nu = z - H @ x
+    if angle_index is not None:
+        nu[angle_index] = _wrap(float(nu[angle_index]))
+    HP = H @ P
+    S = HP @ H.T + R
+    S = 0.5 * (S + S.T)
+    np.linalg.cholesky(S)  # S must be positive definite (raises LinAlgError), as in innovation()
+    K = np.linalg.solve(S, HP).T
+    x_new = x + K @ nu
     if state_angle_index is not None:
-        x_new[state_angle_index] = wrap_angle(x_new[state_angle_index])
-    IKH = np.eye(len(x)) - K @ H
+        x_new[state_angle_index] = _wrap(float(x_new[state_angle_index]))
+    IKH = _eye(len(x)) - K @ H
     P_new = IKH @ P @ IKH.T + K @ R @ K.T
     return x_new, 0.5 * (P_new + P_new.T)
 
@@ -141,14 +167,15 @@ def ci_weight(
     f′ < 0 everywhere, ω = 1 − eps; all λ_k = 1 makes f constant, any ω is
     optimal and 0.5 is returned.
     """
-    lam = _ci_eigenvalues(P, R, H)
-    a = 1.0 - lam  # f′(ω) = −Σ a/(λ + ω a)
-    if not np.any(np.abs(a) > 1e-12):
+    lam = _ci_eigenvalues(P, R, H).tolist()  # n ≤ 8 numbers: plain floats are faster
+    a = [1.0 - v for v in lam]  # f′(ω) = −Σ a/(λ + ω a)
+    if not any(abs(v) > 1e-12 for v in a):
         return 0.5
     lo, hi = eps, 1.0 - eps
+    pairs = list(zip(lam, a, strict=True))
 
     def d1(w: float) -> float:
-        return -float(np.sum(a / (lam + w * a)))
+        return -math.fsum(ak / (lk + w * ak) for lk, ak in pairs)
 
     g_lo = d1(lo)
     if g_lo >= 0.0:
@@ -161,9 +188,9 @@ def ci_weight(
     w = 0.5 * (lo + hi)
     dx_old = hi - lo
     for _ in range(100):
-        q = a / (lam + w * a)
-        g = -float(np.sum(q))
-        h = float(np.sum(q * q))
+        q = [ak / (lk + w * ak) for lk, ak in pairs]
+        g = -math.fsum(q)
+        h = math.fsum(v * v for v in q)
         if g < 0.0:
             lo = w
         elif g > 0.0:
