@@ -435,7 +435,9 @@ class Fuser:
                     continue
                 k, inn = best
                 m = ms[k]
-                tr.x, tr.P = self._position_update(t, tr.x, tr.P, m.z, m.R)
+                tr.x, tr.P = self._position_update(
+                    t, tr.x, tr.P, m.z, m.R, self._velocity_known(tr, t)
+                )
                 tr.w *= p.p_d * math.exp(inn.log_likelihood) / p.clutter_density  # eq. (5.7)
                 tr.last_update = t
             for k, m in enumerate(ms):
@@ -448,18 +450,53 @@ class Fuser:
             self._update_locks()
         return True
 
+    def _velocity_known(self, tr: Track, t: float) -> bool:
+        """Has tr's robot told its own velocity within ``velocity_info_age``?"""
+        return t - tr.velocity_stamp <= self.params.velocity_info_age
+
     def _position_update(
-        self, t: float, x: FloatArray, P: FloatArray, z: FloatArray, R: FloatArray
+        self,
+        t: float,
+        x: FloatArray,
+        P: FloatArray,
+        z: FloatArray,
+        R: FloatArray,
+        velocity_known: bool = False,
     ) -> tuple[FloatArray, FloatArray]:
-        """Local position correction of one track: EKF (eq. 5.4) or the IEKF of §4.3.2."""
-        if self.params.local_update == "iekf":
+        """Local position correction of one track: EKF (eq. 5.4) or the IEKF of §4.3.2.
+
+        Heading and body velocity as consider states (our correction to eq. 5.4,
+        ``consider_heading``): the track's velocity is in the tracked robot's body
+        frame (eq. 5.5), so position fixes observe R(θ)·v^i but neither θ nor v^i
+        alone. A plain EKF linearised at (θ̂, v̂^i) nevertheless reads heading
+        information into that unobservable direction (P_θθ fell from 3.3 to
+        0.16 rad² on fixes alone in ``test_fuser_heading_consider``), and learns a
+        body velocity in the frame of a random heading, which the robot's own
+        velocity (navigation fusion, eq. 5.8) then no longer gates with. So while
+        the robot has not told its own velocity within ``velocity_info_age`` and
+        P_θθ ≥ ``heading_init_var``, the correction updates the position rows only
+        (Schmidt update: K rows of θ, v^i, ω^i zeroed, Joseph form, cross-covariances
+        kept). Once v^i is known, R(θ)·v^i does observe θ and the plain correction
+        applies; the non-holonomic prior, when on, also makes θ observable from
+        motion and disables this.
+        """
+        p = self.params
+        if p.local_update == "iekf":
             from relloc_filters.core.relpose.iekf import Iekf25
 
             f = Iekf25(t, x, P)
             f.update_position(t, z, R)
             x, P = f.state(), f.covariance()
         else:
-            x, P = kalman_update(x, P, z, R, models.H_POSITION)
+            consider: tuple[int, ...] = ()
+            if (
+                p.consider_heading
+                and not velocity_known
+                and p.nonholonomic_var <= 0.0
+                and P[THETA, THETA] >= p.heading_init_var
+            ):
+                consider = (THETA, 4, 5, 6, 7)
+            x, P = kalman_update(x, P, z, R, models.H_POSITION, consider=consider)
         if self.params.nonholonomic_var > 0.0:
             H = np.zeros((2, 8))
             H[0, 5] = H[1, 6] = 1.0
@@ -528,7 +565,9 @@ class Fuser:
                 for n, (_, k, inn) in enumerate(ins):
                     m = measurements[k]
                     br = tr if n == 0 else prior.copy()
-                    br.x, br.P = self._position_update(t, prior.x, prior.P, m.z, m.R)
+                    br.x, br.P = self._position_update(
+                        t, prior.x, prior.P, m.z, m.R, self._velocity_known(prior, t)
+                    )
                     br.w = prior.w * p.p_d * math.exp(inn.log_likelihood) / p.clutter_density
                     br.last_update = t
                     out.append(br)  # rules 2 and 3
@@ -918,6 +957,8 @@ class Fuser:
                 P[4:, 4:] = np.diag([p.birth_speed_var] * 3 + [p.birth_turn_var])
             tr = Track(i, x, P, p.p_b)
             tr.last_update = self.t or 0.0
+            if nav_i is not None:
+                tr.velocity_stamp = tr.last_update
             self.mixtures[i] = [tr]
             rep.births += 1
         for lk, ck in s.inliers:
@@ -996,13 +1037,15 @@ class Fuser:
                     em.source_weight * math.exp(min(inn.log_likelihood, 700.0)) / p.clutter_density
                 )
             tr.last_update = self.t or 0.0
+            if em.H[:, 4:].any():
+                tr.velocity_stamp = tr.last_update
             rep.fused[em.kind] += 1
         if not absorbed and birth is not None and em.kind in (NAVIGATION, MUTUAL, INDIRECT):
             x, P = birth
             if is_valid_gaussian(x, P):
                 w = p.p_b * (max(tr.w for tr in mix) if mix else 1.0)
                 tr = Track(target, x.copy(), P.copy(), w)
-                tr.last_update = self.t or 0.0
+                tr.last_update = tr.velocity_stamp = self.t or 0.0
                 mix = [*mix, tr]
                 rep.births += 1
         if mix:

@@ -66,6 +66,15 @@ class FuserParams:
             velocity with this variance [m²/s²] (ground robots: thesis Table
             3.3 note 1 — the constraint makes the heading locally observable);
             0 (default) leaves the transverse velocity free, as eq. (5.5).
+        consider_heading: while a track's P_θθ ≥ ``heading_init_var`` and its
+            robot's own velocity is unknown, its local EKF position correction
+            leaves heading, body velocity and turn rate untouched (Schmidt
+            update, ``Fuser._position_update``): position fixes alone carry no
+            heading information, and the plain eq. (5.4) update invents some.
+            False: the thesis' plain EKF correction.
+        velocity_info_age: [s] how long the tracked robot's own velocity (from its
+            navigation track) counts as known; while it does, position fixes
+            observe the heading and ``consider_heading`` does not apply.
         ransac_iterations: bound on the RANSAC hypotheses of Algorithm 1.
         ransac_distance_tol: tolerance [m] of the distance check of step 2.1
             and of the inlier test.
@@ -121,6 +130,8 @@ class FuserParams:
     fusion: str = "ci"
     local_update: str = "ekf"
     nonholonomic_var: float = 0.0
+    consider_heading: bool = True
+    velocity_info_age: float = 10.0
     ransac_iterations: int = 60
     ransac_distance_tol: float = 0.2
     min_inliers: int = 2

@@ -73,7 +73,9 @@ class Track:
 
     ``common`` holds the common-information statistics (x_c, P_c) of the state
     de-correlation fusion (eq. 5.9), keyed by the source (sender id, kind of
-    equivalent measurement); unused by CI fusion.
+    equivalent measurement); unused by CI fusion. ``velocity_stamp`` is the time
+    [s] of the last information on the velocity rows from the tracked robot's own
+    frame (its navigation track, eq. 5.8, or a birth from communicated tracks).
     """
 
     robot_id: int
@@ -84,6 +86,7 @@ class Track:
     uid: int = field(default_factory=lambda: next(_ids))
     common: dict[tuple[int, str], tuple[FloatArray, FloatArray]] = field(default_factory=dict)
     last_update: float = -math.inf
+    velocity_stamp: float = -math.inf
 
     def __post_init__(self) -> None:
         self.x = np.array(self.x, dtype=float).reshape(TRACK_DIM)
@@ -109,6 +112,7 @@ class Track:
             self.kind,
             common={k: (a.copy(), b.copy()) for k, (a, b) in self.common.items()},
             last_update=self.last_update,
+            velocity_stamp=self.velocity_stamp,
         )
 
 

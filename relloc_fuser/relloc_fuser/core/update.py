@@ -80,11 +80,17 @@ def kalman_update(
     H: FloatArray,
     angle_index: int | None = None,
     state_angle_index: int | None = 3,
+    consider: tuple[int, ...] = (),
 ) -> tuple[FloatArray, FloatArray]:
     """EKF correction, eq. (5.4): K = PHᵀS⁻¹, x += Kν, P = (I − KH)P (Joseph form).
 
     Joseph form (I−KH)P(I−KH)ᵀ + KRKᵀ equals eq. (5.4)'s (I−KH)P for the
     optimal gain and stays symmetric positive definite in floating point.
+
+    ``consider``: state indices treated as consider (Schmidt) states — their
+    rows of K are zeroed, so their mean and variance are not corrected, while
+    the Joseph form keeps every covariance, including their cross-covariances
+    with the corrected states, exact for that suboptimal gain.
     """
     nu = z - H @ x
     if angle_index is not None:
@@ -94,6 +100,8 @@ def kalman_update(
     S = 0.5 * (S + S.T)
     np.linalg.cholesky(S)  # S must be positive definite (raises LinAlgError), as in innovation()
     K = np.linalg.solve(S, HP).T
+    if consider:
+        K[list(consider), :] = 0.0
     x_new = x + K @ nu
     if state_angle_index is not None:
         x_new[state_angle_index] = _wrap(float(x_new[state_angle_index]))
