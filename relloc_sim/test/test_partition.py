@@ -37,9 +37,10 @@ Phases and what is asserted (bounds below):
      ISOLATED_POS_BOUND from the direct measurements, estimates still
      published on current stamps. What it loses: the relative headings drift
      (they are constrained mainly through the exchanged lists; observed up to
-     ~3 rad over the cut, printed with the reported sigma, not asserted);
-     asserted is that it never reports TRACKING with a heading error
-     >= HEADING_BOUND (it falls back to CONVERGING).
+     ~2.6 rad over the cut), and its reported heading sigma must grow with them:
+     every heading error stays below ISOLATED_HEADING_SIGMAS reported sigmas,
+     and it never reports TRACKING with a heading error >= HEADING_BOUND (it
+     falls back to CONVERGING).
 3. restore: within REJOIN_TIMEOUT_S robot 3 fuses lists from 1 and 2 again,
    1 and 2 fuse robot 3's again, and the whole team is settled within
    POS_BOUND / HEADING_BOUND again as in phase 1.
@@ -75,6 +76,7 @@ START_AHEAD_S = 8.0  # processes start and discover each other before sim time 0
 POS_BOUND = 0.25  # [m] 3-D position error of a tracked neighbour
 HEADING_BOUND = 0.2  # [rad]
 ISOLATED_POS_BOUND = 0.25  # [m] robot 3 on its own measurements only
+ISOLATED_HEADING_SIGMAS = 4.5  # heading error / reported sigma of robot 3 over the cut
 CONVERGE_TIMEOUT_S = 35.0
 SETTLE_S = 5.0  # within the bounds at every poll for this long counts as converged
 CUT_S = 12.0
@@ -353,9 +355,12 @@ def test_partition_isolated_robot_keeps_local_estimates_and_rejoins() -> None:
             assert ph.tracking >= 0.5 * ph.n, cut_12  # status flaps; seen 79-100 %
         for ph in cut_3.values():
             # direct measurements keep the positions; the headings drift without the
-            # peers' lists (by up to ~3 rad, up to ~6 reported sigmas, in the runs seen),
-            # which is reported, not asserted
+            # peers' lists (by up to ~2.6 rad in the runs seen), but the reported sigma
+            # grows with them: since the fuser's local fixes no longer invent heading
+            # information (FuserParams.consider_heading) the worst error seen was
+            # 0.7-3.2 reported sigmas in 6 runs (up to 5.9 before)
             assert ph.max_pos < ISOLATED_POS_BOUND, cut_3
+            assert ph.max_heading_sigmas < ISOLATED_HEADING_SIGMAS, cut_3
             # and it does not claim TRACKING for a heading that has drifted off
             assert ph.max_heading_tracking < HEADING_BOUND, cut_3
         assert r3.est[-1]["w"] > time.time() - 1.0, "robot 3 stopped publishing estimates"
