@@ -2,15 +2,16 @@
 
 Each benchmark is an ordinary command that writes ``bench/results/<name>.json`` and
 ``<name>.md``; this driver runs them with a time limit each, in two lanes (two
-sequences running side by side, one per core of a 2-core machine: the long soak in
-one, everything else in the other), records how long each
+sequences running side by side, one per core of a 2-core machine: the soak and the
+BROAD attitude benchmark in one, everything else in the other, in order, since
+``accuracy`` reads what ``mrclam`` wrote), records how long each
 took and whether it succeeded, and compiles ``bench/results/report.md`` with the
 machine, versions, commit and seed, a headline table, and every benchmark's own
 markdown. Absolute times depend on the machine and on what runs beside them; the
 report's figures are meant to be read as ratios between implementations measured in
 the same run.
 
-    python bench/run_all.py            # full (about 20 minutes on 2 cores)
+    python bench/run_all.py            # full (about 12 minutes on 2 idle cores)
     python bench/run_all.py --quick    # a few minutes
     python bench/run_all.py --only relpose_cost,attitude_peers
 """
@@ -68,6 +69,7 @@ def registry(seed: int) -> list[Bench]:
             [py, f"{b}/attitude_peers.py", "--broad", str(broad), "--jobs", "1", *s],
             ["--quick"],
             needs_data=str(broad),
+            lane=0,
         ),
         Bench(
             "relpose_cost",
