@@ -267,6 +267,23 @@ def main(argv: list[str] | None = None) -> int:
             f"{np.median(rh):.2f} (range {min(rh):.2f}-{max(rh):.2f})"
         )
 
+    def section(title: str, st: dict[str, Any], note: str) -> list[str]:
+        """Markdown of one study: after T_FROM, then the second half of each run."""
+        return [
+            f"### {title}",
+            "",
+            table(HEADER, _rows(st)),
+            "",
+            ratio_summary(st) + ".",
+            "",
+            f"{note}Second half of each run only (t ≥ {st['t_steady_s']:.0f} s):",
+            "",
+            table(HEADER, _rows(st, "pairs_steady")),
+            "",
+            ratio_summary(st, "pairs_steady") + ".",
+            "",
+        ]
+
     d632 = [
         [
             p,
@@ -291,37 +308,22 @@ def main(argv: list[str] | None = None) -> int:
             "registration): early ratios include the fusers' convergence, the second-half "
             "tables compare steady states.",
             "",
-            f"### §5.4.3 Monte Carlo (6 robots, 2 Hz exchange; {s543['runs']} runs × "
-            f"{s543['t_end_s']:.0f} s)",
-            "",
-            table(HEADER, _rows(s543)),
-            "",
-            ratio_summary(s543) + ".",
-            "",
-            f"Second half of each run only (t ≥ {s543['t_steady_s']:.0f} s):",
-            "",
-            table(HEADER, _rows(s543, "pairs_steady")),
-            "",
-            ratio_summary(s543, "pairs_steady") + ".",
-            "",
-            f"### §5.4.2 multi-rate exchange, CI fusion (3 robots; {s542['runs']} runs × "
-            f"{s542['t_end_s']:.0f} s)",
-            "",
-            table(HEADER, _rows(s542)),
-            "",
-            ratio_summary(s542) + ".",
-            "",
-            "The fusers start with no knowledge of the others' headings and learn them "
-            "from the 0.3-1 Hz lists (robot 3 broadcasts every 3.3 s), so in the first "
-            "tens of seconds their heading errors include convergence (and, in some runs, "
-            "a wrong heading hypothesis held for a while: see the ANEES), while the "
-            "centralized EKF starts at the true poses. Second half of each run only "
-            f"(t ≥ {s542['t_steady_s']:.0f} s):",
-            "",
-            table(HEADER, _rows(s542, "pairs_steady")),
-            "",
-            ratio_summary(s542, "pairs_steady") + ".",
-            "",
+            *section(
+                f"§5.4.3 Monte Carlo (6 robots, 2 Hz exchange; {s543['runs']} runs × "
+                f"{s543['t_end_s']:.0f} s)",
+                s543,
+                "",
+            ),
+            *section(
+                f"§5.4.2 multi-rate exchange, CI fusion (3 robots; {s542['runs']} runs × "
+                f"{s542['t_end_s']:.0f} s)",
+                s542,
+                "The fusers start with no knowledge of the others' headings and learn them "
+                "from the 0.3-1 Hz lists (robot 3 broadcasts every 3.3 s), so in the first "
+                "tens of seconds their heading errors include convergence (and, in some "
+                "runs, a wrong heading hypothesis held for a while: see the ANEES), while "
+                "the centralized EKF starts at the true poses. ",
+            ),
             f"### §6.3.2 anonymous measurements, simulation 2 (5 robots; {s632['runs']} runs × "
             f"{s632['t_end_s']:.0f} s) — distributed only",
             "",
