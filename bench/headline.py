@@ -152,16 +152,25 @@ def _latency(d: Path) -> list[str]:
         for c in lt["configs"]:
             e2e, tr = c["end_to_end"], c["transport"]
             cells.append(
-                f"publish_rate {c['publish_rate_hz']:g} Hz: p50 {fmt(e2e.get('p50_ms'), 1)} ms, "
-                f"p99 {fmt(e2e.get('p99_ms'), 1)} ms (transport p50 {fmt(tr.get('p50_ms'), 1)} / "
-                f"p99 {fmt(tr.get('p99_ms'), 1)} ms)"
+                f"{c.get('node', 'fuser_node')} at {c['publish_rate_hz']:g} Hz: p50 "
+                f"{fmt(e2e.get('p50_ms'), 1)} ms, p99 {fmt(e2e.get('p99_ms'), 1)} ms "
+                f"(transport p50 {fmt(tr.get('p50_ms'), 1)} / p99 {fmt(tr.get('p99_ms'), 1)} ms)"
             )
         pr = lt["processing"]
+        proc = (
+            f"processing alone (Fuser.correct) p50 {fmt(pr.get('p50_ms'), 3)} / p99 "
+            f"{fmt(pr.get('p99_ms'), 2)} ms"
+        )
+        rp = lt.get("processing_relpose", {}).get("on_range_bearing")
+        if rp:
+            proc += (
+                f", (RelPoseTracker.on_range_bearing) p50 {fmt(rp.get('p50_ms'), 3)} / p99 "
+                f"{fmt(rp.get('p99_ms'), 2)} ms"
+            )
         out.append(
-            "* **Latency over DDS** (5 fuser_node processes, measurement publish → first "
-            f"estimate including it, timer-triggered estimates): {'; '.join(cells)}; processing "
-            f"alone (Fuser.correct) p50 {fmt(pr.get('p50_ms'), 3)} / p99 "
-            f"{fmt(pr.get('p99_ms'), 2)} ms."
+            "* **Latency over DDS** (5 processes per node kind, measurement publish → first "
+            f"estimate including it, timer-triggered estimates; 10 Hz p50 depends on the "
+            f"timer phase, compare p99): {'; '.join(cells)}; {proc}."
         )
     else:
         out.append("* Latency over DDS: no result.")
