@@ -17,6 +17,14 @@
 #   --domain D        ROS_DOMAIN_ID (default: keep the environment's)
 #   --log-dir DIR     where each node's output goes (default log/robot<ID>)
 #   --ros2-run        start nodes with 'ros2 run' (full ROS 2 install)
+#   --holonomic-targets LIST  comma list of target ids that move holonomically (MAVs):
+#                     relative_pose_node holonomic_target_ids (no v_iy = 0 for them)
+#   --target-odom LIST  comma list of target ids whose velocity arrives on
+#                     relloc/target_odom/robot<M> (target_odom_ids); needed for the heading
+#                     of a holonomic target (thesis Table 3.3). On real robots a relay
+#                     publishes the velocity communicated by robot M there.
+#   --target-odom-remap FMT  remap relloc/target_odom/robot<M> to FMT with {id} = M, e.g.
+#                     '/robot{id}/odom' in a simulated team (stands in for communication)
 #
 # Ctrl-C (or SIGTERM) stops every node: SIGTERM (a clean rclpy shutdown), SIGKILL after 8 s.
 # If one node dies the others are stopped too and the exit code is non-zero.
@@ -24,7 +32,7 @@ set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 
 ID="" NODES="sensor,attitude,relpose,fuser" PORT="" PARAMS="" KEY="" SIMTIME=0
-DOMAIN="" LOGDIR="" USE_ROS2=0
+DOMAIN="" LOGDIR="" USE_ROS2=0 HOLO="" TODOM="" TODOM_FMT=""
 while [ $# -gt 0 ]; do
   case "$1" in
     --id) ID="$2"; shift 2 ;;
@@ -36,7 +44,10 @@ while [ $# -gt 0 ]; do
     --domain) DOMAIN="$2"; shift 2 ;;
     --log-dir) LOGDIR="$2"; shift 2 ;;
     --ros2-run) USE_ROS2=1; shift ;;
-    -h|--help) sed -n '2,25p' "$0"; exit 0 ;;
+    --holonomic-targets) HOLO="$2"; shift 2 ;;
+    --target-odom) TODOM="$2"; shift 2 ;;
+    --target-odom-remap) TODOM_FMT="$2"; shift 2 ;;
+    -h|--help) sed -n '2,30p' "$0"; exit 0 ;;
     *) echo "robot.sh: unknown option $1 (see --help)" >&2; exit 2 ;;
   esac
 done
@@ -44,6 +55,10 @@ done
   || { echo "robot.sh: --id must be an integer 1..65535" >&2; exit 2; }
 [ -z "$PARAMS" ] || [ -f "$PARAMS" ] || { echo "robot.sh: params file $PARAMS not found" >&2; exit 2; }
 [ -z "$KEY" ] || [ -f "$KEY" ] || { echo "robot.sh: team key file $KEY not found" >&2; exit 2; }
+for list in "$HOLO" "$TODOM"; do
+  [ -z "$list" ] || [[ "$list" =~ ^[0-9]+(,[0-9]+)*$ ]] \
+    || { echo "robot.sh: target id lists are comma-separated integers, got '$list'" >&2; exit 2; }
+done
 
 if [ "$USE_ROS2" = 0 ] && [ -z "${RELLOC_ROOT:-}" ]; then
   "$ROOT/scripts/setup.sh" >/dev/null
@@ -96,7 +111,17 @@ for n in "${WANT[@]}"; do
       [ -n "$PORT" ] && extra+=(-p "port:=$PORT")
       start_node sensor_node relloc_sensor_driver sensor_node "${extra[@]}" ;;
     attitude) start_node attitude_node relloc_filters attitude_node ;;
-    relpose) start_node relative_pose_node relloc_filters relative_pose_node -p "robot_id:=$ID" ;;
+    relpose)
+      extra=(-p "robot_id:=$ID")
+      [ -n "$HOLO" ] && extra+=(-p "holonomic_target_ids:=[$HOLO]")
+      if [ -n "$TODOM" ]; then
+        extra+=(-p "target_odom_ids:=[$TODOM]")
+        if [ -n "$TODOM_FMT" ]; then
+          IFS=',' read -r -a TIDS <<< "$TODOM"
+          for m in "${TIDS[@]}"; do extra+=(-r "relloc/target_odom/robot$m:=${TODOM_FMT//\{id\}/$m}"); done
+        fi
+      fi
+      start_node relative_pose_node relloc_filters relative_pose_node "${extra[@]}" ;;
     fuser)
       extra=(-p "robot_id:=$ID")
       [ -n "$KEY" ] && extra+=(-p "team_key_file:=$KEY")

@@ -2,6 +2,9 @@
 # Run a simulated team for one of the thesis scenarios: sim_node plus one
 # scripts/robot.sh per robot (attitude, relative pose and fuser nodes), all in
 # a fresh ROS domain. Stops everything when the simulation ends or on Ctrl-C.
+# MAVs of the scenario are holonomic targets of the other robots'
+# relative_pose_node, which get their velocity from /robotM/odom (in place of
+# communication; relloc_sim.demo.relative_pose_setup).
 #
 #   scripts/team.sh --scenario thesis_5_4_3_repeatability --duration 60
 #
@@ -22,7 +25,7 @@ while [ $# -gt 0 ]; do
     --domain) DOMAIN="$2"; shift 2 ;;
     --team-key) KEY="$2"; shift 2 ;;
     --log-dir) LOGDIR="$2"; shift 2 ;;
-    -h|--help) sed -n '2,13p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,14p' "$0"; exit 0 ;;
     *) echo "team.sh: unknown option $1 (see --help)" >&2; exit 2 ;;
   esac
 done
@@ -35,6 +38,8 @@ LOGDIR="${LOGDIR:-$ROOT/log/team-$(basename "$SCENARIO" .yaml)}"
 mkdir -p "$LOGDIR"
 
 IDS="$(python -c "import sys; from relloc_sim.core.scenario import load_scenario; print(' '.join(str(r.id) for r in load_scenario(sys.argv[1]).robots))" "$SCENARIO")" \
+  || { echo "team.sh: cannot load scenario $SCENARIO" >&2; exit 2; }
+SPEC="$(python -c "import sys; from relloc_sim.demo import team_relpose_spec; print(team_relpose_spec(sys.argv[1]))" "$SCENARIO")" \
   || { echo "team.sh: cannot load scenario $SCENARIO" >&2; exit 2; }
 echo "[team] scenario $SCENARIO, robots $IDS, ROS_DOMAIN_ID=$ROS_DOMAIN_ID, logs in $LOGDIR"
 
@@ -51,6 +56,12 @@ trap cleanup EXIT
 for id in $IDS; do
   extra=()
   [ -n "$KEY" ] && extra+=(--team-key "$KEY")
+  for entry in $SPEC; do  # "<id>:<MAV ids>"
+    mavs="${entry#*:}"
+    if [ "${entry%%:*}" = "$id" ] && [ -n "$mavs" ]; then
+      extra+=(--holonomic-targets "$mavs" --target-odom "$mavs" --target-odom-remap '/robot{id}/odom')
+    fi
+  done
   relloc_spawn "$LOGDIR/robot$id.log" "$ROOT/scripts/robot.sh" --id "$id" \
     --nodes attitude,relpose,fuser --sim-time --log-dir "$LOGDIR/robot$id" "${extra[@]}"
 done

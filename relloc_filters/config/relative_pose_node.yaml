@@ -5,13 +5,16 @@
     robot_id: 1                     # id N of this robot (namespace /robotN); read-only
     filter_type: iekf               # iekf (§4.3.2) | ekf (§3.3.7) | ssiekf (§4.3.3) | se3 (App. A); read-only
     publish_rate: 10.0              # [Hz] relloc/relative_poses
-    target_odom_ids: [0]            # ids M with velocities on relloc/target_odom/<M>; [0] = none
+    target_odom_ids: [0]            # ids M with velocities on relloc/target_odom/robot<M>; [0] = none
     # PSDs of (w_p x,y,z [m^2/s], w_theta [rad^2/s], w_v x,y,z [m^2/s^3], w_omega [rad^2/s^3])
     process_noise: [0.001, 0.001, 0.001, 0.0001, 0.02, 0.02, 0.002, 0.05]
     default_range_variance: 0.0009      # [m^2] (3 cm, thesis §2.3.3) when a fix reports 0
     default_azimuth_variance: 0.0003    # [rad^2] (1 deg) when a fix reports 0
     default_elevation_variance: 0.0003  # [rad^2] (1 deg) when a fix reports 0
     nonholonomic: true              # v_iy = 0 pseudo-measurement (differential-drive targets, Table 3.3)
+    holonomic_target_ids: [0]       # ids M moving holonomically (MAVs): no v_iy = 0, no forward-motion
+                                    #   init; heading observable only with their velocity, so list
+                                    #   them in target_odom_ids too (S1/S3, Table 3.3); [0] = none
     nonholonomic_variance: 0.0001   # [m^2/s^2]
     initial_speed: 0.0              # [m/s] prior forward speed of a new target (0 = unknown)
     initial_speed_variance: 1.0     # [m^2/s^2]

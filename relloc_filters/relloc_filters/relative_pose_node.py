@@ -7,11 +7,21 @@ Subscribes (best-effort, sensor-data QoS, REP 2003)
     body frame; ``odom`` (nav_msgs/Odometry) — own body velocity and angular
     rate in ``twist``; ``imu/data`` (sensor_msgs/Imu) — own attitude for
     levelling (absent: assumed level, reported in diagnostics);
-    ``relloc/target_odom/<id>`` (nav_msgs/Odometry) for every id in the
+    ``relloc/target_odom/robot<id>`` (nav_msgs/Odometry) for every id in the
     ``target_odom_ids`` parameter — communicated target velocity in its own
-    body frame (twist.linear [m/s], twist.angular.z [rad/s], covariance 0 =
-    default). A neighbour's ``/robotM/odom`` is not reachable in general, so
-    communicated velocities come in on this relay topic; empty list = none.
+    body frame (twist.linear [m/s], twist.angular [rad/s], covariance 0 =
+    default), levelled with pose.orientation when that is a unit quaternion
+    (an odometry pose in a gravity-aligned frame, REP 105; all zeros = the
+    body is level). A neighbour's ``/robotM/odom`` is not reachable in
+    general, so communicated velocities come in on this relay topic (a
+    simulated team may remap it to ``/robotM/odom``); [0] = none. (A name
+    token may not start with a digit, hence ``robot<id>``, not ``<id>``.)
+
+Per-target motion model: targets in ``holonomic_target_ids`` (MAVs) get no
+v_iy = 0 pseudo-measurement and no forward-motion initialisation even with
+``nonholonomic``; their relative heading is observable only with their
+communicated velocity (Table 3.3: S1/S3), so list them in ``target_odom_ids``
+too. [0] = none (every target a differential drive, the previous behaviour).
 Publishes
     ``relloc/relative_poses`` (relloc_msgs/RelativePoseArray) at
     ``publish_rate`` in ``robotN/base_stabilized``, stamped with the newest
@@ -191,6 +201,11 @@ _TRACKER_PARAMS: dict[str, tuple[int, str, tuple[float, float] | None, bool]] = 
 }
 
 
+def target_odom_topic(target_id: int) -> str:
+    """Relative topic of target ``target_id``'s communicated odometry."""
+    return f"relloc/target_odom/robot{int(target_id)}"
+
+
 class RelativePoseNode(Node):
     """Translates messages to :class:`RelPoseTracker` calls and its estimates to messages."""
 
@@ -221,7 +236,17 @@ class RelativePoseNode(Node):
             ParameterDescriptor(
                 type=_IA,
                 read_only=True,
-                description="ids M with velocities on relloc/target_odom/<M>; [0] = none",
+                description="ids M with velocities on relloc/target_odom/robot<M>; [0] = none",
+            ),
+        )
+        self.declare_parameter(
+            "holonomic_target_ids",
+            [0],
+            ParameterDescriptor(
+                type=_IA,
+                read_only=True,
+                description="ids M of holonomic targets (MAVs): no v_iy = 0 pseudo-measurement, "
+                "no forward-motion initialisation (Table 3.3); [0] = none",
             ),
         )
         self.declare_parameter(
@@ -250,6 +275,9 @@ class RelativePoseNode(Node):
             cfg[name] = tuple(float(a) for a in v) if isinstance(v, list | tuple) else v
         if cfg["filter_type"] not in FILTER_TYPES:
             raise ValueError(f"filter_type must be one of {FILTER_TYPES}")
+        cfg["holonomic_target_ids"] = tuple(
+            int(i) for i in self.get_parameter("holonomic_target_ids").value if int(i) > 0
+        )
         self.tracker = RelPoseTracker(TrackerConfig(**cfg))
         self.robot_id = int(self.get_parameter("robot_id").value)
         self.frame_id = f"robot{self.robot_id}/base_stabilized"
@@ -262,7 +290,7 @@ class RelativePoseNode(Node):
             if int(tid) > 0:
                 self.create_subscription(
                     Odometry,
-                    f"relloc/target_odom/{int(tid)}",
+                    target_odom_topic(int(tid)),
                     functools.partial(self._on_target_odom, int(tid)),
                     qos,
                 )
@@ -270,8 +298,10 @@ class RelativePoseNode(Node):
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_timer(1.0 / float(self.get_parameter("publish_rate").value), self._publish)
         self.create_timer(1.0, self._diagnostics)
+        holo = ",".join(str(i) for i in cfg["holonomic_target_ids"]) or "none"
         self.get_logger().info(
-            f"relative_pose_node: filter {cfg['filter_type']}, frame {self.frame_id}"
+            f"relative_pose_node: filter {cfg['filter_type']}, frame {self.frame_id}, "
+            f"holonomic targets {holo}"
         )
 
     # ---------------------------------------------------------------- input
@@ -334,6 +364,9 @@ class RelativePoseNode(Node):
         if not np.any(Rv):
             Rv = 0.05**2 * np.eye(3)
         var_w = float(C[5, 5]) or 0.02**2
+        o = m.pose.pose.orientation
+        q = quat_xyzw_to_wxyz([o.x, o.y, o.z, o.w])
+        has_q = bool(np.any(q != 0.0))  # all zeros: no pose, the twist is taken as level
         self.tracker.on_target_velocity(
             self._t(m.header.stamp),
             tid,
@@ -342,6 +375,8 @@ class RelativePoseNode(Node):
             Rv,
             var_w,
             self._now(),
+            q_wxyz=q if has_q else None,
+            w_body=[tw.angular.x, tw.angular.y, tw.angular.z] if has_q else None,
         )
         self._log_reset()
 
@@ -392,6 +427,7 @@ class RelativePoseNode(Node):
             "attitude_source": attitude,
             "resets_time_jump": str(self.tracker.resets),
             "targets": ",".join(str(t) for t in sorted(self.tracker.tracks)),
+            "holonomic_targets": ",".join(str(t) for t in self.tracker.cfg.holonomic_target_ids),
             **{k: str(v) for k, v in counters.items()},
         }
         st.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]

@@ -5,7 +5,9 @@ runs the ``demo_3robots`` scenario (2 UGVs + 1 MAV): ``sim_node`` stands in for
 the hardware, and every robot runs, in its own namespace ``/robotN`` and as
 its own process, ``attitude_node``, ``relative_pose_node`` and
 ``fuser_node``; a recorder writes every estimate, the ground truth and the
-team's track exchange into an MCAP rosbag2. At the end every process is
+team's track exchange into an MCAP rosbag2. ``relative_pose_node`` is told
+which targets are MAVs (``holonomic_target_ids``, from the scenario's robot
+types) and gets their velocities (:func:`relative_pose_setup`). At the end every process is
 stopped (SIGINT, then SIGTERM/SIGKILL if one hangs), the bag is evaluated
 and the accuracy table is printed (RMSE and NEES per ordered pair, for the
 fuser's estimates and for the relative-pose filters), with the paths of the
@@ -152,6 +154,50 @@ def scenario_robot_ids(scenario: str, limit: int | None) -> list[int]:
     return ids
 
 
+def scenario_robot_types(scenario: str, robot_ids: Sequence[int]) -> dict[int, str]:
+    """``{id: "ugv" | "mav"}`` of the given robots of the scenario."""
+    from relloc_sim.core.scenario import load_scenario
+
+    sc = load_scenario(scenario)
+    return {rid: sc.robot(rid).type for rid in robot_ids}
+
+
+def relative_pose_setup(
+    rid: int, types: dict[int, str]
+) -> tuple[dict[str, list[int]], dict[str, str]]:
+    """(params, remaps) of robot ``rid``'s relative_pose_node in a simulated team.
+
+    Every other MAV of the team moves holonomically (yaw independent of its
+    velocity), so it is listed in ``holonomic_target_ids`` (no v_iy = 0, no
+    forward-motion initialisation) and, since its relative heading is then
+    observable only with its velocity (thesis Table 3.3, S1/S3), in
+    ``target_odom_ids`` with ``relloc/target_odom/robot<M>`` remapped to the
+    simulator's ``/robot<M>/odom`` (body-frame twist, pose in the gravity-aligned
+    ``robotM/odom`` frame, which the node uses to level it). This remap stands in
+    for communication: on real robots ``/robot<M>/odom`` is not reachable and
+    the MAV's velocity must be relayed to ``relloc/target_odom/robot<M>`` over the
+    team's link. UGV targets keep the non-holonomic constraint and get no
+    velocities. [0] = none.
+    """
+    mavs = [m for m, kind in sorted(types.items()) if kind == "mav" and m != rid]
+    params = {"holonomic_target_ids": mavs or [0], "target_odom_ids": mavs or [0]}
+    remaps = {f"relloc/target_odom/robot{m}": f"/robot{m}/odom" for m in mavs}
+    return params, remaps
+
+
+def team_relpose_spec(scenario: str) -> str:
+    """``"<id>:<MAV ids>"`` per robot, space separated (``"1:3 2:3 3:"``), for
+    scripts/team.sh: the holonomic targets of :func:`relative_pose_setup`."""
+    from relloc_sim.core.scenario import load_scenario
+
+    types = {r.id: r.type for r in load_scenario(scenario).robots}
+    out = []
+    for rid in types:
+        ids = relative_pose_setup(rid, types)[0]["holonomic_target_ids"]
+        out.append(f"{rid}:" + ",".join(str(m) for m in ids if m > 0))
+    return " ".join(out)
+
+
 class Demo:
     """Starts, watches and stops the processes of one demo run."""
 
@@ -160,6 +206,7 @@ class Demo:
         self.cfg.out.mkdir(parents=True, exist_ok=True)
         self.group = ProcessGroup(cfg.domain_id, log_dir=cfg.out / "logs")
         self.robot_ids = scenario_robot_ids(cfg.scenario, cfg.robots)
+        self.robot_types = scenario_robot_types(cfg.scenario, self.robot_ids)
         self.bag_dir = cfg.out / "bag"
         self.sim: NodeProcess | None = None
         self.interrupted = False
@@ -173,7 +220,9 @@ class Demo:
                 "run",
                 package,
                 exe,
-                *ros_args(kw.get("namespace"), kw.get("params"), kw.get("params_file")),
+                *ros_args(
+                    kw.get("namespace"), kw.get("params"), kw.get("params_file"), kw.get("remaps")
+                ),
             ]
             return self.group.start_command(argv, name=kw.get("name") or exe)
         return self.group.start(package, exe, **kw)
@@ -194,12 +243,18 @@ class Demo:
                 self._start("relloc_sim", "echo_node", namespace=ns, name=f"robot{rid}_echo")
                 continue
             for package, exe in ROBOT_NODES:
+                params: dict[str, Any] = {"use_sim_time": True, "robot_id": rid}
+                remaps: dict[str, str] = {}
+                if exe == "relative_pose_node":
+                    extra, remaps = relative_pose_setup(rid, self.robot_types)
+                    params.update(extra)
                 self._start(
                     package,
                     exe,
                     namespace=ns,
                     name=f"robot{rid}_{exe}",
-                    params={"use_sim_time": True, "robot_id": rid},
+                    params=params,
+                    remaps=remaps,
                 )
         if cfg.hardware_emulation:
             # measurements through the real driver: emulated sensor nodes on a pty,

@@ -73,6 +73,11 @@ def test_team_script_runs_and_leaves_nothing(tmp_path: Path) -> None:
     )
     fuser_log = (tmp_path / "robot1" / "fuser_node.log").read_text()
     assert "Traceback" not in fuser_log, fuser_log
+    # the MAV (robot 3) is a holonomic target of the UGVs' relative_pose_node
+    relpose_1 = (tmp_path / "robot1" / "relative_pose_node.log").read_text()
+    relpose_3 = (tmp_path / "robot3" / "relative_pose_node.log").read_text()
+    assert "holonomic targets 3" in relpose_1, relpose_1
+    assert "holonomic targets none" in relpose_3, relpose_3
 
 
 def test_robot_script_stops_all_nodes_on_sigterm(tmp_path: Path) -> None:

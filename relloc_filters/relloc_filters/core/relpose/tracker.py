@@ -22,8 +22,13 @@ detection and dropped after ``drop_after`` seconds without a fix. It
 * applies the non-holonomic pseudo-measurement v_iy = 0 with every fix when
   configured (Table 3.3 note 1) and communicated target velocities when they
   arrive;
-* classifies observability per target (:mod:`relloc_filters.core.observability`)
-  and derives the published status.
+* has a motion model per target: targets in ``holonomic_target_ids`` (MAVs,
+  which move sideways) get no v_iy = 0 pseudo-measurement and no forward-motion
+  initialisation; their heading is observable only with communicated target
+  velocities (S1/S3, Table 3.3), which then also initialise it (velocity of the
+  line fit in the observer frame against the communicated body velocity);
+* classifies observability per target (:mod:`relloc_filters.core.observability`,
+  ``Availability.nonholonomic`` per target) and derives the published status.
 
 All times are data times [s] (message stamps). Events may arrive out of
 order within ``buffer_horizon`` (rewind and replay,
@@ -49,6 +54,7 @@ from relloc_filters.geometry import (
     leveling_rotation,
     polar_to_cartesian_cov,
     rot_z,
+    wrap_angle,
 )
 
 FloatArray = NDArray[np.float64]
@@ -71,6 +77,10 @@ class TrackerConfig:
     default_elevation_variance: float = math.radians(1.0) ** 2
     nonholonomic: bool = True
     nonholonomic_variance: float = 1e-4
+    # Targets that move holonomically (MAVs): v_iy = 0 is not applied to them and
+    # they get no forward-motion initialisation, whatever ``nonholonomic`` says.
+    # Ids <= 0 are ignored (the node's [0] = none).
+    holonomic_target_ids: tuple[int, ...] = ()
     initial_speed: float = 0.0
     initial_speed_variance: float = 1.0
     init_window: float = 1.0
@@ -113,6 +123,14 @@ class TrackerConfig:
         ):
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"{name} must be positive")
+        ids = tuple(sorted({int(i) for i in self.holonomic_target_ids if int(i) > 0}))
+        if any(i > 65535 for i in ids):
+            raise ValueError("holonomic_target_ids must be robot ids 1..65535 (0 = none)")
+        self.holonomic_target_ids = ids
+
+    def nonholonomic_for(self, target_id: int) -> bool:
+        """True if v_iy = 0 holds for ``target_id`` (constraint on, target not holonomic)."""
+        return self.nonholonomic and int(target_id) not in self.holonomic_target_ids
 
 
 @dataclass
@@ -208,6 +226,9 @@ class RelPoseTracker:
         self.latest_t = -math.inf
         self._pending: dict[int, list[tuple[float, FloatArray, FloatArray]]] = {}
         self._u_hist: deque[tuple[float, FloatArray]] = deque()
+        # communicated velocities (t, v (3) in {I*}, ω, var of v along x, y) of
+        # holonomic targets, kept for their initialisation (also before their first fix)
+        self._v_hist: dict[int, deque[tuple[float, FloatArray, float, float]]] = {}
 
     def reset(self, stream: str | None = None) -> None:
         """Drop every target and own-motion input (time jumped back on ``stream``)."""
@@ -410,7 +431,7 @@ class RelPoseTracker:
                 self.accepted["reinitialisations_after_gate"] += 1
             return self._reject("gate")
         tr.gated_in_row = 0
-        if self.cfg.nonholonomic:
+        if self.cfg.nonholonomic_for(target_id):
             tr.buf.add_nonholonomic(t, self.cfg.nonholonomic_variance)
         tr.last_fix = max(tr.last_fix, t)
         self.accepted["range_bearing"] += 1
@@ -429,8 +450,24 @@ class RelPoseTracker:
         S2-Star (θ, θ + π) instead of leaving it to chance (the thesis'
         initialisation θ̂ = 0). A target slower than ``init_min_speed`` over
         the window gets the thesis' initialisation.
+
+        A holonomic target (``holonomic_target_ids``) may move sideways, so the
+        line's direction says nothing about its heading. If its communicated
+        velocity is known when the first fix arrives, the window is collected
+        and the heading is the angle between the fitted velocity (in {L*}) and
+        the mean communicated body velocity v̄_i (in {I*}) over the window:
+        θ = atan2(w) − atan2(v̄_i) (+ ω̄_i times the time from the window's
+        mid-point), which is the unique solution of S1/S3-Star for v_i ≠ 0.
+        Otherwise (or if either speed is below ``init_min_speed``) it gets the
+        thesis' initialisation.
         """
-        if self.cfg.init_window <= 0.0 or not self.cfg.nonholonomic:
+        nonhol = self.cfg.nonholonomic_for(tid)
+        windowed = (
+            nonhol
+            or tid in self._pending
+            or (tid in self.cfg.holonomic_target_ids and self._velocity_known(tid, t))
+        )
+        if self.cfg.init_window <= 0.0 or not windowed:
             self._create(t, tid, y, R, 0.0, math.pi**2 / 3.0, self.cfg.initial_speed, None)
             return
         pend = self._pending.setdefault(tid, [])
@@ -449,6 +486,9 @@ class RelPoseTracker:
         res = q - q.mean(axis=0) - np.outer(tc, w)
         var_w = float(np.sum(res[:, :2] ** 2)) / max(len(ts) - 2, 1) / float(tc @ tc)
         speed = math.hypot(float(w[0]), float(w[1]))
+        if not nonhol:
+            self._start_holonomic(t, tid, y, R, ts, poses[-1][1], w, var_w, speed)
+            return
         if speed < self.cfg.init_min_speed:
             self._create(t, tid, y, R, 0.0, math.pi**2 / 3.0, self.cfg.initial_speed, None)
             return
@@ -458,6 +498,53 @@ class RelPoseTracker:
         var_th = var_w / speed**2 + (0.5 * self.cfg.init_window) ** 2
         self._create(t, tid, y, R, theta, var_th, speed, float(w[2]))
         self.accepted["lemma3_initialisations"] += 1
+
+    def _velocity_known(self, tid: int, t: float) -> bool:
+        """A communicated velocity of ``tid`` younger than ``target_velocity_timeout`` at t."""
+        hist = self._v_hist.get(tid)
+        if not hist:
+            return False
+        return t - hist[-1][0] <= self.cfg.target_velocity_timeout
+
+    def _start_holonomic(
+        self,
+        t: float,
+        tid: int,
+        y: FloatArray,
+        R: FloatArray,
+        ts: FloatArray,
+        psi_obs: float,
+        w: FloatArray,
+        var_w: float,
+        speed: float,
+    ) -> None:
+        """Heading of a holonomic target from the window's fitted velocity ``w`` (3,) in
+        {L*}(ts[0]) and its communicated velocities (see :meth:`_start_track`)."""
+        hist = self._v_hist.get(tid, deque())
+        slack = 0.5 * self.cfg.init_window
+        inside = [e for e in hist if ts[0] - slack <= e[0] <= ts[-1] + slack]
+        if not inside or speed < self.cfg.init_min_speed:
+            self._create(t, tid, y, R, 0.0, math.pi**2 / 3.0, self.cfg.initial_speed, None)
+            return
+        # body velocities carried to the fit's reference time tm (the target turning at
+        # ω_k, a constant velocity in {L*} appears rotated by −ω_k (t − tm) in {I*})
+        tm = float(ts.mean())
+        v_bar = np.mean([rot_z(e[2] * (e[0] - tm)) @ e[1] for e in inside], axis=0)
+        w_bar = float(np.mean([e[2] for e in inside]))
+        var_vb = float(np.mean([e[3] for e in inside])) / len(inside)
+        s_i = math.hypot(float(v_bar[0]), float(v_bar[1]))
+        if s_i < self.cfg.init_min_speed:
+            self._create(t, tid, y, R, 0.0, math.pi**2 / 3.0, self.cfg.initial_speed, None)
+            return
+        # target yaw in {L*}(ts[0]) at tm, carried to t with its yaw rate, then into {L*}(t)
+        yaw_tm = math.atan2(float(w[1]), float(w[0])) - math.atan2(float(v_bar[1]), float(v_bar[0]))
+        theta = float(wrap_angle(yaw_tm + w_bar * (t - tm) - psi_obs))
+        # fit and velocity noise, plus (window/4)^2 for the difference between the chord of a
+        # curved path and the mean body velocity (both ≈ the mid-window velocity)
+        var_th = var_w / speed**2 + var_vb / s_i**2 + (0.25 * self.cfg.init_window) ** 2
+        v_last = hist[-1][1]
+        self._create(t, tid, y, R, theta, var_th, 0.0, None, v0=v_last, omega0=float(hist[-1][2]))
+        self.accepted["velocity_initialisations"] += 1
 
     def _create(
         self,
@@ -469,15 +556,21 @@ class RelPoseTracker:
         var_theta: float,
         speed: float,
         v_z: float | None,
+        v0: FloatArray | None = None,
+        omega0: float = 0.0,
     ) -> None:
         vs = self.cfg.initial_speed_variance
+        v_init = (
+            (speed, 0.0, 0.0 if v_z is None else v_z) if v0 is None else tuple(float(a) for a in v0)
+        )
         x0, P0 = initial_state(
             y,
             R + 1e-9 * np.eye(3),
             theta0=theta0,
             var_theta=var_theta,
-            v0=(speed, 0.0, 0.0 if v_z is None else v_z),
+            v0=v_init,
             var_v=(vs, vs, 0.25),
+            omega0=omega0,
         )
         f = make_filter(self.cfg, t, x0, P0)
         f.set_input(self._input())
@@ -523,24 +616,56 @@ class RelPoseTracker:
         R_v: ArrayLike,
         var_w: float,
         now: float | None = None,
+        q_wxyz: ArrayLike | None = None,
+        w_body: ArrayLike | None = None,
     ) -> bool:
         """Communicated target velocity (3,) [m/s] in {I*} and yaw rate [rad/s].
 
         ``R_v`` (3, 3) [m²/s²] must be symmetric positive definite, ``var_w`` [rad²/s²] > 0.
+        With ``q_wxyz`` (the target's attitude in a gravity-aligned frame, e.g. the
+        pose of its odometry) ``v`` and ``R_v`` are in its body frame {I} and are
+        levelled: v* = R_{i*,i} v, R* = R_{i*,i} R_v R_{i*,i}ᵀ and, when ``w_body``
+        (3,) is given, the yaw rate is (R_{i*,i} ω_body)_z (thesis §3.3.4).
+
+        Velocities of a holonomic target that has no filter yet are kept for its
+        initialisation (counted ``accepted_target_velocity_held``); of other
+        unknown targets they are rejected (``target_velocity_unknown_target``).
         """
         try:
             vv = validation.finite_array(v, "target velocity", (3,))
             w = validation.finite_scalar(w, "target turn rate")
             Rv = validation.covariance(R_v, "target velocity covariance", 3, sym_tol=1e-6)
             var_w = validation.finite_scalar(var_w, "turn rate variance", strictly_positive=True)
+            if q_wxyz is not None:
+                L = leveling_rotation(
+                    validation.quaternion_wxyz(q_wxyz, "target attitude quaternion", tol=1e-2)
+                )
+                vv = L @ vv
+                Rv = L @ Rv @ L.T
+                if w_body is not None:
+                    wb = validation.finite_array(w_body, "target angular velocity", (3,))
+                    w = float((L @ wb)[2])
         except validation.Rejected as e:
             return self._reject(f"target_velocity_{e.reason}")
         if not self._stamp("target_velocity", t, now):
             return False
         t = float(t)
         self._expire(t)
+        try:
+            target_id = int(target_id)
+        except (TypeError, ValueError, OverflowError):
+            return self._reject("target_velocity_bad_value")
+        if target_id in self.cfg.holonomic_target_ids:
+            hist = self._v_hist.setdefault(target_id, deque(maxlen=1000))
+            hist.append((t, vv.copy(), float(w), float(Rv[0, 0] + Rv[1, 1]) / 2.0))
+            keep = max(2.0 * self.cfg.init_window, self.cfg.target_velocity_timeout) + 1.0
+            while hist and hist[0][0] < t - keep:
+                hist.popleft()
         tr = self.tracks.get(target_id)
         if tr is None:
+            if target_id in self.cfg.holonomic_target_ids:
+                self.accepted["target_velocity_held"] += 1
+                return True
             return self._reject("target_velocity_unknown_target")
         if not tr.buf.add_velocity(t, vv, Rv):
             return self._reject("target_velocity_refused")
@@ -566,7 +691,7 @@ class RelPoseTracker:
             # predicted over the gap (a stamp far ahead would cost gap/max_step steps)
             f = tr.buf.predicted(t) if silence <= self.cfg.drop_after else tr.buf.filter
             x, P = f.state(), f.covariance()
-            report = self._observability(tr, x, t)
+            report = self._observability(tid, tr, x, t)
             if silence > self.cfg.lost_after:
                 status = STATUS_LOST
             elif not report.observable:
@@ -593,13 +718,13 @@ class RelPoseTracker:
                 del self.tracks[tid]
         return out
 
-    def _observability(self, tr: _Track, x: FloatArray, t: float) -> ObservabilityReport:
+    def _observability(self, tid: int, tr: _Track, x: FloatArray, t: float) -> ObservabilityReport:
         avail = Availability(
             position=(t - tr.last_fix) <= self.cfg.lost_after,
             mesh=False,
             own_velocity=(t - self._last_odom_t) <= self.cfg.odom_timeout,
             target_velocity=(t - tr.last_velocity) <= self.cfg.target_velocity_timeout,
-            nonholonomic=self.cfg.nonholonomic,
+            nonholonomic=self.cfg.nonholonomic_for(tid),
         )
         if self.cfg.filter_type == "ssiekf" and not avail.target_velocity:
             # the ssIEKF takes v_i, ω_i as inputs (§4.3.3): without them nothing corrects them
