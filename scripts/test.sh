@@ -26,10 +26,18 @@ for d in relloc_sensor_driver relloc_filters relloc_fuser relloc_sim; do mypy_ta
 mypy "${mypy_targets[@]}"
 
 echo "[test] pytest"
+# Node processes log into temporary folders (relloc_sim.procs.ProcessGroup); give the
+# run one private TMPDIR, removed when every test passed, kept (and named) otherwise.
+run_tmp="$(mktemp -d "${TMPDIR:-/tmp}/relloc-test-XXXXXX")"
 set +e
-python -m pytest relloc_*/test "$@"
+TMPDIR="$run_tmp" python -m pytest relloc_*/test "$@"
 rc=$?
 set -e
+if [ "$rc" -eq 0 ]; then
+  rm -rf "$run_tmp"
+else
+  echo "[test] process logs of this run kept in $run_tmp" >&2
+fi
 if [ "$rc" -eq 5 ]; then
   echo "[test] pytest collected no tests" >&2
 fi
