@@ -18,20 +18,33 @@ Publishes:
 Time: the fuser runs on message stamps. Inputs stamped up to ``reorder_tolerance``
 seconds before the fuser's time are applied at the fuser's time (counted as
 ``late_clamped``); older ones are rejected and counted.
+
+Latency: an estimate (or track list) published at a timer tick includes every input
+the node had received before the tick. rclpy's executor runs a ready timer before the
+ready subscriptions of the same wait, and takes one message per subscription per wait,
+so on its own a tick that finds inputs queued (the node was busy or descheduled, or a
+burst of fixes arrived) publishes without them and they wait a whole period. The tick
+therefore first takes every queued input message and runs its callback, in reception
+order (``received_timestamp`` of the middleware), then publishes; the count is
+``inputs_applied_at_tick`` in diagnostics.
 """
 
 from __future__ import annotations
 
 import math
 from collections import Counter
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.exceptions import InvalidHandle
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.subscription import Subscription
 from sensor_msgs.msg import Imu
 from visualization_msgs.msg import Marker, MarkerArray
 
@@ -62,6 +75,10 @@ _RATE = FloatingPointRange(from_value=0.01, to_value=50.0, step=0.0)
 _POS = FloatingPointRange(from_value=0.0, to_value=1e9, step=0.0)
 _ID = IntegerRange(from_value=1, to_value=65535, step=1)
 _COUNT = IntegerRange(from_value=1, to_value=100000, step=1)
+
+#: most messages taken from one subscription by one tick (bounds the drain when
+#: messages keep arriving while it runs; the QoS depths are 5 and 10)
+_DRAIN_MAX = 64
 
 #: (name, default, description, range) of every parameter; all read-only
 #: (changing them while tracks exist would make the mixtures inconsistent).
@@ -172,12 +189,18 @@ class FuserNode(Node):
 
         sensor = qos_profile_sensor_data
         tq = tracks_qos or QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        self.create_subscription(RangeBearing, "relloc/range_bearing", self._on_rb, sensor)
-        self.create_subscription(RangeBearingArray, "relloc/detections", self._on_scan, sensor)
-        self.create_subscription(Odometry, "odom", self._on_odom, sensor)
-        self.create_subscription(Odometry, "relloc/self_pose", self._on_self_pose, sensor)
-        self.create_subscription(Imu, "imu/data", self._on_imu, sensor)
-        self.create_subscription(TrackListMsg, "/relloc/tracks", self._on_tracks, tq)
+        sub = self.create_subscription
+        #: every input subscription, drained at each publishing tick (:meth:`_drain_inputs`)
+        self._inputs: list[Subscription] = [
+            sub(RangeBearing, "relloc/range_bearing", self._on_rb, sensor),
+            sub(RangeBearingArray, "relloc/detections", self._on_scan, sensor),
+            sub(Odometry, "odom", self._on_odom, sensor),
+            sub(Odometry, "relloc/self_pose", self._on_self_pose, sensor),
+            sub(Imu, "imu/data", self._on_imu, sensor),
+            sub(TrackListMsg, "/relloc/tracks", self._on_tracks, tq),
+        ]
+        self.inputs_applied_at_tick = 0
+        self._drain_ok = True
         self.tracks_pub = self.create_publisher(TrackListMsg, "/relloc/tracks", tq)
         self.est_pub = self.create_publisher(RelativePoseArray, "relloc/estimates", 10)
         self.marker_pub = self.create_publisher(MarkerArray, "relloc/markers", 10)
@@ -295,7 +318,47 @@ class FuserNode(Node):
         self.intake.receive(env, self._now())  # counts its rejections by reason
 
     # -- outputs --------------------------------------------------------------
+    def _drain_inputs(self) -> int:
+        """Apply every input message already received, in reception order; their number.
+
+        Called at the start of each publishing tick. rclpy's executor handles a
+        ready timer before the ready subscriptions of the same wait and takes one
+        message per subscription per wait, so without this a tick that finds inputs
+        queued publishes without them and they wait a whole period (bench/latency_dds.py
+        set-up, 5 fuser_node processes on 2 loaded cores, 50 Hz: this drain applied
+        20-50 % of the fixes). The
+        messages go through the same callbacks as from the executor (same checks,
+        counters, clock-jump watch), ordered by the middleware's reception time
+        (arrival order, as the executor would have seen them; per-subscription FIFO
+        when the middleware gives no time). A handler the executor already yielded
+        for a drained subscription finds nothing to take and does nothing.
+        """
+        if not self._drain_ok:
+            return 0
+        pending: list[tuple[int, int, Callable[[Any], object], Any]] = []
+        try:
+            for s in self._inputs:
+                with s.handle:
+                    for _ in range(_DRAIN_MAX):
+                        got = s.handle.take_message(s.msg_type, s.raw)
+                        if got is None:
+                            break
+                        msg, info = got
+                        rx = int(info.get("received_timestamp") or 0) if info else 0
+                        pending.append((rx, len(pending), s.callback, msg))
+        except InvalidHandle:  # node being destroyed
+            return 0
+        except (AttributeError, TypeError) as exc:  # take API of another rclpy
+            self._drain_ok = False
+            self.get_logger().warning(f"inputs not drained at ticks (rclpy API: {exc})")
+        pending.sort(key=lambda p: (p[0], p[1]))
+        for _, _, callback, msg in pending:
+            callback(msg)
+        self.inputs_applied_at_tick += len(pending)
+        return len(pending)
+
     def _broadcast(self) -> None:
+        self._drain_inputs()
         if self.fuser.t is None:
             return
         lst = self.fuser.track_list()
@@ -305,6 +368,7 @@ class FuserNode(Node):
         self.bytes_sent += lst.wire_bytes()
 
     def _publish_estimates(self) -> None:
+        self._drain_inputs()
         if self.fuser.t is None:
             return
         est = self.fuser.estimates()
@@ -344,6 +408,7 @@ class FuserNode(Node):
             KeyValue(key="tracks", value=str(self.fuser.n_tracks())),
             KeyValue(key="lists_sent", value=str(self.lists_sent)),
             KeyValue(key="bytes_sent", value=str(self.bytes_sent)),
+            KeyValue(key="inputs_applied_at_tick", value=str(self.inputs_applied_at_tick)),
         ]
         for rid, mix in sorted(self.fuser.mixtures.items()):
             kv.append(KeyValue(key=f"tracks_robot{rid}", value=str(len(mix))))

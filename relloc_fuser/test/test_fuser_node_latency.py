@@ -1,0 +1,151 @@
+"""fuser_node latency: an estimate published at a tick includes every input received before it.
+
+rclpy's executor runs a ready timer before the ready subscriptions of the same wait and
+takes one message per subscription per wait, so a publishing tick that finds inputs
+queued (node busy or descheduled, a burst of fixes) would publish without them, and they
+would wait one whole period (in bench/latency_dds.py's 50 Hz set-up on 2 loaded cores,
+20-50 % of the fixes were queued at a tick). The node drains its input subscriptions at
+the start of each tick. Here a FuserNode runs in this process, its executor is not spun
+while inputs are queued, then one ``spin_once`` runs the publish timer: the estimate it
+publishes must contain them. The drained inputs go through the normal callbacks in
+reception order (late inputs clamped, stale ones rejected, as before).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+
+import pytest
+
+pytest.importorskip("rclpy")
+import rclpy
+from nav_msgs.msg import Odometry
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import qos_profile_sensor_data
+
+from relloc_fuser.fuser_node import FuserNode
+from relloc_fuser.msg_conv import sec_to_stamp, stamp_to_sec
+from relloc_msgs.msg import RangeBearing, RelativePoseArray
+
+procs = pytest.importorskip("relloc_sim.procs")
+
+DOMAIN = 163
+
+
+class Rig:
+    """A FuserNode (robot 1, 10 Hz estimates) and a probe node feeding and watching it."""
+
+    def __init__(self) -> None:
+        self.node = FuserNode()
+        self.ex = SingleThreadedExecutor()
+        self.ex.add_node(self.node)
+        self.probe = rclpy.create_node("latency_probe")
+        self.pex = SingleThreadedExecutor()
+        self.pex.add_node(self.probe)
+        q = qos_profile_sensor_data
+        self.rb_pub = self.probe.create_publisher(RangeBearing, "relloc/range_bearing", q)
+        self.odom_pub = self.probe.create_publisher(Odometry, "odom", q)
+        self.seen: list[float] = []
+        self.probe.create_subscription(
+            RangeBearing, "relloc/range_bearing", lambda m: self.seen.append(1.0), q
+        )
+        self.seen_odom: list[float] = []
+        self.probe.create_subscription(Odometry, "odom", lambda m: self.seen_odom.append(1.0), q)
+        self.est: list[RelativePoseArray] = []
+        self.probe.create_subscription(
+            RelativePoseArray, "relloc/estimates", lambda m: self.est.append(m), 10
+        )
+        assert procs.wait_for(
+            lambda: (
+                self.rb_pub.get_subscription_count() >= 2
+                and self.odom_pub.get_subscription_count() >= 2
+            ),
+            timeout=10.0,
+        )
+
+    def fix(self, t: float, target: int) -> None:
+        m = RangeBearing()
+        m.header.stamp = sec_to_stamp(t)
+        m.header.frame_id = "robot1/base_stabilized"
+        m.observer_id, m.target_id = 1, target
+        m.range, m.azimuth, m.elevation = 2.0 + 0.5 * target, 0.3 * target, 0.0
+        m.range_variance, m.azimuth_variance, m.elevation_variance = 1e-4, 4e-6, 4e-6
+        self.rb_pub.publish(m)
+
+    def odom(self, t: float) -> None:
+        m = Odometry()
+        m.header.stamp = sec_to_stamp(t)
+        m.header.frame_id = "robot1/odom"
+        self.odom_pub.publish(m)
+
+    def queued(self, n_fix: int, n_odom: int) -> None:
+        """Wait until the probe has received them (the node's readers have them too)."""
+        assert procs.spin_until(
+            self.probe,
+            lambda: len(self.seen) >= n_fix and len(self.seen_odom) >= n_odom,
+            timeout=5.0,
+            executor=self.pex,
+        )
+        time.sleep(0.15)  # also lets the 10 Hz publish timer become due
+
+    def tick(self) -> RelativePoseArray:
+        """One executor step of the node: the due publish timer runs first."""
+        n = len(self.est)
+        self.ex.spin_once(timeout_sec=0.0)
+        assert procs.spin_until(
+            self.probe, lambda: len(self.est) > n, timeout=5.0, executor=self.pex
+        ), "no estimate published at the tick"
+        return self.est[-1]
+
+    def close(self) -> None:
+        self.ex.shutdown()
+        self.pex.shutdown()
+        self.probe.destroy_node()
+        self.node.destroy_node()
+
+
+@pytest.fixture
+def rig() -> Iterator[Rig]:
+    rclpy.init(domain_id=DOMAIN)
+    r = Rig()
+    try:
+        yield r
+    finally:
+        r.close()
+        rclpy.try_shutdown()
+
+
+def test_tick_includes_inputs_queued_before_it(rig: Rig) -> None:
+    rig.odom(100.0)
+    rig.fix(100.05, 2)
+    rig.fix(100.06, 3)
+    rig.queued(2, 1)
+    est = rig.tick()
+    # without the drain the timer runs before the queued inputs: nothing to publish yet
+    assert sorted(p.target_id for p in est.poses) == [2, 3]
+    assert abs(stamp_to_sec(est.header.stamp) - 100.06) < 1e-6
+    assert rig.node.inputs_applied_at_tick == 3
+    # then spinning as usual: the executor's handlers that find their message taken do
+    # nothing, and a later fix reaches an estimate
+    rig.fix(100.2, 4)
+    deadline = time.monotonic() + 5.0
+    while time.monotonic() < deadline and 4 not in {p.target_id for p in rig.est[-1].poses}:
+        rig.ex.spin_once(timeout_sec=0.02)
+        rig.pex.spin_once(timeout_sec=0.0)
+    assert sorted(p.target_id for p in rig.est[-1].poses) == [2, 3, 4]
+    assert rig.node.fuser.rejected.total() == 0
+    assert sum(rig.node.rejected.values()) == 0
+
+
+def test_drained_inputs_keep_reception_order_and_stamp_checks(rig: Rig) -> None:
+    rig.odom(200.2)
+    rig.fix(200.1, 2)  # received after the odometry: 0.1 s late, applied at 200.2
+    rig.fix(199.0, 3)  # 1.2 s late (> reorder_tolerance 0.2 s): rejected
+    rig.queued(2, 1)
+    est = rig.tick()
+    assert [p.target_id for p in est.poses] == [2]
+    assert abs(stamp_to_sec(est.header.stamp) - 200.2) < 1e-6
+    assert rig.node.rejected["late_clamped"] == 1
+    assert rig.node.rejected["measurement_stale"] == 1
+    assert rig.node.inputs_applied_at_tick == 3
