@@ -233,10 +233,25 @@ class Settings:
     seed: int = 0
     duration: float | None = None  # [s] from the dataset start; None = all
     centralized: bool = True
-    #: fuser parameters: library defaults, plus the differential-drive fact v_y = v_z = 0
-    #: of the iRobot Create neighbours (the setting of relloc_fuser.studies.mrclam)
-    fuser: dict[str, Any] = field(
-        default_factory=lambda: asdict(FuserParams(nonholonomic_var=1e-4))
+    #: fuser parameters: the library defaults (Schmidt update of the heading while a
+    #: neighbour's velocity is unknown) plus the partial CI of velocity-only lists
+    #: (``ci_partial``: with eq. 5.10 each 1 Hz velocity list multiplied the unobserved
+    #: heading and position variances by 1/ω ≈ 1.8, so between the sparse sightings
+    #: tracks lost their heading and were dropped; first 300 s, (a): coverage
+    #: 0.13 -> 0.43, pair heading RMSE 1.05 -> 0.71 rad). The differential-drive prior
+    #: v_y = v_z = 0 (``nonholonomic_var``, the setting of relloc_fuser.studies.mrclam)
+    #: is not used in (a) and (c): it disables the Schmidt update, and linearised at a
+    #: track's random birth heading it reads heading information into the tracks from
+    #: position fixes alone (first 300 s, (a) with / without it: position RMSE
+    #: 0.71 / 0.47 m, heading 0.78 / 0.71 rad, median ANEES 2.4 / 1.5; (c) heading
+    #: 0.99 / 0.88 rad).
+    fuser: dict[str, Any] = field(default_factory=lambda: asdict(FuserParams(ci_partial=True)))
+    #: per-configuration changes to ``fuser``: (b) keeps the differential-drive prior —
+    #: there every neighbour's velocity is known from its list, the Schmidt update does
+    #: not apply, and the prior helps (first 300 s: (b) heading RMSE 0.28 rad with it,
+    #: 0.30 without)
+    fuser_config: dict[str, dict[str, Any]] = field(
+        default_factory=lambda: {"b_map": {"nonholonomic_var": 1e-4}}
     )
     #: [m] a track is dropped beyond this position σ (the library's default; the
     #: fuser engineer's studies.mrclam uses 3 m: more coverage, larger errors)
@@ -292,13 +307,15 @@ def run(ds: Any, calib: Calibration, settings: Settings, log: Any = None) -> dic
     t0 = min(float(r.odom_t[0]) for r in ds.robots.values())
     t_start = ds.start_time
     t_end = ds.end_time if settings.duration is None else t_start + settings.duration
-    fp = FuserParams(**settings.fuser)
+    fps = {
+        c: FuserParams(**{**settings.fuser, **settings.fuser_config.get(c, {})}) for c in CONFIGS
+    }
     slp = calib.landmark_params(settings.gate_probability, settings.seed)
     lm_map = {k: v for k, v in ds.landmarks.items()}
     sp = ScreenParams(gate_probability=settings.gate_probability)
 
     def make(config: str, rid: int) -> _Robot:
-        f = Fuser(rid, fp, seed=settings.seed + rid, team=tuple(ids))
+        f = Fuser(rid, fps[config], seed=settings.seed + rid, team=tuple(ids))
         f.max_position_std = settings.max_position_std
         sl: LandmarkEKF | EkfSlam | None = None
         if config == "b_map":
@@ -864,6 +881,25 @@ def markdown(summary: dict[str, Any]) -> str:
             f"{f(r.get('rmse_heading'))} | {f(r.get('anees_median_of_pairs'), 2)} | "
             f"{f(r.get('coverage'), 2)} |"
         )
+    st = summary["settings"]
+    cfg_over = "; ".join(
+        f"{k}: " + ", ".join(f"{n} = {v}" for n, v in d.items())
+        for k, d in st.get("fuser_config", {}).items()
+    )
+    lines += [
+        "",
+        f"Fuser settings on this data: track lists exchanged at {st['exchange_rate']:g} Hz; "
+        f"ci_partial = {st['fuser'].get('ci_partial')} (velocity-only lists CI-fused on the "
+        "velocity rows, pose rows as consider states, instead of eq. 5.10's 1/ω scaling "
+        "of the whole covariance); nonholonomic_var = "
+        f"{st['fuser'].get('nonholonomic_var')}"
+        + (f"; per configuration: {cfg_over}" if cfg_over else "")
+        + f"; tracks dropped beyond a position σ of {st['max_position_std']:g} m. "
+        "Robot-to-robot sightings are sparse (camera field of view): a pair is sighted in "
+        "2-22 % of the seconds, with gaps of up to 440 s, so (a) tracks a neighbour only "
+        "around sightings and its relative heading drifts between them (the thesis, §5.4, "
+        "left these measurements out for this reason).",
+    ]
     lines += [
         "",
         "Reference figures (CoLo, dataset 6, landmarks + known initial poses + "
@@ -936,6 +972,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-centralized", action="store_true")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--max-position-std", type=float, default=1.0, help="[m] fuser track-drop σ")
+    ap.add_argument(
+        "--exchange-rate", type=float, default=1.0, help="[Hz] track lists between the fusers"
+    )
     args = ap.parse_args(argv)
     from relloc_sim.eval.report import write_json
     from relloc_sim.mrclam.loader import load_dataset
@@ -947,6 +986,7 @@ def main(argv: list[str] | None = None) -> int:
         centralized=not args.no_centralized,
         seed=args.seed,
         max_position_std=args.max_position_std,
+        exchange_rate=args.exchange_rate,
     )
 
     def log(msg: str) -> None:

@@ -60,7 +60,7 @@ from .tracks import (
     is_valid_gaussian,
     prune,
 )
-from .update import ci_update, innovation, kalman_update, sd_decorrelate
+from .update import ci_update, ci_update_partial, innovation, kalman_update, sd_decorrelate
 
 FloatArray = NDArray[np.float64]
 
@@ -1030,6 +1030,13 @@ class Fuser:
                 tr.common[key] = (xc_new, Pc_new)
                 if zR is not None:
                     tr.x, tr.P = kalman_update(tr.x, tr.P, zR[0], zR[1], em.H, em.angle_index)
+            elif not em.H[:, :4].any() and (
+                p.ci_partial
+                or (p.ci_partial_handover and not self._velocity_known(tr, self.t or 0.0))
+            ):
+                # velocity-only lists (navigation fusion, j's velocity from i): the pose
+                # rows are consider states, not scaled by 1/ω (FuserParams.ci_partial)
+                tr.x, tr.P, _ = ci_update_partial(tr.x, tr.P, em.z, em.R, em.H, em.angle_index)
             else:
                 tr.x, tr.P, _ = ci_update(tr.x, tr.P, em.z, em.R, em.H, em.angle_index)
             if em.kind != INDIRECT_VELOCITY:

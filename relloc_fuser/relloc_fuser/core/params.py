@@ -57,6 +57,31 @@ class FuserParams:
         default_var_omega: odometry turn-rate variance [rad²/s²] when unknown; σ_ω = 0.001 rad/s.
         fusion: "ci" (covariance intersection, eq. 5.10) or "sd" (state
             de-correlation, eq. 5.9).
+        ci_partial: with ``fusion="ci"``, an equivalent measurement of velocity
+            rows only (navigation fusion, eq. 5.8, and the indirect velocity)
+            is CI-fused on those rows while the pose rows are consider
+            (Schmidt) states (:func:`relloc_fuser.core.update.ci_update_partial`,
+            our change), instead of eq. (5.10)'s scaling of the whole
+            covariance by 1/ω. That scaling multiplies the variance of the
+            unobserved heading and position by 1/ω (≈ 1.8 on MRCLAM) at every
+            list, so between sparse sightings a converged heading was lost
+            within seconds and the track dropped (MRCLAM dataset 6, 900 s,
+            configuration (a): coverage 0.11 -> 0.44, pair heading RMSE
+            1.14 -> 0.79 rad). Default False (the thesis' eq. 5.10 for every
+            list): with dense sightings the simulation studies lose a little
+            with it (--quick: §5.4.3 median heading ratio to the centralized
+            EKF 5.28 -> 5.93, §6.3.2 1->4 heading RMSE 0.0088 -> 0.0105 rad;
+            §5.4.2 3 × 40 s: 1->3 0.126 -> 0.128 rad). Turn it on where
+            sightings are sparse and intermittent (mrclam_eval does).
+        ci_partial_handover: the partial form of ``ci_partial`` for the velocity
+            lists that reach a track whose robot's velocity is not known
+            (``velocity_info_age``), whatever ``ci_partial``: the first
+            velocity a robot tells about itself. Before it, the prediction
+            has built a position-velocity cross-covariance through R(θ̂) at a
+            meaningless θ̂, and eq. (5.10) turns the velocity into position
+            information through it (demo_3robots, a MAV at 0.8 m/s: position σ
+            0.2 -> 0.017 m with a 0.25 m error, pose NEES 380;
+            ``test_fuser_velocity_handover``).
         local_update: "ekf" (eq. 5.4 with H = [I_3 0]) or "iekf": the invariant
             EKF correction of relloc_filters (thesis §4.3.2) applied to the
             track, as §5.1's note allows (the track's Euclidean covariance is
@@ -128,6 +153,8 @@ class FuserParams:
     default_var_v: float = 1e-4
     default_var_omega: float = 1e-6
     fusion: str = "ci"
+    ci_partial: bool = False
+    ci_partial_handover: bool = True
     local_update: str = "ekf"
     nonholonomic_var: float = 0.0
     consider_heading: bool = True

@@ -238,6 +238,58 @@ def ci_update(
     return x_new, P_new, w
 
 
+def ci_update_partial(
+    x: FloatArray,
+    P: FloatArray,
+    z: FloatArray,
+    R: FloatArray,
+    H: FloatArray,
+    angle_index: int | None = None,
+    state_angle_index: int | None = 3,
+) -> tuple[FloatArray, FloatArray, float]:
+    """Covariance intersection on the observed states only; the others as consider states.
+
+    Our variant of eq. (5.10) for equivalent measurements that observe a
+    subset o of the states (the columns of H that are not zero, e.g. the
+    velocity rows of the navigation fusion, H = [0 I_4]). Plain CI scales the
+    whole P by 1/ω, so every fusion of such a measurement multiplies the
+    variance of the states it does not observe (heading, position) by 1/ω
+    (≈ 1.8 per list on MRCLAM, where a converged heading was lost within
+    seconds of the last sighting while the 1 Hz velocity lists kept arriving).
+    Here
+
+    1. ω minimises |P_oo'| of the observed block alone (eq. 5.10 on the m×m
+       marginal), and the observed block is CI-updated with it (P_oo/ω,
+       R/(1−ω));
+    2. the unobserved states u are Schmidt (consider) states: their rows of
+       the gain are zero, so their mean and covariance P_uu are unchanged,
+       and the Joseph form gives the cross-covariance P_uo(I − K_o)ᵀ.
+
+    The scaled prior (P with P_oo/ω) is ≥ P, so the result is positive
+    definite. Not using the velocity list to correct pose rows through the
+    track's cross-covariance is deliberate: that correlation comes from the
+    constant-velocity model, and conditioning on it (tried) made MRCLAM
+    tracks overconfident (configuration (a), 900 s: mean 3-D NEES 12.5
+    against 6.5 with this form). Full-rank H is plain :func:`ci_update`.
+
+    Returns:
+        (x, P, ω).
+    """
+    n = P.shape[0]
+    o = np.flatnonzero(np.any(H != 0.0, axis=0))
+    if o.size == n:
+        return ci_update(x, P, z, R, H, angle_index, state_angle_index)
+    u = tuple(int(k) for k in np.setdiff1d(np.arange(n), o))
+    Poo = P[np.ix_(o, o)]
+    w = ci_weight(Poo, R, H[:, o])
+    Ps = P.copy()
+    Ps[np.ix_(o, o)] = Poo / w
+    x_new, P_new = kalman_update(
+        x, Ps, z, R / (1.0 - w), H, angle_index, state_angle_index, consider=u
+    )
+    return x_new, P_new, w
+
+
 def sd_decorrelate(
     z: FloatArray,
     R: FloatArray,
