@@ -678,7 +678,6 @@ class Fuser:
         self.team.add(i)
         self.team.update(d.robot_id for d in lst.tracks if d.robot_id != self.id)
         rep = FuseReport(True)
-        thr = p.heading_init_var
         trust = p.trust_heading_var
 
         # -- global registration, Algorithm 1 ---------------------------------
@@ -710,7 +709,7 @@ class Fuser:
                 continue
             trusted = c.heading_initialized(trust) or k in adjusted
             for tr in list(self.mixtures.get(i, [])):
-                if not tr.heading_initialized(thr) or tr.w < 0.05:
+                if not self._registered(tr) or tr.w < 0.05:  # hysteresis, as Algorithm 1
                     continue
                 em = indirect_fusion(
                     tr.x, tr.P, c.x, c.P, c.robot_id, i, tr.w, c.w, position_only=not trusted
