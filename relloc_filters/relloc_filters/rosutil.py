@@ -9,11 +9,12 @@ which stamps them with the node clock (sim time when ``use_sim_time``).
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from typing import TypeVar
+from collections.abc import Callable, Iterable
+from typing import Any, TypeVar
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.publisher import Publisher
@@ -77,3 +78,19 @@ def publish_diagnostics(
     arr.status = list(statuses)
     publisher.publish(arr)
     return arr
+
+
+def declare_read_only(node: Node, table: Iterable[tuple[str, Any, str, Any]]) -> None:
+    """Declare read-only parameters from ``(name, default, description, range)`` rows.
+
+    ``range`` is a ``FloatingPointRange``, an ``IntegerRange`` or None; the
+    descriptor carries the description and the range, so ``ros2 param describe``
+    shows both and out-of-range overrides are refused at start-up.
+    """
+    for name, default, text, rng in table:
+        desc = ParameterDescriptor(description=text, read_only=True)
+        if isinstance(rng, FloatingPointRange):
+            desc.floating_point_range = [rng]
+        elif isinstance(rng, IntegerRange):
+            desc.integer_range = [rng]
+        node.declare_parameter(name, default, desc)

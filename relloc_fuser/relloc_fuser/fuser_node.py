@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from nav_msgs.msg import Odometry
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange
 from rclpy.exceptions import InvalidHandle
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -53,7 +53,7 @@ from relloc_filters.geometry import (
     polar_to_cartesian_cov,
     quat_wxyz_yaw,
 )
-from relloc_filters.rosutil import publish_diagnostics, spin
+from relloc_filters.rosutil import declare_read_only, publish_diagnostics, spin
 from relloc_fuser.auth import TeamKey
 from relloc_fuser.core.fuser import Fuser, Measurement
 from relloc_fuser.core.intake import TrackListIntake, seal
@@ -135,13 +135,7 @@ class FuserNode(Node):
 
     def __init__(self, tracks_qos: QoSProfile | None = None) -> None:
         super().__init__("fuser_node")
-        for name, default, text, rng in _PARAMETERS:
-            desc = ParameterDescriptor(description=text, read_only=True)
-            if isinstance(rng, FloatingPointRange):
-                desc.floating_point_range = [rng]
-            elif isinstance(rng, IntegerRange):
-                desc.integer_range = [rng]
-            self.declare_parameter(name, default, desc)
+        declare_read_only(self, _PARAMETERS)
         g = self.get_parameter
         self.robot_id = int(g("robot_id").value)
         self.params = FuserParams(

@@ -33,11 +33,11 @@ from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from nav_msgs.msg import Odometry
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 
-from relloc_filters.rosutil import publish_diagnostics, spin
+from relloc_filters.rosutil import declare_read_only, publish_diagnostics, spin
 from relloc_filters.validation import Rejected, StampGuard
 from relloc_fuser.msg_conv import sec_to_stamp, stamp_to_sec
 from relloc_fuser.selfloc.ekf import FUSED, EkfSlam, LandmarkEKF, SelfLocParams
@@ -75,13 +75,7 @@ class SelfLocNode(Node):
 
     def __init__(self) -> None:
         super().__init__("selfloc_node")
-        for name, default, text, rng in _PARAMETERS:
-            desc = ParameterDescriptor(description=text, read_only=True)
-            if isinstance(rng, FloatingPointRange):
-                desc.floating_point_range = [rng]
-            elif isinstance(rng, IntegerRange):
-                desc.integer_range = [rng]
-            self.declare_parameter(name, default, desc)
+        declare_read_only(self, _PARAMETERS)
         g = self.get_parameter
         self.robot_id = int(g("robot_id").value)
         params = SelfLocParams(
