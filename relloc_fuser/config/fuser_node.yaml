@@ -13,6 +13,12 @@
     fusion: ci                   # ci (eq. 5.10) | sd (eq. 5.9)
     local_update: ekf            # ekf (eq. 5.4) | iekf (thesis §4.3.2)
     heading_init_var: 0.003      # [rad^2] registration trigger (§5.3.5)
+    consider_heading: true       # local fixes leave heading/velocity alone until the neighbour
+                                 #   tells its own velocity (false = thesis eq. 5.4)
+    ci_partial: false            # true: velocity-only lists CI-fused on the velocity rows only;
+                                 #   recommended when sightings are sparse (MRCLAM: heading kept
+                                 #   between sightings); false = eq. 5.10 on the whole state
+    nonholonomic_var: 0.0        # [m^2/s^2] v_y = v_z = 0 prior on all neighbours (UGV-only teams)
     accel_psd: 0.05              # [m^2/s^3] neighbour acceleration noise
     turn_accel_psd: 0.01         # [rad^2/s^3] neighbour turn-rate noise
     nav_register: true           # navigation frame register (§6.2.1)
