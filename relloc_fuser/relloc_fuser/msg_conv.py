@@ -57,17 +57,7 @@ def track_list_to_msg(lst: TrackList, frame_id: str) -> TrackListMsg:
 
 def track_list_from_msg(msg: TrackListMsg) -> TrackList:
     """relloc_msgs/TrackList → library list (validate it with ``TrackList.validate``)."""
-    tracks = tuple(
-        TrackData(
-            int(m.robot_id),
-            int(m.kind),
-            float(m.weight),
-            tuple(float(v) for v in m.state),
-            tuple(float(v) for v in m.covariance),
-            bool(m.heading_initialized),
-        )
-        for m in msg.tracks
-    )
+    tracks = tuple(TrackData.from_fields(m) for m in msg.tracks)
     return TrackList(int(msg.sender_id), int(msg.sequence), stamp_to_sec(msg.header.stamp), tracks)
 
 
@@ -100,17 +90,7 @@ def signed_list_from_msg(msg: TrackListMsg) -> SignedList:
     Array fields are copied as they arrived (this rclpy does not check fixed
     array lengths; the intake rejects wrong lengths).
     """
-    tracks = tuple(
-        TrackData(
-            int(m.robot_id),
-            int(m.kind),
-            float(m.weight),
-            tuple(float(v) for v in m.state),
-            tuple(float(v) for v in m.covariance),
-            bool(m.heading_initialized),
-        )
-        for m in msg.tracks
-    )
+    tracks = tuple(TrackData.from_fields(m) for m in msg.tracks)
     return SignedList(
         int(msg.key_id),
         bytes(msg.auth_tag),

@@ -64,17 +64,7 @@ class SignedList:
 
     def to_track_list(self) -> TrackList:
         """The library list (raises ValueError/TypeError on non-numeric fields)."""
-        tracks = tuple(
-            TrackData(
-                int(m.robot_id),
-                int(m.kind),
-                float(m.weight),
-                tuple(float(v) for v in m.state),
-                tuple(float(v) for v in m.covariance),
-                bool(m.heading_initialized),
-            )
-            for m in self.tracks
-        )
+        tracks = tuple(TrackData.from_fields(m) for m in self.tracks)
         return TrackList(int(self.sender_id), int(self.sequence), self.stamp, tracks)
 
 

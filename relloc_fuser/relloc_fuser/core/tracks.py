@@ -217,6 +217,21 @@ class TrackData:
     covariance: tuple[float, ...]  # row-major 8x8
     heading_initialized: bool
 
+    @staticmethod
+    def from_fields(m: Any) -> TrackData:
+        """Copy of anything with relloc_msgs/Track's fields (a message, an envelope entry).
+
+        Raises ValueError/TypeError on non-numeric fields.
+        """
+        return TrackData(
+            int(m.robot_id),
+            int(m.kind),
+            float(m.weight),
+            tuple(float(v) for v in m.state),
+            tuple(float(v) for v in m.covariance),
+            bool(m.heading_initialized),
+        )
+
     @property
     def x(self) -> FloatArray:
         return np.array(self.state, dtype=float)
