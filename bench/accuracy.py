@@ -2,7 +2,7 @@
 
     python bench/accuracy.py [--quick] [--seed K] [--workers 2]
 
-Runs (offline, ``relloc_fuser.studies.simrun.run_scenario`` over ``relloc_sim`` scenarios;
+Runs (offline, ``relloc_sim.studies.simrun.run_scenario`` over ``relloc_sim`` scenarios;
 one fuser per robot, the centralized EKF of §5.2 beside them on *all* odometry and
 identified measurements, relative to robot 1, initialised at the true relative poses):
 
@@ -14,14 +14,14 @@ identified measurements, relative to robot 1, initialised at the true relative p
 * **§6.3.2 anonymous** (``thesis_6_3_2_anonymous_5robots``: identified ranges combined
   with anonymous scans): distributed only — the centralized EKF of §5.2 needs identified
   range *and* bearing and has no data association, so it has nothing to run on here;
-* **MRCLAM dataset 6**: read from ``mrclam.json``, written by ``relloc_fuser.mrclam_eval``
+* **MRCLAM dataset 6**: read from ``mrclam.json``, written by ``relloc_sim.mrclam_eval``
   (the ``mrclam`` benchmark runs before this one); configuration ``a_r2r`` (robot-to-robot
   measurements and odometry only, the fuser) vs ``centralized``.
 
 Figures per ordered pair (observer → target): position RMSE [m] (3-D error norm) and
 heading RMSE [rad] pooled over runs and time; ANEES of the 4-D pose (x, y, z, θ): mean
 over time of the Monte Carlo mean NEES, with its two-sided 95 % χ² band for 4·runs
-degrees of freedom (``relloc_fuser.studies`` ``mc_nees``); ratio = distributed /
+degrees of freedom (``relloc_sim.studies`` ``mc_nees``); ratio = distributed /
 centralized (> 1: the distributed fuser has the larger error).
 """
 
@@ -38,9 +38,9 @@ import numpy as np
 from common import RESULTS, fmt, table, write_result
 
 from relloc_fuser.core.params import FuserParams
-from relloc_fuser.studies.__main__ import mc_nees
-from relloc_fuser.studies.sim import Sample
-from relloc_fuser.studies.simrun import Exchange, run_scenario
+from relloc_fuser.synthetic import Sample
+from relloc_sim.studies.__main__ import mc_nees
+from relloc_sim.studies.simrun import Exchange, run_scenario
 
 T_FROM = 5.0
 
@@ -207,7 +207,7 @@ def mrclam_section() -> tuple[dict[str, Any] | None, list[str]]:
         "median_pair_position_ratio": float(np.median(ratios)) if ratios else None,
     }
     lines = [
-        f"### MRCLAM dataset 6 ({fmt(d.get('duration_s'), 0)} s, `relloc_fuser.mrclam_eval`)",
+        f"### MRCLAM dataset 6 ({fmt(d.get('duration_s'), 0)} s, `relloc_sim.mrclam_eval`)",
         "",
         "Configuration (a): the fuser on robot-to-robot range/bearing and odometry only; "
         "centralized: the §5.2 EKF on the same inputs (see `mrclam.md` for (b) known map and "

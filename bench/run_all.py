@@ -145,7 +145,7 @@ def registry(seed: int) -> list[Bench]:
             [
                 py,
                 "-m",
-                "relloc_fuser.mrclam_eval",
+                "relloc_sim.mrclam_eval",
                 str(mrclam),
                 "--out",
                 str(RESULTS / "mrclam"),

@@ -8,7 +8,7 @@ range/bearing at 2 Hz with P_D 0.9, odometry at 10 Hz, thesis §5.4 noise figure
 order, as fast as the fusers take them. Every robot runs its own
 ``relloc_fuser.core.fuser.Fuser`` (default ``FuserParams``, navigation frame register on);
 every second all five build their ``TrackList`` and each is delivered to the four others
-(simultaneous broadcast, as ``relloc_fuser.studies.simrun`` does).
+(simultaneous broadcast, as ``relloc_sim.studies.simrun`` does).
 
 Sampled over time (every ``--every`` simulated seconds): process RSS (psutil),
 Python heap (pymalloc's allocated blocks, ``sys.getallocatedblocks``; tracemalloc's current

@@ -17,10 +17,8 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
-  <exec_depend>relloc_sim</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
-  <test_depend>relloc_sim</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -21,9 +21,6 @@
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
-  <!-- test/test_e2e.py also imports relloc_sim.procs (process manager); not declared
-       here because relloc_sim may depend on this package (byte-level node emulation)
-       and colcon orders by test dependencies too, which would make a cycle. -->
 
   <export>
     <build_type>ament_python</build_type>

@@ -10,6 +10,8 @@
   <exec_depend>rclpy</exec_depend>
   <exec_depend>relloc_msgs</exec_depend>
   <exec_depend>relloc_filters</exec_depend>
+  <exec_depend>relloc_fuser</exec_depend>
+  <exec_depend>relloc_sensor_driver</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>nav_msgs</exec_depend>

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from relloc_fuser.core.fuser import Fuser
-from relloc_fuser.studies.sim import RobotSpec, Scenario, oscillating, run
+from relloc_fuser.synthetic import RobotSpec, Scenario, oscillating, run
 
 
 def _scenario() -> Scenario:

@@ -417,7 +417,7 @@ def test_register_platform_equivalent_measurement() -> None:
 @pytest.mark.parametrize("update", ["ekf", "iekf"])
 def test_local_update_variants_converge(update: str) -> None:
     """§5.1's note: the IEKF correction can replace the EKF one; both track a moving robot."""
-    from relloc_fuser.studies.sim import RobotSpec, Scenario, oscillating, run
+    from relloc_fuser.synthetic import RobotSpec, Scenario, oscillating, run
 
     robots = [
         RobotSpec(1, (0.0, 0.0, 0.0, 0.0), oscillating(0.3, 0.3, 12.0)),

@@ -28,7 +28,7 @@ from relloc_fuser.core.fuser import Fuser
 from relloc_fuser.core.intake import SignedList, TrackListIntake
 from relloc_fuser.core.tracks import KIND_NAVIGATION, TrackData
 from relloc_fuser.msg_conv import signed_list_from_msg, signed_list_to_msg
-from relloc_fuser.studies.sim import RobotSpec, Scenario, oscillating, run
+from relloc_fuser.synthetic import RobotSpec, Scenario, oscillating, run
 
 KEY = TeamKey(bytes(range(32)))
 T_NOW = 12.0

@@ -19,7 +19,7 @@ from relloc_fuser.auth import TeamKey, sign
 from relloc_fuser.core.fuser import Fuser
 from relloc_fuser.core.intake import SignedList, TrackListIntake, seal, split_stamp
 from relloc_fuser.core.tracks import KIND_ROBOT, TrackData, TrackList
-from relloc_fuser.studies.sim import RobotSpec, Scenario, oscillating, run
+from relloc_fuser.synthetic import RobotSpec, Scenario, oscillating, run
 
 KEY = TeamKey(bytes(range(32)))
 WRONG = TeamKey(b"not-the-team-key-at-all!")

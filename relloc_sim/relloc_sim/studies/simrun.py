@@ -26,7 +26,7 @@ from relloc_filters.geometry import leveling_rotation, polar_to_cartesian_cov, r
 from relloc_fuser.core.centralized import CentralizedEKF
 from relloc_fuser.core.fuser import Fuser, Measurement
 from relloc_fuser.core.params import FuserParams
-from relloc_fuser.studies.sim import RunResult, Sample, _sample
+from relloc_fuser.synthetic import RunResult, Sample, _sample
 from relloc_sim.core.events import (
     FRAME_BODY,
     OdomEvent,

@@ -2,7 +2,7 @@
 
 Usage::
 
-    python -m relloc_fuser.mrclam_eval ../shared/data/mrclam/MRCLAM_Dataset6 \
+    python -m relloc_sim.mrclam_eval ../shared/data/mrclam/MRCLAM_Dataset6 \
         --out bench/results/mrclam_dataset6 [--duration 120 | --quick]
 
 No DDS: the fuser library (:class:`relloc_fuser.core.fuser.Fuser`) of every
@@ -239,7 +239,7 @@ class Settings:
     #: heading and position variances by 1/ω ≈ 1.8, so between the sparse sightings
     #: tracks lost their heading and were dropped; first 300 s, (a): coverage
     #: 0.13 -> 0.43, pair heading RMSE 1.05 -> 0.71 rad). The differential-drive prior
-    #: v_y = v_z = 0 (``nonholonomic_var``, the setting of relloc_fuser.studies.mrclam)
+    #: v_y = v_z = 0 (``nonholonomic_var``, the setting of relloc_sim.studies.mrclam)
     #: is not used in (a) and (c): it disables the Schmidt update, and linearised at a
     #: track's random birth heading it reads heading information into the tracks from
     #: position fixes alone (first 300 s, (a) with / without it: position RMSE

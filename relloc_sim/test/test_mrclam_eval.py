@@ -1,4 +1,4 @@
-"""Short MRCLAM excerpt through relloc_fuser.mrclam_eval (skipped without ../shared/data)."""
+"""Short MRCLAM excerpt through relloc_sim.mrclam_eval (skipped without ../shared/data)."""
 
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ pytestmark = pytest.mark.skipif(
 
 @pytest.fixture(scope="module")
 def summary():
-    from relloc_fuser import mrclam_eval as me
+    from relloc_sim import mrclam_eval as me
     from relloc_sim.mrclam.loader import load_dataset
 
     ds = load_dataset(DATA)

@@ -12,8 +12,8 @@ import pytest
 from scipy.stats import chi2
 
 from relloc_fuser.core.params import FuserParams
-from relloc_fuser.studies.sim import RobotSpec, Scenario, oscillating, run
-from relloc_fuser.studies.simrun import Exchange, run_scenario
+from relloc_fuser.synthetic import RobotSpec, Scenario, oscillating, run
+from relloc_sim.studies.simrun import Exchange, run_scenario
 
 pytest.importorskip("relloc_sim.core.world")
 

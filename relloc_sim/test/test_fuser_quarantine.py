@@ -18,7 +18,7 @@ import pytest
 from relloc_fuser.core.fuser import Fuser
 from relloc_fuser.core.params import FuserParams
 from relloc_fuser.core.tracks import KIND_ROBOT, TrackList
-from relloc_fuser.studies.sim import RobotSpec, Scenario, oscillating, run
+from relloc_fuser.synthetic import RobotSpec, Scenario, oscillating, run
 
 T_LIE = 8.0
 SHIFT = 0.5  # [m] along x of the liar's frame
@@ -114,7 +114,7 @@ def test_no_quarantine_while_local_heading_unconverged() -> None:
 def test_honest_team_never_quarantined_5_4_3(seed: int) -> None:
     """§5.4.3 small (6 robots, 2 Hz, 10 s): no honest list is refused by the check."""
     pytest.importorskip("relloc_sim.core.world")
-    from relloc_fuser.studies.simrun import Exchange, run_scenario
+    from relloc_sim.studies.simrun import Exchange, run_scenario
 
     res = run_scenario(
         "thesis_5_4_3_repeatability",

@@ -1,4 +1,4 @@
-"""Thesis studies of the fuser: ``python -m relloc_fuser.studies <name> [--quick]``.
+"""Thesis studies of the fuser: ``python -m relloc_sim.studies <name> [--quick]``.
 
 Names: ``global_init`` (§5.4.1), ``consistency`` (§5.4.2), ``repeatability``
 (§5.4.3, Table 5.1), ``anonymous`` (§6.3.2), ``nav_register`` (§6.3.1,
@@ -27,8 +27,8 @@ import numpy as np
 from scipy.stats import chi2
 
 from relloc_fuser.core.params import FuserParams
-from relloc_fuser.studies.sim import Sample
-from relloc_fuser.studies.simrun import Exchange, run_scenario
+from relloc_fuser.synthetic import Sample
+from relloc_sim.studies.simrun import Exchange, run_scenario
 
 MM, DEG = 1000.0, 180.0 / math.pi
 AXES = ("x", "y", "z", "theta")
@@ -748,7 +748,7 @@ def study_cost(quick: bool, workers: int) -> dict[str, Any]:
 
 
 def study_mrclam(quick: bool, workers: int) -> dict[str, Any]:
-    from relloc_fuser.studies.mrclam import DEFAULT_DIR, run_mrclam
+    from relloc_sim.studies.mrclam import DEFAULT_DIR, run_mrclam
 
     base = Path(os.environ.get("RELLOC_MRCLAM", str(DEFAULT_DIR)))
     d = base / "MRCLAM_Dataset6"
@@ -809,7 +809,7 @@ STUDIES: dict[str, Callable[[bool, int], dict[str, Any]]] = {
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m relloc_fuser.studies", description=__doc__)
+    ap = argparse.ArgumentParser(prog="python -m relloc_sim.studies", description=__doc__)
     ap.add_argument("name", choices=[*STUDIES, "all"])
     ap.add_argument("--quick", action="store_true", help="fewer, shorter runs")
     ap.add_argument("--workers", type=int, default=2, help="parallel Monte Carlo processes")

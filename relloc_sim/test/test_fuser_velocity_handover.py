@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from relloc_fuser.studies.simrun import Exchange, run_scenario
+from relloc_sim.studies.simrun import Exchange, run_scenario
 
 
 @pytest.mark.parametrize("seed", [0, 3, 5])

@@ -28,7 +28,9 @@ def make(ctx, tmp_path, **over):
 def test_parameters_declared_with_descriptors_and_yaml_defaults(tmp_path):
     import yaml
 
-    path = Path(__file__).resolve().parents[1] / "config" / "sensor_node.yaml"
+    path = (
+        Path(__file__).resolve().parents[2] / "relloc_sensor_driver" / "config" / "sensor_node.yaml"
+    )
     cfg = yaml.safe_load(path.read_text())["/**"]["ros__parameters"]
     # the YAML lists exactly the declared parameters, with the same defaults
     assert set(cfg) == {name for name, _, _ in PARAMS}
