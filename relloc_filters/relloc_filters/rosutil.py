@@ -5,13 +5,26 @@ Each executable's ``main()`` is ``spin(NodeClass, args)`` (docs/DEVELOPING.md,
 ``destroy_node()`` and ``rclpy.try_shutdown()``. Diagnostics callbacks build
 their ``DiagnosticStatus`` entries and hand them to :func:`publish_diagnostics`,
 which stamps them with the node clock (sim time when ``use_sim_time``).
+
+Last-resort input guard (issue 20): every subscription and timer callback of a relloc
+node is decorated with :func:`guarded`. A :class:`~relloc_filters.validation.Rejected`
+or any other ``Exception`` escaping the callback rejects that message: it is counted by
+``(source, reason)`` in the node's :class:`CallbackGuard` (reported through
+:meth:`CallbackGuard.diagnostic_values`), logged at most once per ``log_period`` per
+reason with sanitised text, and the node keeps spinning. Outputs go through
+:func:`publish_finite`, which refuses a message carrying NaN or inf.
 """
 
 from __future__ import annotations
 
+import functools
+import math
+import time
+import traceback
 from collections.abc import Callable, Iterable
-from typing import Any, TypeVar
+from typing import Any, TypeVar, cast
 
+import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
@@ -19,7 +32,10 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.publisher import Publisher
 
+from relloc_filters import validation
+
 N = TypeVar("N", bound=Node)
+F = TypeVar("F", bound=Callable[..., Any])
 
 
 def spin(
@@ -94,3 +110,167 @@ def declare_read_only(node: Node, table: Iterable[tuple[str, Any, str, Any]]) ->
         elif isinstance(rng, IntegerRange):
             desc.integer_range = [rng]
         node.declare_parameter(name, default, desc)
+
+
+class CallbackGuard:
+    """Rejection counter and rate-limited logger of one node's callbacks.
+
+    ``counter`` counts by ``(source, reason)``: the reason of a
+    :class:`~relloc_filters.validation.Rejected`, or ``exception_<Type>`` for any other
+    exception (a bug or an input no check foresaw; logged as an error with the raising
+    line). Exceptions while the node's context is shut down (``RCLError: publisher's
+    context is invalid`` at Ctrl-C) are counted as ``shutdown`` and never logged.
+    """
+
+    def __init__(self, node: Node, log_period: float = 5.0) -> None:
+        self.node = node
+        self.log_period = float(log_period)
+        self.counter = validation.RejectCounter()
+        self._last_log: dict[tuple[str, str], float] = {}
+        self._suppressed: dict[tuple[str, str], int] = {}
+
+    def run(self, source: str, fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
+        """``fn(*args, **kwargs)``; on an exception count/log it and return None."""
+        try:
+            return fn(*args, **kwargs)
+        except validation.Rejected as exc:
+            self.reject(source, exc)
+        except Exception as exc:  # the last-resort guard of a callback
+            if not self._context_ok():
+                self.counter.add(source, validation.Rejected("shutdown", type(exc).__name__))
+                return None
+            where = traceback.extract_tb(exc.__traceback__)[-1:]
+            loc = f" at {where[0].filename.rsplit('/', 1)[-1]}:{where[0].lineno}" if where else ""
+            detail = f"{type(exc).__name__}: {exc}{loc}"
+            self.reject(source, validation.Rejected(f"exception_{type(exc).__name__}", detail))
+        return None
+
+    def reject(self, source: str, exc: validation.Rejected) -> None:
+        """Count ``exc`` for ``source``; log it unless this reason was logged recently."""
+        self.counter.add(source, exc)
+        key = (source, exc.reason)
+        now = time.monotonic()
+        last = self._last_log.get(key)
+        if last is not None and now - last < self.log_period:
+            self._suppressed[key] = self._suppressed.get(key, 0) + 1
+            return
+        self._last_log[key] = now
+        more = self._suppressed.pop(key, 0)
+        tail = f" (+{more} more since last report)" if more else ""
+        text = validation.sanitize_text(f"{source}: rejected ({exc.reason}): {exc.detail}{tail}")
+        if exc.reason.startswith("exception_"):
+            self.node.get_logger().error(text)
+        else:
+            self.node.get_logger().warning(text)
+
+    def _context_ok(self) -> bool:
+        try:
+            return bool(self.node.context.ok())
+        except Exception:  # a destroyed context is "not ok"
+            return False
+
+    def total(self) -> int:
+        return self.counter.total()
+
+    def diagnostic_values(self, prefix: str = "rejected_") -> dict[str, str]:
+        """``{"<prefix><source>_<reason>": count}`` as strings, for KeyValue entries."""
+        return {
+            f"{prefix}{src}_{reason}": str(n)
+            for (src, reason), n in sorted(self.counter.counts.items())
+        }
+
+
+def callback_guard(node: Node) -> CallbackGuard:
+    """The :class:`CallbackGuard` of ``node`` (created on first use)."""
+    guard = getattr(node, "_relloc_callback_guard", None)
+    if guard is None:
+        guard = CallbackGuard(node)
+        node._relloc_callback_guard = guard  # type: ignore[attr-defined]
+    return cast(CallbackGuard, guard)
+
+
+def guarded(source: str) -> Callable[[F], F]:
+    """Decorator of a node method used as a callback: runs it under the node's
+    :func:`callback_guard` with ``source`` (e.g. ``"imu"``) as the counting key.
+
+    A rejected message returns None; the node keeps spinning. Usage::
+
+        @guarded("odom")
+        def _on_odom(self, msg: Odometry) -> None: ...
+    """
+
+    def deco(method: F) -> F:
+        @functools.wraps(method)
+        def wrapper(self: Node, *args: Any, **kwargs: Any) -> Any:
+            return callback_guard(self).run(source, method, self, *args, **kwargs)
+
+        return cast(F, wrapper)
+
+    return deco
+
+
+def _first_non_finite(value: Any, path: str, depth: int = 0) -> str | None:
+    """Path of the first NaN/inf float in a ROS message (recursive), or None."""
+    if isinstance(value, float):
+        return None if math.isfinite(value) else path
+    if isinstance(value, bool | int | str | bytes):
+        return None
+    if depth > 16:
+        return None
+    if isinstance(value, np.ndarray | np.floating):
+        arr = np.asarray(value)
+        if arr.dtype.kind != "f" or bool(np.all(np.isfinite(arr))):
+            return None
+        return f"{path}[{int(np.flatnonzero(~np.isfinite(arr.reshape(-1)))[0])}]"
+    fields = getattr(value, "get_fields_and_field_types", None)
+    if fields is not None:
+        for name in fields():
+            bad = _first_non_finite(getattr(value, name), f"{path}.{name}", depth + 1)
+            if bad is not None:
+                return bad
+        return None
+    try:
+        items = list(value)
+    except TypeError:
+        return None
+    if items and isinstance(items[0], float):
+        arr = [float(v) for v in items]
+        if all(math.isfinite(v) for v in arr):
+            return None
+        i = next(i for i, v in enumerate(arr) if not math.isfinite(v))
+        return f"{path}[{i}]"
+    for i, item in enumerate(items):
+        bad = _first_non_finite(item, f"{path}[{i}]", depth + 1)
+        if bad is not None:
+            return bad
+    return None
+
+
+def check_finite_message(msg: Any, name: str = "msg") -> None:
+    """Raise ``Rejected("non_finite_output")`` if any float field of ``msg`` is NaN/inf."""
+    bad = _first_non_finite(msg, name)
+    if bad is not None:
+        raise validation.Rejected("non_finite_output", f"{bad} is NaN or inf")
+
+
+def publish_finite(node: Node, publisher: Publisher, msg: Any, source: str) -> bool:
+    """Publish ``msg`` only if all its floats are finite; else count it in the node's
+    guard as ``(source, non_finite_output)`` and return False."""
+    try:
+        check_finite_message(msg, source)
+    except validation.Rejected as exc:
+        callback_guard(node).reject(source, exc)
+        return False
+    publisher.publish(msg)
+    return True
+
+
+def stamp_of(stamp: Any, name: str = "stamp") -> float:
+    """A ``builtin_interfaces/Time`` as seconds, rejected if unset or malformed
+    (:func:`relloc_filters.validation.stamp_seconds`)."""
+    return validation.stamp_seconds(stamp.sec, stamp.nanosec, name)
+
+
+def clock_seconds(node: Node) -> float:
+    """The node clock now [s] (sim time under ``use_sim_time``); 0 while /clock is unset."""
+    return 1e-9 * float(node.get_clock().now().nanoseconds)

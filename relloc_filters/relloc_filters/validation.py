@@ -11,7 +11,7 @@ Reasons are stable identifiers (``non_finite``, ``not_symmetric``,
 ``not_positive_definite``, ``zero_quaternion``, ``stamp_in_future``,
 ``stamp_too_old``, ``time_backwards``, ``unknown_robot``, ``duplicate_robot``,
 ``too_many``, ``rate_exceeded``, ``bad_shape``, ``bad_value``,
-``zero_vector``) so that
+``zero_vector``, ``stamp_unset``, ``bad_stamp``, ``implausible``) so that
 diagnostics and tests can name them.
 """
 
@@ -242,3 +242,51 @@ class RejectCounter:
     def as_dict(self) -> Mapping[str, int]:
         """``{"source/reason": count}``, for DiagnosticStatus key/values."""
         return {f"{s}/{r}": n for (s, r), n in sorted(self.counts.items())}
+
+
+def stamp_seconds(sec: int, nanosec: int, name: str = "stamp") -> float:
+    """A ``builtin_interfaces/Time`` (``sec``, ``nanosec``) as seconds, checked well-formed.
+
+    ``sec == nanosec == 0`` is an unset ``header.stamp`` (``stamp_unset``); ``nanosec``
+    outside 0..999 999 999 or a negative ``sec`` is malformed (``bad_stamp``). The
+    comparison with a clock is :class:`StampGuard`'s.
+    """
+    s, ns = int(sec), int(nanosec)
+    if s == 0 and ns == 0:
+        raise Rejected("stamp_unset", f"{name} is zero (header.stamp not set)")
+    if not 0 <= ns < 1_000_000_000:
+        raise Rejected("bad_stamp", f"{name} nanosec={ns} outside 0..999999999")
+    if s < 0:
+        raise Rejected("bad_stamp", f"{name} sec={s} is negative")
+    return float(s) + 1e-9 * float(ns)
+
+
+def bounded_array(
+    value: ArrayLike, name: str, limit: float, shape: tuple[int, ...] | None = None
+) -> NDArray:
+    """:func:`finite_array` whose every element has magnitude ≤ ``limit`` (``implausible``).
+
+    Plausibility bound beside finiteness: a physically impossible magnitude (an odometry
+    rate of 1e150 rad/s) is rejected before it can overflow a filter's linear algebra.
+    """
+    a = finite_array(value, name, shape)
+    if a.size and float(np.max(np.abs(a))) > limit:
+        raise Rejected("implausible", f"{name} exceeds the plausible magnitude {limit:g}")
+    return a
+
+
+def bounded_scalar(value: float, name: str, lo: float, hi: float) -> float:
+    """A finite float in [lo, hi]; outside is ``implausible``."""
+    v = finite_scalar(value, name)
+    if not lo <= v <= hi:
+        raise Rejected("implausible", f"{name}={v:g} outside [{lo:g}, {hi:g}]")
+    return v
+
+
+def sanitize_text(text: object, max_len: int = 200) -> str:
+    """``text`` reduced to printable ASCII (space..~), other characters as ``?``, cut to
+    ``max_len`` characters (``...`` marks a cut): safe to put in a log line (no forged
+    newlines, no terminal escape sequences) whatever a sensor or a peer sent."""
+    raw = text.decode("ascii", "replace") if isinstance(text, bytes | bytearray) else str(text)
+    clean = "".join(c if " " <= c <= "~" else "?" for c in raw[: max_len + 1])
+    return clean if len(clean) <= max_len else clean[: max(0, max_len - 3)] + "..."
