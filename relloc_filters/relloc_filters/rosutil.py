@@ -234,10 +234,10 @@ def _first_non_finite(value: Any, path: str, depth: int = 0) -> str | None:
     except TypeError:
         return None
     if items and isinstance(items[0], float):
-        arr = [float(v) for v in items]
-        if all(math.isfinite(v) for v in arr):
+        floats = [float(v) for v in items]
+        if all(math.isfinite(v) for v in floats):
             return None
-        i = next(i for i, v in enumerate(arr) if not math.isfinite(v))
+        i = next(i for i, v in enumerate(floats) if not math.isfinite(v))
         return f"{path}[{i}]"
     for i, item in enumerate(items):
         bad = _first_non_finite(item, f"{path}[{i}]", depth + 1)
