@@ -76,9 +76,15 @@ if [ "$FORCE" = 1 ] || [ ! -f "$STAMP" ]; then
   "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check --upgrade pip==24.3.1 \
     || die "pip upgrade failed (is PyPI reachable?)"
   if [ "$MODE" = system ]; then
-    grep -viE '^ros-jazzy-' "$ROOT/requirements.txt" > "$VENV/.requirements-system.txt"
-    "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check -r "$VENV/.requirements-system.txt" \
-      || die "pip could not install requirements.txt"
+    # Keep what the system provides (above all its numpy: the ROS message
+    # extensions were built against it); pip installs only the rest, constrained
+    # to the system's versions (scripts/lib/system_requirements.py).
+    "$PY" "$ROOT/scripts/lib/system_requirements.py" "$ROOT/requirements.txt" \
+      "$VENV/.requirements-system.txt" "$VENV/.constraints-system.txt" \
+      | sed 's/^/[setup] /' || die "could not filter requirements.txt for the system install"
+    "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check \
+      -r "$VENV/.requirements-system.txt" -c "$VENV/.constraints-system.txt" \
+      || die "pip could not install requirements.txt without replacing system packages (see above)"
   else
     "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check -r "$ROOT/requirements.txt" \
       || die "pip could not install requirements.txt (see the error above; the ROS wheels need x86_64 and CPython 3.10-3.13)"
