@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+from scipy.optimize import least_squares
 
 from relloc_filters.core.attitude.gains import (
     apply_selective_update,
@@ -106,24 +107,44 @@ def test_gain_decreases_with_measurement_noise() -> None:
     assert k[0] > k[1] > k[2] > 0.0
 
 
+THESIS_GAINS = np.array([0.3326, 0.2517, 0.1511, 0.2630, 0.5666, 0.4412, 0.2648, 0.4332]) * 1e-3
+"""(a1, a2, b2, b3, c1, c2, d2, d3) of §4.4.3 (Table 4.3 row 1)."""
+
+
+def _thesis_case_gain(b_e: np.ndarray, w: np.ndarray | None = None) -> np.ndarray:
+    """Steady-state gain K (6×6) for the §4.4.3 tuning, field b_e and rate w (rad/s)."""
+    g_e = np.array([0.0, 0.0, -9.81])
+    Q, R, dt = 0.1 * np.eye(6), np.diag([0.3] * 3 + [0.5] * 3), 0.01
+    A, C, M, N = rincf_matrices(g_e, b_e) if w is None else rincf_matrices(g_e, b_e, w)
+    return steady_state_gain(A, C, M, N, Q, R, dt)[0]
+
+
+def _printed_entries(K: np.ndarray) -> np.ndarray:
+    """|K| at the places of (a1, a2, b2, b3, c1, c2, d2, d3)."""
+    return np.abs([K[0, 0], K[1, 1], K[1, 4], K[2, 5], K[3, 0], K[4, 1], K[4, 4], K[5, 5]])
+
+
 def test_reproduces_thesis_tuning_parameters() -> None:
     """§4.4.3: Q = 0.1 I6, R = diag(0.3 I6, 0.5 I6), Δt = 0.01 s (Table 4.3 row 1) give
     (a1, a2, b2, b3, c1, c2, d2, d3) = (0.3326, 0.2517, 0.1511, 0.2630, 0.5666, 0.4412,
-    0.2648, 0.4332)e-3 and p1 = 6.643e-5. The thesis does not state g_e and b_e; with
-    g_e = (0, 0, −9.81) (unnormalised, as the numbers imply) and b_e = (−9.93, 0, 0.63),
-    a least-squares fit of 3 numbers to the 8 gains, all eight agree within 2 %, which
-    confirms the A, C, M, N and DARE arguments. p1 agrees within 10 %; p2 does not
+    0.2648, 0.4332)e-3 and p1 = 6.643e-5. The thesis does not state g_e and b_e; we take
+    g_e = (0, 0, −9.81) (unnormalised, as the numbers imply) and fit b_e = (b_x, 0, b_z)
+    to four of the gains only (a2, b3, c2, d3, from a generic start). The other four
+    (a1, b2, c1, d2) and p1 are then out-of-sample checks of the A, C, M, N and DARE
+    arguments: they agree within 2 % (measured 0.2-1.0 %) and 10 % (p1). p2 does not
     (6.8e-5 against the printed 3.99e-5), see the report."""
-    g_e = np.array([0.0, 0.0, -9.81])
-    b_e = np.array([-9.93, 0.0, 0.63])
-    Q, R, dt = 0.1 * np.eye(6), np.diag([0.3] * 3 + [0.5] * 3), 0.01
-    A, C, M, N = rincf_matrices(g_e, b_e)
-    K, _ = steady_state_gain(A, C, M, N, Q, R, dt)
-    ours = np.abs([K[0, 0], K[1, 1], K[1, 4], K[2, 5], K[3, 0], K[4, 1], K[4, 4], K[5, 5]])
-    thesis = np.array([0.3326, 0.2517, 0.1511, 0.2630, 0.5666, 0.4412, 0.2648, 0.4332]) * 1e-3
-    assert np.allclose(ours, thesis, rtol=0.02)
-    A_w, _, _, _ = rincf_matrices(g_e, b_e, np.array([5.0, 0.0, 0.0]))
-    K_w, _ = steady_state_gain(A_w, C, M, N, Q, R, dt)
+    fit, held_out = [1, 3, 5, 7], [0, 2, 4, 6]
+
+    def residual(b: np.ndarray) -> np.ndarray:
+        g = _printed_entries(_thesis_case_gain(np.array([b[0], 0.0, b[1]])))
+        return g[fit] / THESIS_GAINS[fit] - 1.0
+
+    sol = least_squares(residual, x0=[-5.0, 5.0])
+    b_e = np.array([sol.x[0], 0.0, sol.x[1]])
+    assert np.allclose(
+        _printed_entries(_thesis_case_gain(b_e))[held_out], THESIS_GAINS[held_out], rtol=0.02
+    )
+    K_w = _thesis_case_gain(b_e, np.array([5.0, 0.0, 0.0]))
     assert K_w[5, 1] / 5.0 == pytest.approx(6.643e-5, rel=0.10)
 
 

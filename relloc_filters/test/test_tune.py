@@ -31,8 +31,10 @@ def test_ssiekf_writes_node_parameters_and_reports_progress(tmp_path, capsys):
     params = yaml.safe_load(out.read_text())["/**"]["ros__parameters"]
     assert len(params["ssiekf_parameters"]) == 5 and params["ssiekf_dt"] == 0.05
     res = json.loads(js.read_text())
-    assert res["thesis_a_alpha"][0] == 0.135
-    assert res["a_alpha"][0] == pytest.approx(0.135, rel=0.2)  # a0 of Table 4.1
+    # The node parameters are the fitted coefficients, and a0 is near Table 4.1's 0.135
+    # (thesis figure, independent of the code; measured 0.139, margin 20 %).
+    assert params["ssiekf_parameters"] == pytest.approx(res["a_alpha"], rel=1e-12)
+    assert res["a_alpha"][0] == pytest.approx(0.135, rel=0.2)
     assert np.isfinite(res["r2_alpha"])
 
 
@@ -46,7 +48,6 @@ def test_bad_spec_is_an_error_not_a_crash(tmp_path, capsys):
 
 
 def test_rincf_gain_matrix_via_the_attitude_package(tmp_path, capsys):
-    pytest.importorskip("relloc_filters.core.attitude.gains")
     spec = tmp_path / "rincf.yaml"
     spec.write_text(yaml.safe_dump({"rincf": {"sample_rate": 100.0, "mag_dip_deg": 60.0}}))
     out = tmp_path / "rincf_out.yaml"

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import copy
 import math
-from collections import Counter
+from collections import Counter, defaultdict
 from datetime import timedelta
 
 import numpy as np
@@ -118,16 +118,16 @@ def converged() -> Fuser:
     return f
 
 
-#: outcomes of every fuzzed list in this module (reason, or "accepted")
-OUTCOMES: Counter[str] = Counter()
+#: outcomes (reason, or "accepted") of the fuzzed lists, per fuzz test of this module
+OUTCOMES: defaultdict[str, Counter[str]] = defaultdict(Counter)
 
 
-def _check(base: Fuser, env: SignedList, key: TeamKey | None) -> None:
+def _check(base: Fuser, env: SignedList, key: TeamKey | None, outcomes: Counter[str]) -> None:
     f = copy.deepcopy(base)
     intake = TrackListIntake(f, key, max_age=2.0, max_tracks=64)
     msg = signed_list_to_msg(env, "robot2/base_stabilized")
     res = intake.receive(signed_list_from_msg(msg), T_NOW)
-    OUTCOMES[res.reason or "accepted"] += 1
+    outcomes[res.reason or "accepted"] += 1
     if res.accepted:
         assert intake.accepted.total() == 1 and intake.rejected.total() == 0
         for e in f.estimates().values():
@@ -141,13 +141,13 @@ def _check(base: Fuser, env: SignedList, key: TeamKey | None) -> None:
 @SETTINGS
 @given(env=_list())
 def test_fuzz_unsigned_team(converged: Fuser, env: SignedList) -> None:
-    _check(converged, env, None)
+    _check(converged, env, None, OUTCOMES["unsigned_team"])
 
 
 @SETTINGS
 @given(env=_list())
 def test_fuzz_signed_team(converged: Fuser, env: SignedList) -> None:
-    _check(converged, env, KEY)
+    _check(converged, env, KEY, OUTCOMES["signed_team"])
 
 
 @SETTINGS
@@ -175,13 +175,23 @@ def test_fuzz_plausible_lists_keep_estimates_finite(converged: Fuser, data) -> N
         )
     sec = data.draw(st.integers(10, 12))
     env = SignedList(0, b"", 2, data.draw(st.integers(0, 10**6)), sec, 0, tuple(tracks))
-    _check(converged, env, None)
+    _check(converged, env, None, OUTCOMES["plausible"])
 
 
-def test_fuzz_reached_every_stage() -> None:
-    """The generators are not all rejected at the door: lists reach the fuser and are fused."""
-    if not OUTCOMES:
-        pytest.skip("run with the fuzz tests above")
-    assert OUTCOMES["accepted"] >= 10, OUTCOMES
+def test_fuzz_reached_every_stage(converged: Fuser) -> None:
+    """The generators are not all rejected at the door: lists reach the fuser and are fused.
+
+    Uses the outcomes of the three fuzz tests above; one that has not run in this session
+    (this test selected alone, another order) runs here (derandomized: same examples)."""
+    fuzz_tests = {
+        "unsigned_team": test_fuzz_unsigned_team,
+        "signed_team": test_fuzz_signed_team,
+        "plausible": test_fuzz_plausible_lists_keep_estimates_finite,
+    }
+    for name, fuzz in fuzz_tests.items():
+        if not OUTCOMES[name]:
+            fuzz(converged)
+    total: Counter[str] = sum(OUTCOMES.values(), Counter())
+    assert total["accepted"] >= 10, total
     for reason in ("too_many", "unsigned", "forged", "bad_shape", "bad_value", "stale", "future"):
-        assert OUTCOMES[reason] > 0, OUTCOMES
+        assert total[reason] > 0, total

@@ -162,7 +162,7 @@ def test_rosbags_deserialized_messages_decode() -> None:
         _close(ev, convert.from_msg(obj, convert.topic_of(ev)))
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200, deadline=None, derandomize=True)
 @given(
     t=st.floats(0.0, 1e6, allow_nan=False),
     obs=st.integers(1, 65535),
