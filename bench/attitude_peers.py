@@ -49,8 +49,8 @@ from relloc_filters.core.attitude.broad import (
     broad_noise,
     evaluate_trial,
     list_trials,
-    load_trial,
     segment,
+    try_load_trial,
 )
 from relloc_filters.core.attitude.ekf import EkfAhrs
 from relloc_filters.core.attitude.evaluate import attitude_errors
@@ -138,9 +138,11 @@ def static_self_test(name: str, fs: float = 100.0, n: int = 6000) -> dict[str, f
     return out
 
 
-def run_job(args: tuple[str, str, float | None]) -> tuple[str, str, dict[str, float]]:
+def run_job(args: tuple[str, str, float | None]) -> tuple[str, str, dict[str, float] | None]:
     name, path, seconds = args
-    trial = load_trial(path)
+    trial = try_load_trial(path)
+    if trial is None:  # unreadable file: skipped with a one-line message
+        return name, Path(path).stem, None
     if seconds is not None:
         trial = segment(trial, seconds)
     if name in OURS:
@@ -224,6 +226,8 @@ def main(argv: list[str] | None = None) -> int:
     per: dict[str, dict[str, dict[str, float]]] = {n: {} for n in names}
     with ProcessPoolExecutor(max_workers=a.jobs) as pool:
         for i, (n, tname, m) in enumerate(pool.map(run_job, jobs), start=1):
+            if m is None:
+                continue
             per[n][tname] = m
             print(
                 f"[{i}/{len(jobs)}] {n:10s} {tname:40s} total {m['total_rmse_deg']:6.2f}° "
@@ -231,6 +235,9 @@ def main(argv: list[str] | None = None) -> int:
                 file=sys.stderr,
                 flush=True,
             )
+    if not all(per.values()):
+        print(f"no readable BROAD trial under {a.broad}: attitude_peers skipped", file=sys.stderr)
+        return 0
     avg = {n: {k: float(np.mean([m[k] for m in per[n].values()])) for k in METRICS} for n in names}
     ref_peer = "vqf" if "vqf" in avg else None
     rows = []

@@ -48,8 +48,8 @@ from relloc_filters.core.attitude.broad import (
     broad_noise,
     evaluate_trial,
     list_trials,
-    load_trial,
     segment,
+    try_load_trial,
 )
 from relloc_filters.core.attitude.ekf import EkfAhrs
 from relloc_filters.core.attitude.evaluate import attitude_errors, run_filter
@@ -83,9 +83,13 @@ METRICS = (
 
 
 # ---------------------------------------------------------------------------- BROAD
-def _run_broad(args: tuple[str, str, float | None]) -> tuple[str, str, dict[str, float]]:
+def _run_broad(
+    args: tuple[str, str, float | None],
+) -> tuple[str, str, dict[str, float] | None]:
     name, path, seconds = args
-    trial = load_trial(path)
+    trial = try_load_trial(path)
+    if trial is None:  # unreadable file: skipped with a one-line message
+        return name, Path(path).stem, None
     if seconds is not None:
         trial = segment(trial, seconds)
     if name == "vqf":
@@ -128,13 +132,20 @@ def run_broad(
         raise SystemExit(f"no BROAD trials found under {root}")
     tasks = [(n, str(p), seconds) for n in names for p in paths]
     results: dict[str, dict[str, dict[str, float]]] = {n: {} for n in names}
+    skipped: set[str] = set()
     with ProcessPoolExecutor(max_workers=jobs) as pool:
         for i, (n, tname, m) in enumerate(pool.map(_run_broad, tasks), start=1):
+            if m is None:
+                skipped.add(tname)
+                continue
             results[n][tname] = m
             print(
                 f"[{i}/{len(tasks)}] {n:18s} {tname:36s} total {m['total_rmse_deg']:6.2f}°",
                 file=sys.stderr,
             )
+    if not any(results.values()):
+        print(f"no readable BROAD trial under {root}", file=sys.stderr)
+        return {"trials": [], "skipped": sorted(skipped), "per_trial": results}
     averages = {
         n: {k: float(np.mean([m[k] for m in per.values()])) for k in METRICS}
         for n, per in results.items()
@@ -147,7 +158,8 @@ def run_broad(
         if any(t[:2] not in DESIGN_TRIALS for t in per)
     }
     return {
-        "trials": [p.stem for p in paths],
+        "trials": [p.stem for p in paths if p.stem not in skipped],
+        "skipped": sorted(skipped),
         "segment_seconds": seconds,
         "per_trial": results,
         "average": averages,
@@ -214,7 +226,7 @@ def gains_summary() -> dict[str, Any]:
 def markdown(res: dict[str, Any]) -> str:
     lines = ["# Attitude filters: §4.4.3 rate cases, BROAD, per-update cost", ""]
     b = res.get("broad")
-    if b:
+    if b and b["trials"]:
         lines += [
             f"BROAD, {len(b['trials'])} trials"
             + (f" (first {b['segment_seconds']:g} s)" if b["segment_seconds"] else "")

@@ -80,3 +80,68 @@ def test_rincf_on_broad_segment(
         official, aligned = bounds[name]
         assert m["total_rmse_deg"] < official, f"{trial} {name}: {m}"
         assert m["total_hc_rmse_deg"] < aligned, f"{trial} {name}: {m}"
+
+
+def _write_tiny_trial(path: Path, n: int = 40, *, extra_info: bool = True) -> None:
+    """A small synthetic trial in BROAD's layout (MAT v5), ``info`` last as in BROAD."""
+    import scipy.io
+
+    rng = np.random.default_rng(3)
+    d = {
+        "imu_gyr": rng.normal(0.0, 0.01, (n, 3)),
+        "imu_acc": np.tile([0.0, 0.0, 9.81], (n, 1)),
+        "imu_mag": np.tile([0.0, 20.0, -40.0], (n, 1)),
+        "opt_quat": np.tile([1.0, 0.0, 0.0, 0.0], (n, 1)),
+        "sampling_rate": np.array([[100.0]]),
+        "movement": np.ones((n, 1), dtype=bool),
+    }
+    if extra_info:
+        d["info"] = "x" * 4000
+    scipy.io.savemat(str(path), d, do_compression=False)
+
+
+def test_loader_tolerates_truncated_info_and_skips_bad_files(tmp_path: Path) -> None:
+    """A trailing `info` cut short does not matter; an empty file and a file cut inside
+    the sensor data are skipped with one line each; the good trials load."""
+    from relloc_filters.core.attitude.broad import (
+        BroadLoadError,
+        load_all,
+        load_trial,
+        try_load_trial,
+    )
+
+    _write_tiny_trial(tmp_path / "01_good.mat")
+    _write_tiny_trial(tmp_path / "02_cut_info.mat")
+    raw = (tmp_path / "02_cut_info.mat").read_bytes()
+    (tmp_path / "02_cut_info.mat").write_bytes(raw[:-1000])  # inside the 4000-char info
+    (tmp_path / "03_empty.mat").write_bytes(b"")
+    (tmp_path / "04_cut_data.mat").write_bytes(raw[: len(raw) // 4])
+    tr = load_trial(tmp_path / "02_cut_info.mat")
+    assert tr.gyro.shape == (40, 3) and tr.sampling_rate == 100.0
+    with pytest.raises(BroadLoadError, match="empty"):
+        load_trial(tmp_path / "03_empty.mat")
+    with pytest.raises(BroadLoadError, match="04_cut_data"):
+        load_trial(tmp_path / "04_cut_data.mat")
+    import io
+
+    log = io.StringIO()
+    assert try_load_trial(tmp_path / "03_empty.mat", log=log) is None
+    trials = load_all(tmp_path, log=log)
+    assert [t.name for t in trials] == ["01_good", "02_cut_info"]
+    lines = log.getvalue().splitlines()
+    assert len(lines) == 3 and all(line.startswith("skipping BROAD trial") for line in lines)
+
+
+def test_bench_runs_on_folder_with_bad_files(tmp_path: Path) -> None:
+    """`bench_attitude --broad DIR` on a folder with a truncated and an empty file: the
+    readable trials are benchmarked, the others skipped, no abort."""
+    from relloc_filters import bench_attitude
+
+    _write_tiny_trial(tmp_path / "01_good.mat", n=300)
+    raw = (tmp_path / "01_good.mat").read_bytes()
+    (tmp_path / "02_cut_info.mat").write_bytes(raw[:-1000])
+    (tmp_path / "03_empty.mat").write_bytes(b"")
+    res = bench_attitude.run_broad(tmp_path, ["rincf"], seconds=None, trials=None, jobs=1)
+    assert res["trials"] == ["01_good", "02_cut_info"]
+    assert res["skipped"] == ["03_empty"]
+    assert math.isfinite(res["average"]["rincf"]["total_rmse_deg"])

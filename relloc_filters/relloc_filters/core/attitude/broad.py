@@ -9,8 +9,10 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TextIO
 
 import numpy as np
 import scipy.io
@@ -35,42 +37,112 @@ class BroadTrial:
     groups: tuple[str, ...] = ()
 
 
+#: The variables read from a trial file; any other (e.g. the trailing ``info`` text, which
+#: is truncated in some copies) is never decoded.
+TRIAL_VARIABLES = ("imu_gyr", "imu_acc", "imu_mag", "opt_quat", "sampling_rate", "movement")
+
+
+class BroadLoadError(ValueError):
+    """A trial file that cannot be used (empty, truncated inside a needed variable, missing
+    or malformed variables); the message is one line naming the file and the cause."""
+
+
+def _read_variables(p: Path) -> dict[str, np.ndarray]:
+    """The :data:`TRIAL_VARIABLES` of a MAT v5 file (scipy reads only those and stops once
+    all are found) or of a v7.3 (HDF5) file when h5py is available."""
+    if p.stat().st_size == 0:
+        raise BroadLoadError(f"{p.name}: empty file")
+    with p.open("rb") as fh:
+        head = fh.read(512)
+    if head.startswith(b"\x89HDF") or b"MATLAB 7.3" in head[:128]:
+        try:
+            import h5py  # optional: only for v7.3 files
+        except ImportError:
+            raise BroadLoadError(f"{p.name}: MAT v7.3 (HDF5) file needs h5py") from None
+        try:
+            with h5py.File(p, "r") as h:
+                # MATLAB stores arrays column-major: transpose to N x k
+                return {k: np.asarray(h[k]).T for k in TRIAL_VARIABLES if k in h}
+        except (OSError, KeyError) as e:
+            raise BroadLoadError(f"{p.name}: unreadable HDF5 ({e})") from None
+    try:
+        return scipy.io.loadmat(str(p), variable_names=list(TRIAL_VARIABLES))
+    except (OSError, ValueError, TypeError, EOFError, scipy.io.matlab.MatReadError) as e:
+        raise BroadLoadError(f"{p.name}: unreadable ({type(e).__name__}: {e})") from None
+
+
 def load_trial(path: str | Path, *, groups: tuple[str, ...] = ()) -> BroadTrial:
-    """Load one BROAD .mat trial."""
+    """Load one BROAD .mat trial; raises :class:`BroadLoadError` (one-line message) for a
+    file that is empty, truncated inside a needed variable or lacks one."""
     p = Path(path)
-    d = scipy.io.loadmat(str(p))
-    fs = float(np.asarray(d["sampling_rate"]).ravel()[0])
+    d = _read_variables(p)
+    missing = [k for k in TRIAL_VARIABLES if k not in d]
+    if missing:
+        raise BroadLoadError(f"{p.name}: missing variables {missing} (truncated?)")
+    fs = float(np.asarray(d["sampling_rate"], dtype=float).ravel()[0])
+    if not (math.isfinite(fs) and fs > 0.0):
+        raise BroadLoadError(f"{p.name}: sampling_rate {fs} is not a positive rate")
     gyro = np.asarray(d["imu_gyr"], dtype=float)
     n = gyro.shape[0]
+    arrays = {
+        "imu_gyr": (gyro, 3),
+        "imu_acc": (np.asarray(d["imu_acc"], dtype=float), 3),
+        "imu_mag": (np.asarray(d["imu_mag"], dtype=float), 3),
+        "opt_quat": (np.asarray(d["opt_quat"], dtype=float), 4),
+    }
+    for key, (a, cols) in arrays.items():
+        if a.ndim != 2 or a.shape != (n, cols):
+            raise BroadLoadError(f"{p.name}: {key} has shape {a.shape}, expected ({n}, {cols})")
+    movement = np.asarray(d["movement"]).ravel().astype(bool)
+    if movement.shape != (n,):
+        raise BroadLoadError(f"{p.name}: movement has {movement.size} samples, expected {n}")
     return BroadTrial(
         name=p.stem,
         t=np.arange(n) / fs,
         gyro=gyro,
-        acc=np.asarray(d["imu_acc"], dtype=float),
-        mag=np.asarray(d["imu_mag"], dtype=float),
-        q_ref=np.asarray(d["opt_quat"], dtype=float),
-        movement=np.asarray(d["movement"]).ravel().astype(bool),
+        acc=arrays["imu_acc"][0],
+        mag=arrays["imu_mag"][0],
+        q_ref=arrays["opt_quat"][0],
+        movement=movement,
         sampling_rate=fs,
         groups=groups,
     )
 
 
 def list_trials(root: str | Path) -> list[Path]:
-    """Sorted trial files under ``root`` (the BROAD folder with trials.json)."""
+    """Sorted ``*.mat`` files in ``root`` (any folder of BROAD trials; unreadable files are
+    only found out when loaded, see :func:`try_load_trial`)."""
     return sorted(Path(root).glob("*.mat"))
 
 
-def load_all(root: str | Path) -> list[BroadTrial]:
-    """All trials under ``root`` with their groups from trials.json (if present)."""
-    root = Path(root)
-    info: dict = {}
-    tj = root / "trials.json"
-    if tj.is_file():
+def trial_groups(root: str | Path) -> dict[str, tuple[str, ...]]:
+    """Trial stem → groups from ``root/trials.json`` (empty when absent or unreadable)."""
+    tj = Path(root) / "trials.json"
+    try:
         info = json.loads(tj.read_text()).get("trials", {})
-    return [
-        load_trial(p, groups=tuple(info.get(p.stem, {}).get("groups", ())))
-        for p in list_trials(root)
-    ]
+    except (OSError, ValueError, AttributeError):
+        return {}
+    return {k: tuple(v.get("groups", ())) for k, v in info.items() if isinstance(v, dict)}
+
+
+def try_load_trial(
+    path: str | Path, *, groups: tuple[str, ...] = (), log: TextIO | None = None
+) -> BroadTrial | None:
+    """:func:`load_trial`, or None after one line ``skipping <file>: <cause>`` on ``log``
+    (stderr by default) for an unusable file: a benchmark never aborts on one."""
+    try:
+        return load_trial(path, groups=groups)
+    except (BroadLoadError, OSError) as e:
+        print(f"skipping BROAD trial {e}", file=log if log is not None else sys.stderr)
+        return None
+
+
+def load_all(root: str | Path, *, log: TextIO | None = None) -> list[BroadTrial]:
+    """Every readable trial under ``root`` with its groups from trials.json (if present);
+    unreadable files are skipped with a one-line message."""
+    groups = trial_groups(root)
+    trials = (try_load_trial(p, groups=groups.get(p.stem, ()), log=log) for p in list_trials(root))
+    return [t for t in trials if t is not None]
 
 
 def segment(trial: BroadTrial, t_end: float) -> BroadTrial:
