@@ -25,6 +25,20 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+# Plausibility bounds beside finiteness (issue 20): a value beyond these is physically
+# impossible for the platforms of the thesis (UGVs, MAVs), or a sensor's saturated /
+# garbage output, and is rejected as ``implausible`` before it can overflow the linear
+# algebra of a filter (an odometry rate of 1e150 rad/s overflowed gamma_matrix). Each
+# is well above what any supported sensor reports.
+MAX_SPEED = 100.0  # [m/s] linear velocity (own or communicated)
+MAX_ANGULAR_RATE = 100.0  # [rad/s] gyros saturate at 35-70 rad/s (2000-4000 deg/s)
+MAX_ACCELERATION = 2000.0  # [m/s^2] ~200 g; MEMS accelerometers saturate at 16-400 g
+MAX_MAG_FIELD_UT = 1e4  # [uT] magnetometers saturate at 0.1-5 mT; the earth gives 25-65 uT
+MAX_RANGE = 1e4  # [m] range of a relative fix
+MIN_VARIANCE = 1e-12  # a reported variance (SI units squared) below this is no measurement
+MAX_VARIANCE = 1e6  # ... above this it is no information (use 0 = default)
+MAX_COVARIANCE_ENTRY = 1e12  # entries of covariances only checked (1e6/1e9 = "unknown")
+
 
 class Rejected(ValueError):
     """An input failed validation; ``reason`` is a stable identifier."""

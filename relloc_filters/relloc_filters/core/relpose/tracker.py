@@ -27,6 +27,15 @@ detection and dropped after ``drop_after`` seconds without a fix. It
   initialisation; their heading is observable only with communicated target
   velocities (S1/S3, Table 3.3), which then also initialise it (velocity of the
   line fit in the observer frame against the communicated body velocity);
+* bounds its state against floods (issue 20): every value is checked against the
+  plausibility bounds of :mod:`relloc_filters.validation` beside finiteness; at most
+  ``max_targets`` filters (a new id evicts the longest-silent target once it is
+  LOST, else it is rejected as ``range_bearing_too_many_targets``) and
+  ``max_pending`` initialisation windows (the one with the fewest sightings is
+  evicted); first sightings
+  older than the own-motion history window (or than its oldest odometry) expire, so
+  a start only uses sightings that the observer's own motion history covers; no
+  filter is predicted over more than ``max_prediction_gap`` (its target is dropped);
 * classifies observability per target (:mod:`relloc_filters.core.observability`,
   ``Availability.nonholonomic`` per target) and derives the published status.
 
@@ -109,6 +118,12 @@ class TrackerConfig:
     max_stamp_age: float = 5.0
     reset_backwards: float = 2.0
     reset_confirm: int = 3
+    # flood bounds (issue 20): filters, pending initialisation windows, fixes per window,
+    # longest prediction [s] (a longer silence drops the target, whatever drop_after says)
+    max_targets: int = 64
+    max_pending: int = 64
+    max_pending_fixes: int = 256
+    max_prediction_gap: float = 30.0
 
     def __post_init__(self) -> None:
         if self.filter_type not in FILTER_TYPES:
@@ -127,6 +142,22 @@ class TrackerConfig:
         if any(i > 65535 for i in ids):
             raise ValueError("holonomic_target_ids must be robot ids 1..65535 (0 = none)")
         self.holonomic_target_ids = ids
+        for name in ("max_targets", "max_pending", "max_pending_fixes"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"{name} must be >= 1")
+        if not self.max_prediction_gap > 0.0:
+            raise ValueError("max_prediction_gap must be > 0")
+
+    @property
+    def history_window(self) -> float:
+        """[s] own-motion (odometry) history kept for initialisation windows; pending
+        first sightings older than this (behind the newest fix) expire."""
+        return 2.0 * self.init_window + 1.0
+
+    @property
+    def drop_limit(self) -> float:
+        """[s] silence after which a target's filter is dropped before it is predicted."""
+        return min(self.drop_after, self.max_prediction_gap)
 
     def nonholonomic_for(self, target_id: int) -> bool:
         """True if v_iy = 0 holds for ``target_id`` (constraint on, target not holonomic)."""
@@ -163,6 +194,10 @@ class _Track:
 
 
 _IDX6 = [0, 1, 2, 5]
+# own-motion history entries kept at most (odometry at 200 Hz over a 3 s window is 600;
+# under an odometry flood only the newest are kept and pending sightings older than the
+# oldest kept entry expire)
+_MAX_U_HIST = 4096
 
 
 def make_filter(cfg: TrackerConfig, t: float, x0: FloatArray, P0: FloatArray) -> RelPoseFilter:
@@ -225,7 +260,7 @@ class RelPoseTracker:
         self.w_l3 = np.zeros(3)
         self.latest_t = -math.inf
         self._pending: dict[int, list[tuple[float, FloatArray, FloatArray]]] = {}
-        self._u_hist: deque[tuple[float, FloatArray]] = deque()
+        self._u_hist: deque[tuple[float, FloatArray]] = deque(maxlen=_MAX_U_HIST)
         # communicated velocities (t, v (3) in {I*}, ω, var of v along x, y) of
         # holonomic targets, kept for their initialisation (also before their first fix)
         self._v_hist: dict[int, deque[tuple[float, FloatArray, float, float]]] = {}
@@ -268,7 +303,12 @@ class RelPoseTracker:
         try:
             q = validation.quaternion_wxyz(q_wxyz, "attitude quaternion", tol=1e-2)
             if covariance is not None:
-                C = validation.finite_array(covariance, "orientation covariance", (3, 3))
+                C = validation.bounded_array(
+                    covariance,
+                    "orientation covariance",
+                    validation.MAX_COVARIANCE_ENTRY,
+                    (3, 3),
+                )
                 if C[0, 0] == -1.0:
                     raise validation.Rejected("bad_value", "imu/data carries no orientation")
                 if np.any(C != 0.0):
@@ -316,12 +356,15 @@ class RelPoseTracker:
         the thesis' model), only checked.
         """
         try:
-            v = validation.finite_array(v_body, "odometry velocity", (3,))
-            w = validation.finite_array(w_body, "odometry angular velocity", (3,))
+            v = validation.bounded_array(v_body, "odometry velocity", validation.MAX_SPEED, (3,))
+            w = validation.bounded_array(
+                w_body, "odometry angular velocity", validation.MAX_ANGULAR_RATE, (3,)
+            )
             if covariance is not None:
-                validation.covariance(
-                    covariance, "twist covariance", 6, allow_zero_rows=True, sym_tol=1e-6
+                C = validation.bounded_array(
+                    covariance, "twist covariance", validation.MAX_COVARIANCE_ENTRY, (6, 6)
                 )
+                validation.covariance(C, "twist covariance", 6, allow_zero_rows=True, sym_tol=1e-6)
         except validation.Rejected as e:
             return self._reject(f"odom_{e.reason}")
         if not self._stamp("odom", t, now):
@@ -336,7 +379,7 @@ class RelPoseTracker:
         self.u = np.array([v_s[0], v_s[1], v_s[2], w_s[2]])
         self.w_l3 = w_s
         self._u_hist.append((t, self.u.copy()))
-        while self._u_hist and self._u_hist[0][0] < t - 2.0 * self.cfg.init_window - 1.0:
+        while self._u_hist and self._u_hist[0][0] < t - self.cfg.history_window:
             self._u_hist.popleft()
         self.latest_t = max(self.latest_t, t)
         self._expire(t)
@@ -350,9 +393,32 @@ class RelPoseTracker:
         """Drop targets silent for more than ``drop_after`` at data time ``t`` before an
         input at ``t`` would predict them over the gap (after a jump forward of the
         stamps, e.g. a garbage stamp, that prediction would take gap/max_step steps)."""
-        for tid in [k for k, tr in self.tracks.items() if t - tr.last_fix > self.cfg.drop_after]:
+        limit = self.cfg.drop_limit
+        for tid in [k for k, tr in self.tracks.items() if t - tr.last_fix > limit]:
             del self.tracks[tid]
             self.accepted["dropped_silent"] += 1
+        self._expire_pending(t)
+
+    def _expire_pending(self, t: float) -> None:
+        """Forget initialisation windows whose newest sighting is older than the
+        own-motion history window at data time ``t`` (``pending_expired``)."""
+        horizon = t - self.cfg.history_window
+        for tid in [k for k, pend in self._pending.items() if pend and pend[-1][0] < horizon]:
+            del self._pending[tid]
+            self.accepted["pending_expired"] += 1
+
+    def _room_for_target(self, t: float) -> bool:
+        """True if a new target may get a filter (or a pending window): below
+        ``max_targets``, or after evicting the longest-silent target that is LOST
+        (silent > ``lost_after``) at data time ``t`` (``targets_evicted``)."""
+        if len(self.tracks) < self.cfg.max_targets:
+            return True
+        oldest = min(self.tracks, key=lambda k: self.tracks[k].last_fix, default=None)
+        if oldest is not None and t - self.tracks[oldest].last_fix > self.cfg.lost_after:
+            del self.tracks[oldest]
+            self.accepted["targets_evicted"] += 1
+            return True
+        return False
 
     def _input(self) -> FloatArray:
         """(v_l, ω_l) for the 2.5D filters; (v_l, ω_l (3)) for the SE(3) IEKF."""
@@ -377,10 +443,13 @@ class RelPoseTracker:
         Range [m] > 0, angles [rad], variances ≥ 0 (0 = configured default).
         """
         try:
-            for name, v in (("range", r), ("azimuth", azimuth), ("elevation", elevation)):
-                validation.finite_scalar(v, name)
+            validation.bounded_scalar(r, "range", -validation.MAX_RANGE, validation.MAX_RANGE)
+            for name, v in (("azimuth", azimuth), ("elevation", elevation)):
+                validation.bounded_scalar(v, name, -4.0 * math.pi, 4.0 * math.pi)
             for name, v in (("range", var_r), ("azimuth", var_az), ("elevation", var_el)):
-                validation.finite_scalar(v, f"{name} variance")
+                v = validation.finite_scalar(v, f"{name} variance")
+                if (v != 0.0 and abs(v) < validation.MIN_VARIANCE) or v > validation.MAX_VARIANCE:
+                    raise validation.Rejected("implausible", f"{name} variance {v:g}")
         except validation.Rejected as e:
             return self._reject(f"range_bearing_{e.reason}")
         try:
@@ -413,6 +482,8 @@ class RelPoseTracker:
         self._expire(t)
         tr = self.tracks.get(target_id)
         if tr is None:
+            if not self._room_for_target(t):
+                return self._reject("range_bearing_too_many_targets")
             self._start_track(t, target_id, y, R)
             self.accepted["range_bearing"] += 1
             return True
@@ -470,7 +541,7 @@ class RelPoseTracker:
         if self.cfg.init_window <= 0.0 or not windowed:
             self._create(t, tid, y, R, 0.0, math.pi**2 / 3.0, self.cfg.initial_speed, None)
             return
-        pend = self._pending.setdefault(tid, [])
+        pend = self._pending_window(tid, t)
         if pend and t < pend[-1][0]:
             self.rejected["range_bearing_out_of_order"] += 1
             return
@@ -498,6 +569,43 @@ class RelPoseTracker:
         var_th = var_w / speed**2 + (0.5 * self.cfg.init_window) ** 2
         self._create(t, tid, y, R, theta, var_th, speed, float(w[2]))
         self.accepted["lemma3_initialisations"] += 1
+
+    def _pending_window(self, tid: int, t: float) -> list[tuple[float, FloatArray, FloatArray]]:
+        """The initialisation window of ``tid`` to which a sighting at ``t`` is added.
+
+        Sightings older than the own-motion history window before ``t``, or than the
+        oldest own-motion (odometry) sample kept, are dropped from it: the line fit
+        needs the observer's motion between them (``pending_fixes_expired``). A new
+        window beyond ``max_pending`` evicts the one with the fewest sightings, the one
+        seen longest ago among those (``pending_evicted``); a window longer than
+        ``max_pending_fixes`` is thinned to every second fix (``pending_thinned``),
+        keeping its time span.
+        """
+        pend = self._pending.get(tid)
+        if pend is None:
+            if len(self._pending) >= self.cfg.max_pending:
+                # the window with the fewest sightings, of those the one seen longest ago:
+                # a flood of one-off ids evicts its own kind before a target seen often
+                victim = min(
+                    self._pending, key=lambda k: (len(self._pending[k]), self._pending[k][-1][0])
+                )
+                del self._pending[victim]
+                self.accepted["pending_evicted"] += 1
+            pend = self._pending[tid] = []
+            return pend
+        cutoff = t - self.cfg.history_window
+        if self._u_hist:
+            cutoff = max(cutoff, self._u_hist[0][0])
+        n_old = 0
+        while n_old < len(pend) and pend[n_old][0] < cutoff:
+            n_old += 1
+        if n_old:
+            del pend[:n_old]
+            self.accepted["pending_fixes_expired"] += n_old
+        if len(pend) >= self.cfg.max_pending_fixes:
+            del pend[1::2]
+            self.accepted["pending_thinned"] += 1
+        return pend
 
     def _velocity_known(self, tid: int, t: float) -> bool:
         """A communicated velocity of ``tid`` younger than ``target_velocity_timeout`` at t."""
@@ -632,10 +740,19 @@ class RelPoseTracker:
         unknown targets they are rejected (``target_velocity_unknown_target``).
         """
         try:
-            vv = validation.finite_array(v, "target velocity", (3,))
-            w = validation.finite_scalar(w, "target turn rate")
-            Rv = validation.covariance(R_v, "target velocity covariance", 3, sym_tol=1e-6)
+            vv = validation.bounded_array(v, "target velocity", validation.MAX_SPEED, (3,))
+            lim_w = validation.MAX_ANGULAR_RATE
+            w = validation.bounded_scalar(w, "target turn rate", -lim_w, lim_w)
+            Rv = validation.bounded_array(
+                R_v, "target velocity covariance", validation.MAX_VARIANCE, (3, 3)
+            )
+            Rv = validation.covariance(Rv, "target velocity covariance", 3, sym_tol=1e-6)
+            if float(np.min(np.diag(Rv))) < validation.MIN_VARIANCE:
+                raise validation.Rejected("implausible", "target velocity variance below 1e-12")
             var_w = validation.finite_scalar(var_w, "turn rate variance", strictly_positive=True)
+            validation.bounded_scalar(
+                var_w, "turn rate variance", validation.MIN_VARIANCE, validation.MAX_VARIANCE
+            )
             if q_wxyz is not None:
                 L = leveling_rotation(
                     validation.quaternion_wxyz(q_wxyz, "target attitude quaternion", tol=1e-2)
@@ -643,7 +760,9 @@ class RelPoseTracker:
                 vv = L @ vv
                 Rv = L @ Rv @ L.T
                 if w_body is not None:
-                    wb = validation.finite_array(w_body, "target angular velocity", (3,))
+                    wb = validation.bounded_array(
+                        w_body, "target angular velocity", validation.MAX_ANGULAR_RATE, (3,)
+                    )
                     w = float((L @ wb)[2])
         except validation.Rejected as e:
             return self._reject(f"target_velocity_{e.reason}")
@@ -689,7 +808,7 @@ class RelPoseTracker:
             silence = t - tr.last_fix
             # a track past drop_after is reported once more at its own time, not
             # predicted over the gap (a stamp far ahead would cost gap/max_step steps)
-            f = tr.buf.predicted(t) if silence <= self.cfg.drop_after else tr.buf.filter
+            f = tr.buf.predicted(t) if silence <= self.cfg.drop_limit else tr.buf.filter
             x, P = f.state(), f.covariance()
             report = self._observability(tid, tr, x, t)
             if silence > self.cfg.lost_after:
@@ -714,7 +833,7 @@ class RelPoseTracker:
                 pose6[np.ix_(_IDX6, _IDX6)] = P[:4, :4]
             twist6[np.ix_(_IDX6, _IDX6)] = P[4:, 4:]
             out.append(TargetEstimate(tid, x, P, pose6, twist6, q, status, report))
-            if silence > self.cfg.drop_after:
+            if silence > self.cfg.drop_limit:
                 del self.tracks[tid]
         return out
 
