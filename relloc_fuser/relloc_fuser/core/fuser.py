@@ -49,6 +49,7 @@ from .equivalent import (
     mutual_fusion,
     navigation_fusion,
 )
+from .neighbourhood import Neighbourhood
 from .params import FuserParams
 from .registration import RegPoint, ransac_register
 from .tracks import (
@@ -170,6 +171,14 @@ class Fuser:
         self._clock_seen: float | None = None
         #: uids of the local tracks whose heading counts as registered (:meth:`_registered`)
         self._heading_locked: set[int] = set()
+        #: the robots this fuser works on (bounded work per robot, issue 19)
+        self.hood = Neighbourhood(
+            robot_id,
+            p.neighbourhood_k,
+            p.neighbourhood_range,
+            p.neighbourhood_keep,
+            p.neighbourhood_slack,
+        )
 
     def check_clock(self, t: float) -> bool:
         """Watch the stamps of own inputs; True if time jumped back and the fuser was reset.
@@ -273,9 +282,17 @@ class Fuser:
         zero = np.zeros(4)
         while t - self.t > 1e-12:
             dt = min(self.params.max_dt, t - self.t)
-            for mix in self.mixtures.values():
-                for tr in mix:
-                    tr.x, tr.P = models.predict(tr.x, tr.P, self.u, Q, dt)
+            tracks = [tr for mix in self.mixtures.values() for tr in mix]
+            if tracks:  # all tracks in one vectorised step (same u, Q, dt)
+                X, P = models.predict_batch(
+                    np.array([tr.x for tr in tracks]),
+                    np.array([tr.P for tr in tracks]),
+                    self.u,
+                    Q,
+                    dt,
+                )
+                for k, tr in enumerate(tracks):
+                    tr.x, tr.P = X[k], P[k]
                     for key, (xc, Pc) in list(tr.common.items()):
                         tr.common[key] = models.predict(xc, Pc, self.u, Q, dt)
             # the navigation track: same model with u = 0 ({L*} is ground fixed)
@@ -302,6 +319,9 @@ class Fuser:
                 self.mixtures[rid] = mix
             else:
                 del self.mixtures[rid]
+        for rid in self.hood.refresh(self.mixtures, self.t or 0.0):  # outside the neighbourhood
+            self.mixtures.pop(rid, None)
+            self.register.pop(rid, None)
 
     def odometry(
         self, t: float, v: FloatArray, omega: float, var_v: float = 0.0, var_omega: float = 0.0
@@ -397,6 +417,7 @@ class Fuser:
         Anonymous measurements (target_id 0) go to :meth:`correct_anonymous`.
         """
         self.check_clock(t)
+        measurements = self.hood.admit_measurements(measurements, self.mixtures, self.t or t)
         good = []
         for m in measurements:
             if not is_valid_gaussian(np.asarray(m.z, float), np.asarray(m.R, float), 3):
@@ -645,6 +666,10 @@ class Fuser:
         p = self.params
         if lst.sender_id == self.id:
             return FuseReport(False, "own")
+        admitted = self.hood.admit_list(lst, self.mixtures, self.t or lst.stamp)
+        if admitted is None:  # sender outside the neighbourhood (counted in hood.skipped)
+            return FuseReport(False, "outside_neighbourhood")
+        lst = admitted
         reason = lst.validate()
         if reason is not None:
             self.rejected[reason] += 1

@@ -121,3 +121,65 @@ def predict(
     x_new = rk4(x, u, dt)
     P_new = Phi @ P @ Phi.T + Qd
     return x_new, 0.5 * (P_new + P_new.T)
+
+
+def _f_batch(X: FloatArray, u: FloatArray) -> FloatArray:
+    """:func:`f_continuous` of n states at once: X (n, 8) -> Ẋ (n, 8)."""
+    c, s = np.cos(X[:, 3]), np.sin(X[:, 3])
+    v, oml = X[:, 4:7], u[3]
+    dX = np.zeros_like(X)
+    dX[:, 0] = c * v[:, 0] - s * v[:, 1] - u[0] + oml * X[:, 1]
+    dX[:, 1] = s * v[:, 0] + c * v[:, 1] - u[1] - oml * X[:, 0]
+    dX[:, 2] = v[:, 2] - u[2]
+    dX[:, 3] = X[:, 7] - oml
+    return dX
+
+
+def predict_batch(
+    X: FloatArray, P: FloatArray, u: FloatArray, Q: FloatArray, dt: float
+) -> tuple[FloatArray, FloatArray]:
+    """:func:`predict` of n tracks at once (same model and discretisation, vectorised).
+
+    The fuser predicts all its tracks with the same input u and noise Q at every
+    odometry sample (20 Hz); one call per track cost ≈ 0.4 ms of Python overhead each,
+    which made prediction the largest part of a bounded fuser's work (issue 19).
+
+    Args:
+        X: (n, 8) states.  P: (n, 8, 8) covariances.  u, Q, dt: as :func:`predict`.
+
+    Returns:
+        (X, P) at t + dt, new arrays.
+    """
+    if dt <= 0.0 or X.shape[0] == 0:
+        return X.copy(), P.copy()
+    n = X.shape[0]
+    c, s = np.cos(X[:, 3]), np.sin(X[:, 3])
+    v, oml = X[:, 4:7], float(u[3])
+    F = np.zeros((n, 8, 8))
+    F[:, 0, 1], F[:, 1, 0] = oml, -oml  # -ω^l [e_z]×
+    F[:, 0, 3] = -s * v[:, 0] - c * v[:, 1]  # dR_θ/dθ v
+    F[:, 1, 3] = c * v[:, 0] - s * v[:, 1]
+    F[:, 0, 4], F[:, 0, 5], F[:, 1, 4], F[:, 1, 5] = c, -s, s, c
+    F[:, 2, 6] = 1.0
+    F[:, 3, 7] = 1.0
+    G = np.zeros((n, 8, 8))
+    G[:, 0, 0] = G[:, 1, 1] = G[:, 2, 2] = G[:, 3, 3] = 1.0
+    G[:, 0, 3], G[:, 1, 3] = -X[:, 1], X[:, 0]  # [e_z]× p
+    G[:, 4:, 4:] = np.eye(4)
+    Fdt = F * dt
+    Phi = np.eye(8) + Fdt + 0.5 * Fdt @ Fdt
+    Qc = G @ Q @ G.transpose(0, 2, 1)
+    FQ = F @ Qc
+    Qd = (
+        Qc * dt
+        + 0.5 * (FQ + FQ.transpose(0, 2, 1)) * dt**2
+        + (FQ @ F.transpose(0, 2, 1)) * dt**3 / 3.0
+    )
+    k1 = _f_batch(X, u)
+    k2 = _f_batch(X + 0.5 * dt * k1, u)
+    k3 = _f_batch(X + 0.5 * dt * k2, u)
+    k4 = _f_batch(X + dt * k3, u)
+    X_new = X + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    X_new[:, 3] = wrap_angle(X_new[:, 3])
+    P_new = Phi @ P @ Phi.transpose(0, 2, 1) + Qd
+    return X_new, 0.5 * (P_new + P_new.transpose(0, 2, 1))

@@ -133,6 +133,24 @@ class FuserParams:
             0 disables.
         time_jump_confirm: consecutive such inputs needed (one late message
             does not reset).
+        neighbourhood_k: bounded work per robot (issue 19, our addition; see
+            :mod:`relloc_fuser.core.neighbourhood`): the fuser tracks and fuses only
+            the k nearest robots by current estimate (plus ``neighbourhood_keep``);
+            lists of other senders are refused, their tracks in admitted lists and
+            their measurements skipped before any linear algebra, their mixtures
+            deleted. 0 = no count bound (with range 0: the thesis' all-to-all).
+            Default 8: teams up to 9 robots are unchanged; bench/scale.py measures
+            the accuracy inside the neighbourhood against all-to-all.
+        neighbourhood_range: [m] only robots within this distance (current
+            estimate) are members; 0 = any distance.
+        neighbourhood_keep: robot ids always in the neighbourhood (not counted in k).
+        neighbourhood_slack: exit hysteresis in ranks: a member is dropped when it
+            ranks beyond k + slack (two robots swapping places at the boundary do
+            not delete and re-create tracks every second).
+        list_budget: [lists/s] most peer lists fused per second by the node's fair
+            scheduler (:class:`relloc_fuser.core.schedule.ListScheduler`: newest list
+            per sender, oldest-waiting sender first); 0 = no budget. Default 16 =
+            k + slack neighbours at 1.6 Hz.
     """
 
     p_d: float = 0.9
@@ -174,6 +192,11 @@ class FuserParams:
     consistency_warmup: float = 5.0
     time_jump_reset: float = 2.0
     time_jump_confirm: int = 3
+    neighbourhood_k: int = 8
+    neighbourhood_range: float = 0.0
+    neighbourhood_keep: tuple[int, ...] = ()
+    neighbourhood_slack: int = 2
+    list_budget: float = 16.0
 
     def __post_init__(self) -> None:
         for name in ("p_d", "p_g", "p_b"):
@@ -192,6 +215,13 @@ class FuserParams:
             raise ValueError("quarantine_after and release_after must be >= 1")
         if self.local_update not in ("ekf", "iekf"):
             raise ValueError("local_update must be 'ekf' or 'iekf'")
+        if self.neighbourhood_k < 0 or self.neighbourhood_slack < 0:
+            raise ValueError("neighbourhood_k and neighbourhood_slack must be >= 0")
+        if not self.neighbourhood_range >= 0.0 or not self.list_budget >= 0.0:
+            raise ValueError("neighbourhood_range and list_budget must be >= 0")
+        object.__setattr__(
+            self, "neighbourhood_keep", tuple(int(r) for r in self.neighbourhood_keep)
+        )
 
     def gate_consistency(self, dim: int) -> float:
         """χ²_dim quantile at ``consistency_p`` (peer consistency check)."""
