@@ -191,6 +191,25 @@ class Neighbourhood:
         return sorted(set(drop))
 
     # -- filters --------------------------------------------------------------
+    def admit_sender(
+        self, sender: int, tracks: Sequence[Any], mixtures: dict[int, list[Track]], t: float
+    ) -> bool:
+        """Is a list of ``sender`` worth fusing? Members yes; others are offered at the
+        distance of their track of us (‖x^{i,l}‖, means only), unknown if absent. Refusals
+        are counted (``lists``). Cheap: the node asks before queueing a list for the budget.
+        ``tracks``: anything with relloc_msgs/Track's robot_id, kind and state."""
+        if self.contains(sender):
+            return True
+        d = math.inf
+        for tr in tracks:
+            if tr.robot_id == self.own_id and tr.kind != KIND_NAVIGATION:
+                if len(tr.state) >= 3:
+                    d = min(d, _norm3(tr.state))
+        if self.offer(sender, d, mixtures, t):
+            return True
+        self.skipped["lists"] += 1
+        return False
+
     def admit_list(
         self, lst: TrackList, mixtures: dict[int, list[Track]], t: float
     ) -> TrackList | None:
@@ -205,15 +224,8 @@ class Neighbourhood:
         if not self.bounded:
             return lst
         i = lst.sender_id
-        if not self.contains(i):
-            d = math.inf
-            for tr in lst.tracks:
-                if tr.robot_id == self.own_id and tr.kind != KIND_NAVIGATION:
-                    if len(tr.state) >= 3:
-                        d = min(d, _norm3(tr.state))
-            if not self.offer(i, d, mixtures, t):
-                self.skipped["lists"] += 1
-                return None
+        if not self.admit_sender(i, lst.tracks, mixtures, t):
+            return None
         mix_i = mixtures.get(i)
         x_li = self._best(mix_i).x if mix_i else None
         kept = []
