@@ -56,6 +56,7 @@ from relloc_filters.geometry import (
 from relloc_filters.rosutil import declare_read_only, publish_diagnostics, spin
 from relloc_fuser.auth import TeamKey
 from relloc_fuser.core.fuser import Fuser, Measurement
+from relloc_fuser.core.guard import check_stamp
 from relloc_fuser.core.intake import TrackListIntake, seal
 from relloc_fuser.core.params import FuserParams
 from relloc_fuser.msg_conv import (
@@ -118,6 +119,18 @@ _PARAMETERS: list[tuple[str, object, str, object]] = [
     ("nav_register", True, "use the navigation frame register (§6.2.1)", None),
     ("max_list_age", 2.0, "reject peer lists older than this [s]", _POS),
     ("reorder_tolerance", 0.2, "inputs up to this late [s] are applied at the fuser time", _POS),
+    (
+        "max_input_future",
+        0.1,
+        "own inputs stamped more than this [s] ahead of the node clock are rejected",
+        _POS,
+    ),
+    (
+        "max_input_age",
+        10.0,
+        "own inputs stamped more than this [s] behind the node clock are rejected",
+        _POS,
+    ),
     ("default_range_variance", 1e-4, "[m^2] used when a measurement says 0 (unknown)", _POS),
     ("default_angle_variance", 4e-6, "[rad^2] used when a measurement says 0 (unknown)", _POS),
     ("seed", 0, "seed of the random birth headings and RANSAC sampling", None),
@@ -181,6 +194,8 @@ class FuserNode(Node):
             nav_register=bool(g("nav_register").value),
         )
         self.tol = float(g("reorder_tolerance").value)
+        self.max_input_future = float(g("max_input_future").value)
+        self.max_input_age = float(g("max_input_age").value)
         self.var_r0 = float(g("default_range_variance").value)
         self.var_a0 = float(g("default_angle_variance").value)
         self.frame = f"robot{self.robot_id}/base_stabilized"
@@ -220,11 +235,19 @@ class FuserNode(Node):
         self.create_timer(1.0, self._diagnostics)
 
     # -- time ---------------------------------------------------------------
-    def _time(self, stamp: object, what: str) -> float | None:
-        t = stamp_to_sec(stamp)
-        if not math.isfinite(t):
-            self.rejected[f"{what}_bad_stamp"] += 1
+    def _time(self, stamp: Any, what: str) -> float | None:
+        """The input time [s] to apply, or None (counted as ``<what>_<reason>``).
+
+        Checked against the node clock first (:func:`relloc_fuser.core.guard.check_stamp`:
+        unset, invalid, future, far past), then against the fuser's time.
+        """
+        reason = check_stamp(
+            stamp.sec, stamp.nanosec, self._now(), self.max_input_future, self.max_input_age
+        )
+        if reason is not None:
+            self.rejected[f"{what}_{reason}"] += 1
             return None
+        t = stamp_to_sec(stamp)
         if self.fuser.check_clock(t):  # time jumped back (bag loop, sim reset)
             self.intake.forget_peers()
             self.get_logger().warning(

@@ -39,6 +39,7 @@ from rclpy.qos import qos_profile_sensor_data
 
 from relloc_filters.rosutil import declare_read_only, publish_diagnostics, spin
 from relloc_filters.validation import Rejected, StampGuard
+from relloc_fuser.core.guard import all_finite, check_stamp
 from relloc_fuser.msg_conv import sec_to_stamp, stamp_to_sec
 from relloc_fuser.selfloc.ekf import FUSED, EkfSlam, LandmarkEKF, SelfLocParams
 from relloc_msgs.msg import RangeBearing
@@ -66,6 +67,18 @@ _PARAMETERS: list[tuple[str, Any, str, Any]] = [
     ("odom_latency", 0.2, "[s] odometry describes the motion this much later", _NONNEG),
     ("scale_prior_std", 0.2, "prior sigma of the odometry scale errors", _NONNEG),
     ("publish_rate", 20.0, "[Hz] relloc/self_pose", _RATE),
+    (
+        "max_input_future",
+        0.1,
+        "inputs stamped more than this [s] ahead of the node clock are rejected",
+        _NONNEG,
+    ),
+    (
+        "max_input_age",
+        10.0,
+        "inputs stamped more than this [s] behind the node clock are rejected",
+        _NONNEG,
+    ),
     ("seed", 0, "seed of the initial RANSAC", None),
 ]
 
@@ -111,8 +124,11 @@ class SelfLocNode(Node):
         self.filter: LandmarkEKF | EkfSlam = self._new_filter()
         self.child = f"robot{self.robot_id}/base_link"
         self.rejected: Counter = Counter()
-        self.guard_odom = StampGuard(reset_backwards=2.0)
-        self.guard_lm = StampGuard(reset_backwards=2.0, allow_out_of_order=True)
+        self.max_input_future = float(g("max_input_future").value)
+        self.max_input_age = float(g("max_input_age").value)
+        # a jump back must be confirmed by 3 consecutive stamps: one old stamp never resets
+        self.guard_odom = StampGuard(reset_backwards=2.0, reset_confirm=3)
+        self.guard_lm = StampGuard(reset_backwards=2.0, allow_out_of_order=True, reset_confirm=3)
         self.n_published = 0
         self.n_resets = 0
         self._last_twist = (0.0, 0.0)
@@ -134,8 +150,21 @@ class SelfLocNode(Node):
         self.filter = self._new_filter()
         self.n_resets += 1
 
+    def _stamp_ok(self, stamp: Any, what: str) -> bool:
+        """Input stamp judged against the node clock (:func:`.core.guard.check_stamp`)."""
+        now = self.get_clock().now().nanoseconds * 1e-9
+        reason = check_stamp(
+            stamp.sec, stamp.nanosec, now, self.max_input_future, self.max_input_age
+        )
+        if reason is not None:
+            self.rejected[f"{what}_{reason}"] += 1
+            return False
+        return True
+
     # -- inputs ---------------------------------------------------------------
     def _on_odom(self, msg: Odometry) -> None:
+        if not self._stamp_ok(msg.header.stamp, "odom"):
+            return
         t = stamp_to_sec(msg.header.stamp)
         v, w = float(msg.twist.twist.linear.x), float(msg.twist.twist.angular.z)
         if not (math.isfinite(t) and math.isfinite(v) and math.isfinite(w)):
@@ -154,6 +183,8 @@ class SelfLocNode(Node):
         self._last_twist = (v, w)
 
     def _on_landmark(self, m: RangeBearing) -> None:
+        if not self._stamp_ok(m.header.stamp, "landmark"):
+            return
         t = stamp_to_sec(m.header.stamp)
         if m.observer_id not in (0, self.robot_id):
             self.rejected["landmark_foreign_observer"] += 1
@@ -178,6 +209,11 @@ class SelfLocNode(Node):
     def _publish(self) -> None:
         f = self.filter
         if f.t is None or not f.initialized:
+            return
+        if not all_finite(f.x, f.P):
+            # last resort (inputs are bounded, so this should not happen): restart, never publish
+            self.rejected["filter_non_finite"] += 1
+            self._reset()
             return
         gpose, P = f.pose()
         msg = Odometry()

@@ -3,7 +3,8 @@
 Two installed ``selfloc_node`` executables: /robot1 with a known landmark map
 (from a YAML params file) and /robot2 in SLAM mode. The test publishes a
 seeded synthetic run (odometry and landmark sightings, stamps 3x faster than
-real time) to both, then checks that
+real time, with the matching ``/clock``: the nodes run on sim time and judge
+every stamp against it) to both, then checks that
 
 1. ``relloc/self_pose`` arrives in ``map`` (robot1) and ``robot2/odom``
    (robot2) with a positive-definite covariance and the pose of the truth
@@ -24,6 +25,7 @@ pytest.importorskip("rclpy")
 from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry
 from rclpy.qos import qos_profile_sensor_data
+from rosgraph_msgs.msg import Clock
 
 from relloc_fuser.msg_conv import sec_to_stamp
 from relloc_fuser.selfloc.synthetic import make_scenario
@@ -58,6 +60,8 @@ def test_selfloc_node_publishes_pose_and_survives_malformed_input(tmp_path):
         "sigma_bearing": 0.01,
         "odom_latency": 0.0,
         "scale_prior_std": 0.05,
+        "use_sim_time": True,
+        "max_input_future": 1.0,  # this test's /clock is published per event, not per 0.01 s
     }
     with procs.ProcessGroup(domain_id=DOMAIN) as group:
         n1 = group.start(
@@ -81,6 +85,20 @@ def test_selfloc_node_publishes_pose_and_survives_malformed_input(tmp_path):
                 for st in m.status:
                     if st.name.startswith("relloc_selfloc"):
                         diag[st.hardware_id] = {kv.key: kv.value for kv in st.values}
+
+            clock_pub = node.create_publisher(Clock, "/clock", 10)
+
+            sim = {"t": 0.0, "run": False}
+
+            def clock(t: float) -> None:
+                sim["t"] = t
+                clock_pub.publish(Clock(clock=sec_to_stamp(T0 + t)))
+
+            def tick() -> None:  # after the feed: sim time goes on at 3x real time
+                if sim["run"]:
+                    clock(sim["t"] + 0.03)
+
+            node.create_timer(0.01, tick)
 
             pubs = {}
             for r in (1, 2):
@@ -126,6 +144,7 @@ def test_selfloc_node_publishes_pose_and_survives_malformed_input(tmp_path):
             for t, kind, k in sc.events():
                 while time.monotonic() - wall0 < t / 3.0:
                     ex.spin_once(timeout_sec=0.002)
+                clock(t)
                 for r in (1, 2):
                     if kind == 0:
                         pubs[r][0].publish(odom(t, sc.odom_v[k], sc.odom_w[k]))
@@ -134,6 +153,7 @@ def test_selfloc_node_publishes_pose_and_survives_malformed_input(tmp_path):
                             sighting(r, t, int(sc.sight_id[k]), sc.sight_r[k], sc.sight_a[k])
                         )
             t_end = float(sc.odom_t[-1])
+            sim["run"] = True
 
             def caught_up() -> bool:
                 return all(
@@ -182,16 +202,16 @@ def test_selfloc_node_publishes_pose_and_survives_malformed_input(tmp_path):
             assert abs(math.remainder(turn_est - turn_true, 2 * math.pi)) < 0.05
 
             # malformed input: rejected and counted, the nodes carry on
-            bad_t = t_end + 0.1
+            bad_t = sim["t"]
             for r in (1, 2):
                 pubs[r][1].publish(sighting(r, bad_t, ids[0], math.nan, 0.0))
                 pubs[r][1].publish(sighting(r, bad_t, ids[0], -1.0, 0.0))
                 pubs[r][1].publish(sighting(r, bad_t, 0, 2.0, 0.0))
                 pubs[r][0].publish(odom(bad_t, math.nan, 0.0))
                 ex.spin_once(timeout_sec=0.01)
-            for k in range(1, 20):
+            for _ in range(1, 20):
                 for r in (1, 2):
-                    pubs[r][0].publish(odom(bad_t + 0.05 * k, 0.0, 0.0))
+                    pubs[r][0].publish(odom(sim["t"], 0.0, 0.0))
                 ex.spin_once(timeout_sec=0.02)
 
             def counted() -> bool:

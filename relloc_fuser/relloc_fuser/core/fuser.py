@@ -188,7 +188,9 @@ class Fuser:
         (:class:`relloc_filters.validation.StampGuard`), resets the fuser
         (counted as ``time_jump_reset``); until then the old-timeline inputs
         are rejected as stale by the callers. Calling twice with the same
-        stamp counts once.
+        stamp counts once. After a reset the fuser's time is the confirming
+        stamp, never unset: whatever happens to the confirming input, the next
+        one is judged against it.
         """
         if not math.isfinite(t) or t == self._clock_seen:
             return False
@@ -199,24 +201,28 @@ class Fuser:
             return False
         if verdict != "reset":
             return False
-        self.reset()
+        self.reset(t)
         self.rejected["time_jump_reset"] += 1
         return True
 
-    def reset(self) -> None:
+    def reset(self, t: float | None = None) -> None:
         """Forget every track, the navigation track, the register and all peer state.
 
         Kept: id, parameters, random generator, team, counters and the
         sequence number (it keeps increasing; receivers accept a newer
-        sequence). The next input starts the fuser's time again.
+        sequence). The fuser's time becomes ``t`` (None: the next input
+        starts it).
         """
         keep = (self.rng, set(self.team), self.rejected, self.sequence, self.resets + 1)
         keep2 = (self.quarantines, self.verdicts, self.max_position_std, self._clock)
+        keep3 = self._clock_seen
         self.__init__(  # type: ignore[misc]
             self.id, self.params, team=(), nav_register=self.use_nav_register
         )
         self.rng, self.team, self.rejected, self.sequence, self.resets = keep
         self.quarantines, self.verdicts, self.max_position_std, self._clock = keep2
+        self._clock_seen = keep3
+        self.t = t
 
     # ------------------------------------------------------------------
     # heading initialization with hysteresis (trigger of Algorithm 1, §5.3.5)
@@ -271,17 +277,33 @@ class Fuser:
         return models.noise_psd(self.q_u, self.params.accel_psd, self.params.turn_accel_psd)
 
     def advance(self, t: float) -> bool:
-        """Predict every track to time t [s] (eq. 5.5); False (no-op) if t is in the past."""
+        """Predict every track to time t [s] (eq. 5.5); False (no-op) if t is in the past.
+
+        Bounded cost (issue 20): at most ``max_predict_steps`` steps whatever
+        the gap; a gap beyond ``max_predict_gap`` resets the fuser instead
+        (``gap_reset``; see :class:`FuserParams`) and starts its time at t.
+        """
+        if not math.isfinite(t):
+            self.rejected["bad_time"] += 1
+            return False
         if self.t is None:
             self.t = t
             return True
         if t < self.t - 1e-9:
             return False
+        p = self.params
+        gap = t - self.t
+        if gap > p.max_predict_gap:
+            self.reset(t)
+            self.rejected["gap_reset"] += 1
+            return True
         Q = self._Q()
-        Qn = models.noise_psd(np.zeros(4), self.params.accel_psd, self.params.turn_accel_psd)
+        Qn = models.noise_psd(np.zeros(4), p.accel_psd, p.turn_accel_psd)
         zero = np.zeros(4)
+        # steps of max_dt (the last one shorter); equal longer steps beyond max_predict_steps
+        h_max = max(p.max_dt, gap / max(1, p.max_predict_steps))
         while t - self.t > 1e-12:
-            dt = min(self.params.max_dt, t - self.t)
+            dt = min(h_max, t - self.t)
             tracks = [tr for mix in self.mixtures.values() for tr in mix]
             if tracks:  # all tracks in one vectorised step (same u, Q, dt)
                 X, P = models.predict_batch(
@@ -307,6 +329,9 @@ class Fuser:
         lim = self.max_position_std**2
 
         def kept(P: FloatArray) -> bool:
+            if not np.all(np.isfinite(P)):
+                self.rejected["track_non_finite"] += 1  # last resort: never kept, never raised
+                return False
             # Gershgorin: no eigenvalue of a symmetric matrix exceeds max_i Σ_j |P_ij|,
             # so the eigendecomposition is needed only near the limit
             if float(np.abs(P).sum(axis=1).max()) < lim:
@@ -630,24 +655,30 @@ class Fuser:
         return TrackList(self.id, self.sequence, float(self.t or 0.0), tuple(data))
 
     def _predict_comm(self, lst: TrackList, dt: float) -> tuple[Track | None, list[Track]]:
-        """Communicated tracks as local copies, predicted by dt [s] with the sender's velocity."""
+        """Communicated tracks as local copies, predicted by dt [s] with the sender's velocity.
+
+        dt < 0 (a list stamped after the receiver's time): predicted back
+        (:func:`~relloc_fuser.core.models.retrodict`). At most 100 steps (dt
+        is bounded by ``max_list_age`` and the intake's future bound).
+        """
         nav_d = lst.navigation_track()
         nav = nav_d.to_track() if nav_d is not None else None
         u_i = nav.x[4:8].copy() if nav is not None else np.zeros(4)
         P_u = nav.P[4:8, 4:8] if nav is not None else np.diag([1.0, 1.0, 1.0, 0.25])
         tracks = [d.to_track() for d in lst.robot_tracks()]
-        if dt > 0.0:
+        if dt != 0.0:
             Q = models.noise_psd(
                 np.diag(P_u) * self._odom_period, self.params.accel_psd, self.params.turn_accel_psd
             )
             Qn = models.noise_psd(np.zeros(4), self.params.accel_psd, self.params.turn_accel_psd)
-            steps = max(1, math.ceil(dt / self.params.max_dt))
-            h = dt / steps
+            step = models.predict if dt > 0.0 else models.retrodict
+            steps = min(max(1, math.ceil(abs(dt) / self.params.max_dt)), 100)
+            h = abs(dt) / steps
             for _ in range(steps):
                 for tr in tracks:
-                    tr.x, tr.P = models.predict(tr.x, tr.P, u_i, Q, h)
+                    tr.x, tr.P = step(tr.x, tr.P, u_i, Q, h)
                 if nav is not None:
-                    nav.x, nav.P = models.predict(nav.x, nav.P, np.zeros(4), Qn, h)
+                    nav.x, nav.P = step(nav.x, nav.P, np.zeros(4), Qn, h)
         return nav, tracks
 
     def fuse(self, lst: TrackList) -> FuseReport:
@@ -682,16 +713,19 @@ class Fuser:
                 return FuseReport(False, "out_of_order")
             self.rejected["peer_restarted"] += 1
         if self.t is None:
-            self.advance(lst.stamp)
-        assert self.t is not None
-        if lst.stamp > self.t:
-            self.advance(lst.stamp)
+            # no own input yet: a list must not start the receiver's clock (issue 20)
+            self.rejected["no_local_time"] += 1
+            return FuseReport(False, "no_local_time")
+        # a list stamped after the own latest input is predicted back (age < 0),
+        # never allowed to move the receiver's clock (DESIGN §6 "Time")
         age = self.t - lst.stamp
         if age > p.max_list_age:
             self.rejected["stale"] += 1
             return FuseReport(False, "stale")
-        self.last_sequence[lst.sender_id] = lst.sequence
-        self.last_stamp[lst.sender_id] = lst.stamp
+        if -age > p.max_list_age:
+            # the receiver's own inputs stopped well before the list: too far to predict back
+            self.rejected["ahead"] += 1
+            return FuseReport(False, "ahead")
         i = lst.sender_id
         nav_i, comm = self._predict_comm(lst, age)
         if p.consistency_check:
@@ -699,6 +733,9 @@ class Fuser:
             if refusal is not None:
                 self.rejected[refusal] += 1
                 return FuseReport(False, refusal)
+        # replay state only for lists that pass (issue 20: a lie must not block the truth)
+        self.last_sequence[lst.sender_id] = lst.sequence
+        self.last_stamp[lst.sender_id] = lst.stamp
         self.last_exchange[lst.sender_id] = self.t
         self.team.add(i)
         self.team.update(d.robot_id for d in lst.tracks if d.robot_id != self.id)

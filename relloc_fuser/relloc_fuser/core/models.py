@@ -105,20 +105,48 @@ def predict(
         x: (8,) state at t.  P: (8, 8) covariance at t.
         u: (4,) local input (v^l [m/s] body frame, ω^l [rad/s]), held over the step.
         Q: (8, 8) spectral densities of the noise ε (see :func:`noise_psd`).
-        dt: step [s], ≥ 0.
+        dt: step [s], ≥ 0 (a negative step returns copies; see :func:`retrodict`).
 
     Returns:
         (x, P) at t + dt.
     """
     if dt <= 0.0:
         return x.copy(), P.copy()
+    return _propagate(x, P, u, Q, dt)
+
+
+def retrodict(
+    x: FloatArray, P: FloatArray, u: FloatArray, Q: FloatArray, dt: float
+) -> tuple[FloatArray, FloatArray]:
+    """(x, P) at t − dt (dt ≥ 0): a state stamped ahead of the receiver's time, brought back.
+
+    Our addition (issue 20): a peer list stamped after the receiver's own latest
+    input is predicted *back* to the receiver's time instead of moving the
+    receiver's clock forward. The mean runs eq. (5.5) backwards (RK4 with −dt);
+    the covariance is propagated with Φ(−dt) and the process noise of the
+    interval is *added*, Q_d = ∫₀^dt Φ(−s) Q_c Φ(−s)ᵀ ds (conservative: going
+    back in time loses no uncertainty the model put in on the way forward).
+    """
+    if dt <= 0.0:
+        return x.copy(), P.copy()
+    return _propagate(x, P, u, Q, -dt)
+
+
+def _propagate(
+    x: FloatArray, P: FloatArray, u: FloatArray, Q: FloatArray, h: float
+) -> tuple[FloatArray, FloatArray]:
+    """One step of signed length h [s] (h < 0: backwards).
+
+    Φ = I + F h + F² h²/2, Q_d = Q_c|h| + (F Q_c + Q_c Fᵀ) h|h|/2 + F Q_c Fᵀ |h|³/3.
+    """
     F, G = jacobians(x, u)
-    Fdt = F * dt
+    Fdt = F * h
     Phi = np.eye(8) + Fdt + 0.5 * Fdt @ Fdt
     Qc = G @ Q @ G.T
     FQ = F @ Qc
-    Qd = Qc * dt + 0.5 * (FQ + FQ.T) * dt**2 + (F @ Qc @ F.T) * dt**3 / 3.0
-    x_new = rk4(x, u, dt)
+    a = abs(h)
+    Qd = Qc * a + 0.5 * (FQ + FQ.T) * h * a + (F @ Qc @ F.T) * a**3 / 3.0
+    x_new = rk4(x, u, h)
     P_new = Phi @ P @ Phi.T + Qd
     return x_new, 0.5 * (P_new + P_new.T)
 

@@ -106,6 +106,31 @@ class FuserParams:
         min_inliers: correspondences a registration must explain (see
             :mod:`.registration` for why 2, not "more than two").
         max_dt: longest prediction step [s]; longer gaps are split.
+        max_predict_steps: bound on the steps of one prediction (issue 20: the
+            cost of :meth:`Fuser.advance` is bounded over any gap). Gaps up to
+            ``max_predict_steps · max_dt`` run in steps of ``max_dt``; longer
+            ones in ``max_predict_steps`` equal steps.
+        max_predict_gap: [s] a gap longer than this between own inputs (the
+            fuser was starved: no odometry, no measurement) is not predicted:
+            every neighbour track would exceed the 1 m position limit long
+            before (σ grows as sqrt(q_a dt³/3): 1.8 m after 30 s at the default
+            ``accel_psd``), so the fuser resets (``gap_reset`` in ``rejected``)
+            and restarts its time at the new input.
+        max_robots: bound on the robots tracked at once (mixtures Gm^{l,i}, the
+            team set and the navigation frame register): a new id beyond it
+            evicts the mixture updated least recently (``robot_evicted``), or is
+            refused (``robot_cap``) when every tracked robot was updated within
+            ``velocity_info_age``.
+        max_new_robots: bound on the robots one communicated list may introduce
+            (ids the receiver does not track yet); a list naming more is
+            rejected (``too_many_new_robots``): an insider with the team key
+            cannot plant hundreds of phantom robots at once.
+        max_nav_speed_gap: [m/s] the navigation-track velocity of a list (the
+            sender's own odometry, eq. 5.8) is tested against the receiver's
+            track of the sender: a horizontal speed differing by more than this
+            plus 4 σ (both covariances) is ``inconsistent_velocity`` and the list
+            is rejected, when the receiver's track has a velocity estimate of
+            its own (σ_v < 0.5 m/s) and is older than ``consistency_warmup``.
         max_list_age: communicated lists older than this [s] are rejected.
         max_hypotheses: bound on the components created by anonymous measurements per robot.
         consistency_check: run the peer consistency check of :meth:`Fuser.fuse`
@@ -181,6 +206,11 @@ class FuserParams:
     ransac_distance_tol: float = 0.2
     min_inliers: int = 2
     max_dt: float = 0.1
+    max_predict_steps: int = 50
+    max_predict_gap: float = 30.0
+    max_robots: int = 64
+    max_new_robots: int = 8
+    max_nav_speed_gap: float = 0.5
     max_list_age: float = 2.0
     max_hypotheses: int = 6
     consistency_check: bool = False

@@ -80,7 +80,20 @@ class SelfLocParams:
         gate_probability: P_G of the χ²₂ gate against misread identities.
         max_dt: longest prediction step [s]; longer gaps are split.
         max_gap: odometry gaps longer than this [s] are counted (``odom_gap``);
-            the last input is held over them.
+            the last input is held over them, up to ``max_hold``.
+        max_hold: [s] bound on the time the last odometry input is held
+            (issue 20: bounded prediction cost over any gap). Beyond it the
+            robot is taken as stopped: the rest of the gap is one closed-form
+            step with u = 0 (exact: the pose stays, the velocity-noise
+            covariance grows linearly with the gap), counted ``odom_hold_limit``.
+        max_speed: [m/s] bound on |v| of an odometry sample (``odom_implausible``).
+        max_turn_rate: [rad/s] bound on |ω| of an odometry sample.
+        max_range: [m] longest landmark range accepted (``bad_range``).
+        max_landmarks: bound on the SLAM map (the state grows by 2 rows per
+            landmark and an update costs O(n²)): a new landmark beyond it evicts
+            the one sighted least recently (``landmark_evicted``).
+        max_candidates: bound on the SLAM landmark candidates (ids seen once);
+            the oldest is evicted (``candidate_evicted``).
         init_window: [s] sightings kept for the initial fix (known map).
         init_inlier_distance: [m] position gate of the initial RANSAC.
         init_min_inliers: sightings that must agree for an initial fix.
@@ -104,6 +117,12 @@ class SelfLocParams:
     gate_probability: float = 0.999
     max_dt: float = 0.1
     max_gap: float = 1.0
+    max_hold: float = 5.0
+    max_speed: float = 50.0
+    max_turn_rate: float = 20.0
+    max_range: float = 1e3
+    max_landmarks: int = 200
+    max_candidates: int = 64
     init_window: float = 10.0
     init_inlier_distance: float = 0.5
     init_min_inliers: int = 3
@@ -187,35 +206,51 @@ class _PlanarFilter:
 
     # -- prediction ------------------------------------------------------
     def _predict_block(self, dt: float) -> None:
-        """Predict the pose rows (and their cross-covariance) by dt with the held input."""
+        """Predict the pose rows (and their cross-covariance) by dt with the held input.
+
+        The input is held for at most ``max_hold``; the rest of a longer gap is
+        one step with u = 0 (closed form), so the cost is bounded by
+        ``max_hold / max_dt + 1`` steps whatever dt.
+        """
         v, w = self.clock.u
         p = self.params
         if dt > p.max_gap:
             self.rejected["odom_gap"] += 1  # input held over the gap (zero-order hold)
-        remaining = dt
+        held = min(dt, p.max_hold)
+        remaining = held
         while remaining > 1e-12:
             h = min(p.max_dt, remaining)
-            g = self.x[:3]
-            # odometry corrected by the estimated scale errors (1 + δ)
-            vc, wc = v * (1.0 + self.x[3]), w * (1.0 + self.x[4])
-            F, G = motion_jacobians(g, vc, wc, h)
-            F5 = np.eye(NB)
-            F5[:3, :3] = F
-            F5[:3, 3:5] = G @ np.diag([v, w])  # ∂g⁺/∂δ
-            Q = np.zeros((NB, NB))
-            Q[:3, :3] = process_noise(G, p.q_v, p.q_omega, h)
-            Q[3, 3] = Q[4, 4] = p.scale_psd * h
-            self.x[:3] = motion(g, vc, wc, h)
-            n = len(self.x)
-            P = self.P
-            P[:NB, :] = F5 @ P[:NB, :]
-            P[:, :NB] = P[:, :NB] @ F5.T
-            P[:NB, :NB] += Q
-            if n > NB:
-                P[NB:, :NB] = P[:NB, NB:].T
-            self.P = 0.5 * (P + P.T)
+            self._predict_step(h, v, w)
             remaining -= h
-        self._after_predict(dt, v, w)
+        if dt > held:
+            self.rejected["odom_hold_limit"] += 1
+            self._predict_step(dt - held, 0.0, 0.0)
+        self._after_predict(held, v, w)
+        if dt > held:
+            self._after_predict(dt - held, 0.0, 0.0)
+
+    def _predict_step(self, h: float, v: float, w: float) -> None:
+        """One step h [s] of the pose block with input (v, ω) (zero-order hold)."""
+        p = self.params
+        g = self.x[:3]
+        # odometry corrected by the estimated scale errors (1 + δ)
+        vc, wc = v * (1.0 + self.x[3]), w * (1.0 + self.x[4])
+        F, G = motion_jacobians(g, vc, wc, h)
+        F5 = np.eye(NB)
+        F5[:3, :3] = F
+        F5[:3, 3:5] = G @ np.diag([v, w])  # ∂g⁺/∂δ
+        Q = np.zeros((NB, NB))
+        Q[:3, :3] = process_noise(G, p.q_v, p.q_omega, h)
+        Q[3, 3] = Q[4, 4] = p.scale_psd * h
+        self.x[:3] = motion(g, vc, wc, h)
+        n = len(self.x)
+        P = self.P
+        P[:NB, :] = F5 @ P[:NB, :]
+        P[:, :NB] = P[:, :NB] @ F5.T
+        P[:NB, :NB] += Q
+        if n > NB:
+            P[NB:, :NB] = P[:NB, NB:].T
+        self.P = 0.5 * (P + P.T)
 
     def _after_predict(self, dt: float, v: float, w: float) -> None:
         """Hook for subclasses (dead reckoning before initialization)."""
@@ -240,6 +275,10 @@ class _PlanarFilter:
         if not (math.isfinite(t) and math.isfinite(v) and math.isfinite(omega)):
             self.rejected["odom_non_finite"] += 1
             return False
+        p = self.params
+        if abs(v) > p.max_speed or abs(omega) > p.max_turn_rate:
+            self.rejected["odom_implausible"] += 1
+            return False
         if not self._advance(t):
             self.rejected["odom_stale"] += 1
             return False
@@ -250,7 +289,7 @@ class _PlanarFilter:
     def _check_sighting(self, t: float, landmark_id: int, r: float, alpha: float) -> str | None:
         if not (math.isfinite(t) and math.isfinite(r) and math.isfinite(alpha)):
             return "non_finite"
-        if r <= 0.0:
+        if not 0.0 < r <= self.params.max_range:
             return "bad_range"
         if landmark_id <= 0:
             return "bad_id"
@@ -356,6 +395,10 @@ class LandmarkEKF(_PlanarFilter):
             return
         p = self.params
         remaining = dt
+        if v == 0.0 and w == 0.0:
+            remaining = 0.0  # stopped (beyond max_hold): one closed-form step
+            F, G = motion_jacobians(self._d, v, w, dt)
+            self._Pd = F @ self._Pd @ F.T + process_noise(G, p.q_v, p.q_omega, dt)
         while remaining > 1e-12:
             h = min(p.max_dt, remaining)
             F, G = motion_jacobians(self._d, v, w, h)

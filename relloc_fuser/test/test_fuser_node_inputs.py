@@ -1,0 +1,125 @@
+"""fuser_node and selfloc_node callbacks driven in-process with the issue-20 repros.
+
+The nodes are built in this process (rclpy, default context, no DDS traffic
+needed) and their subscription callbacks are called directly, as the
+middleware would. Asserted for each repro: the callback returns quickly
+(no hang), does not raise (no crash), counts the rejection by reason, the
+node publishes only finite values, and it recovers when good data returns.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+from nav_msgs.msg import Odometry  # noqa: E402
+
+from relloc_fuser.fuser_node import FuserNode  # noqa: E402
+from relloc_fuser.msg_conv import sec_to_stamp  # noqa: E402
+from relloc_fuser.selfloc_node import SelfLocNode  # noqa: E402
+from relloc_msgs.msg import RangeBearing  # noqa: E402
+
+
+@pytest.fixture
+def ros() -> Iterator[None]:
+    rclpy.init(args=["--ros-args", "-p", "robot_id:=1"])
+    try:
+        yield
+    finally:
+        rclpy.try_shutdown()
+
+
+def now_of(node) -> float:
+    return node.get_clock().now().nanoseconds * 1e-9
+
+
+def odom(t: float | None, v: float = 0.2, w: float = 0.05) -> Odometry:
+    m = Odometry()
+    if t is not None:
+        m.header.stamp = sec_to_stamp(t)
+    m.twist.twist.linear.x = v
+    m.twist.twist.angular.z = w
+    return m
+
+
+def rb(t: float | None, target: int = 2, r: float = 2.0, az: float = 0.3) -> RangeBearing:
+    m = RangeBearing()
+    if t is not None:
+        m.header.stamp = sec_to_stamp(t)
+    m.header.frame_id = "robot1/base_stabilized"
+    m.observer_id = 1
+    m.target_id = target
+    m.range = r
+    m.azimuth = az
+    return m
+
+
+def feed_good(node: FuserNode, n: int = 20) -> None:
+    for _ in range(n):
+        t = now_of(node)
+        node._on_odom(odom(t))
+        node._on_rb(rb(t))
+
+
+def estimates_finite(node: FuserNode) -> bool:
+    est = node.fuser.estimates()
+    return all(np.all(np.isfinite(e.x)) and np.all(np.isfinite(e.P)) for e in est.values())
+
+
+def timed(fn, *args) -> float:
+    c0 = time.monotonic()
+    fn(*args)
+    return time.monotonic() - c0
+
+
+def test_fuser_node_stamp_repros(ros) -> None:
+    node = FuserNode()
+    try:
+        # the first input stamped 0 (unset header.stamp) used to hang the node
+        assert timed(node._on_odom, odom(None)) < 0.5
+        assert node.rejected["odom_stamp_unset"] == 1 and node.fuser.t is None
+        # one range_bearing at sec = 2^31-1 used to stop the output for good
+        m = rb(None)
+        m.header.stamp.sec = 2**31 - 1
+        assert timed(node._on_rb, m) < 0.5
+        assert node.rejected["measurement_stamp_future"] == 1
+        # 1 h ahead, nanosec >= 1e9, far past
+        assert timed(node._on_odom, odom(now_of(node) + 3600.0)) < 0.5
+        bad = odom(now_of(node))
+        bad.header.stamp.nanosec = 1_500_000_000
+        node._on_odom(bad)
+        node._on_odom(odom(now_of(node) - 3600.0))
+        assert node.rejected["odom_stamp_future"] == 1
+        assert node.rejected["odom_stamp_bad"] == 1
+        assert node.rejected["odom_stamp_too_old"] == 1
+        assert node.fuser.t is None  # none of them moved the filter
+        feed_good(node)
+        assert 2 in node.fuser.estimates() and estimates_finite(node)
+        t = node.fuser.t
+        assert t is not None and abs(t - now_of(node)) < 1.0
+    finally:
+        node.destroy_node()
+
+
+def test_selfloc_node_stamp_repros(ros) -> None:
+    node = SelfLocNode()
+    try:
+        assert timed(node._on_odom, odom(None)) < 0.5
+        assert node.rejected["odom_stamp_unset"] == 1 and node.filter.t is None
+        for k in range(10):
+            node._on_odom(odom(now_of(node) + 0.001 * k))
+        t = node.filter.t
+        # one old stamp (3 s back, inside the age bound) no longer resets the filter
+        node._on_odom(odom(now_of(node) - 3.0))
+        assert node.n_resets == 0 and node.filter.t == t
+        node._on_odom(odom(now_of(node) + 3600.0))
+        assert node.rejected["odom_stamp_future"] == 1
+        node._on_odom(odom(now_of(node)))
+        assert math.isfinite(float(node.filter.x[0]))
+    finally:
+        node.destroy_node()
