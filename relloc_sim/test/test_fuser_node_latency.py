@@ -46,6 +46,7 @@ class Rig:
         q = qos_profile_sensor_data
         self.rb_pub = self.probe.create_publisher(RangeBearing, "relloc/range_bearing", q)
         self.odom_pub = self.probe.create_publisher(Odometry, "odom", q)
+        self.t0 = 0.0
         self.seen: list[float] = []
         self.probe.create_subscription(
             RangeBearing, "relloc/range_bearing", lambda m: self.seen.append(1.0), q
@@ -64,9 +65,14 @@ class Rig:
             timeout=10.0,
         )
 
+    def start_at(self, t: float) -> None:
+        """Stamps below are ``t0 + t``; t0 puts the test's stamps near t just behind the
+        node clock (the node rejects inputs stamped far from it, issue 20)."""
+        self.t0 = self.node.get_clock().now().nanoseconds * 1e-9 - t
+
     def fix(self, t: float, target: int) -> None:
         m = RangeBearing()
-        m.header.stamp = sec_to_stamp(t)
+        m.header.stamp = sec_to_stamp(self.t0 + t)
         m.header.frame_id = "robot1/base_stabilized"
         m.observer_id, m.target_id = 1, target
         m.range, m.azimuth, m.elevation = 2.0 + 0.5 * target, 0.3 * target, 0.0
@@ -75,7 +81,7 @@ class Rig:
 
     def odom(self, t: float) -> None:
         m = Odometry()
-        m.header.stamp = sec_to_stamp(t)
+        m.header.stamp = sec_to_stamp(self.t0 + t)
         m.header.frame_id = "robot1/odom"
         self.odom_pub.publish(m)
 
@@ -117,6 +123,7 @@ def rig() -> Iterator[Rig]:
 
 
 def test_tick_includes_inputs_queued_before_it(rig: Rig) -> None:
+    rig.start_at(101.0)
     rig.odom(100.0)
     rig.fix(100.05, 2)
     rig.fix(100.06, 3)
@@ -124,7 +131,7 @@ def test_tick_includes_inputs_queued_before_it(rig: Rig) -> None:
     est = rig.tick()
     # without the drain the timer runs before the queued inputs: nothing to publish yet
     assert sorted(p.target_id for p in est.poses) == [2, 3]
-    assert abs(stamp_to_sec(est.header.stamp) - 100.06) < 1e-6
+    assert abs(stamp_to_sec(est.header.stamp) - rig.t0 - 100.06) < 1e-5
     assert rig.node.inputs_applied_at_tick == 3
     # then spinning as usual: the executor's handlers that find their message taken do
     # nothing, and a later fix reaches an estimate
@@ -139,13 +146,14 @@ def test_tick_includes_inputs_queued_before_it(rig: Rig) -> None:
 
 
 def test_drained_inputs_keep_reception_order_and_stamp_checks(rig: Rig) -> None:
+    rig.start_at(201.0)
     rig.odom(200.2)
     rig.fix(200.1, 2)  # received after the odometry: 0.1 s late, applied at 200.2
     rig.fix(199.0, 3)  # 1.2 s late (> reorder_tolerance 0.2 s): rejected
     rig.queued(2, 1)
     est = rig.tick()
     assert [p.target_id for p in est.poses] == [2]
-    assert abs(stamp_to_sec(est.header.stamp) - 200.2) < 1e-6
+    assert abs(stamp_to_sec(est.header.stamp) - rig.t0 - 200.2) < 1e-5
     assert rig.node.rejected["late_clamped"] == 1
     assert rig.node.rejected["measurement_stale"] == 1
     assert rig.node.inputs_applied_at_tick == 3
