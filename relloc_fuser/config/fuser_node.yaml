@@ -25,7 +25,7 @@
     max_list_age: 2.0            # [s]
     reorder_tolerance: 0.2       # [s]
     max_input_future: 0.1        # [s] own inputs stamped further ahead of the node clock: rejected
-    max_input_age: 10.0          # [s] own inputs stamped further behind the node clock: rejected
+    max_input_age: 60.0          # [s] own inputs stamped further behind the node clock: rejected
     default_range_variance: 0.0001   # [m^2]
     default_angle_variance: 0.000004 # [rad^2]
     seed: 0

@@ -29,5 +29,5 @@
     scale_prior_std: 0.2    # prior sigma of the odometry scale errors
     publish_rate: 20.0      # [Hz] relloc/self_pose
     max_input_future: 0.1   # [s] inputs stamped further ahead of the node clock: rejected
-    max_input_age: 10.0     # [s] inputs stamped further behind the node clock: rejected
+    max_input_age: 60.0     # [s] inputs stamped further behind the node clock: rejected
     seed: 0

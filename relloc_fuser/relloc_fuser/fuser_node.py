@@ -127,7 +127,7 @@ _PARAMETERS: list[tuple[str, object, str, object]] = [
     ),
     (
         "max_input_age",
-        10.0,
+        60.0,
         "own inputs stamped more than this [s] behind the node clock are rejected",
         _POS,
     ),

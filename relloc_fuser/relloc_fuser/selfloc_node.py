@@ -75,7 +75,7 @@ _PARAMETERS: list[tuple[str, Any, str, Any]] = [
     ),
     (
         "max_input_age",
-        10.0,
+        60.0,
         "inputs stamped more than this [s] behind the node clock are rejected",
         _NONNEG,
     ),
