@@ -20,6 +20,7 @@ and the tests) on one machine never see each other.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import random
 import shutil
@@ -29,7 +30,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 from relloc_sim.procs import NodeProcess, ProcessGroup, wait_for
 
@@ -114,16 +115,9 @@ def parse_args(argv: Sequence[str] | None = None) -> DemoConfig:
         help="ROS_DOMAIN_ID to use (default: a random free one in 150..199)",
     )
     a = p.parse_args(argv)
-    if a.duration <= 0 or a.rate <= 0:
-        p.error("--duration and --rate must be > 0")
-    if a.robots is not None and a.robots < 2:
-        p.error("--robots must be at least 2")
-    if a.hardware_emulation and a.rate != 1.0:
-        p.error(
-            "--hardware-emulation runs the emulated sensor nodes on the wall clock: use --rate 1"
-        )
-    if a.ros2_run and shutil.which("ros2") is None:
-        p.error("--ros2-run needs the 'ros2' command (a full ROS 2 install)")
+    problem = argument_problem(a)
+    if problem:  # one line, no usage dump, nothing started and no run folder made
+        p.exit(2, f"{p.prog}: error: {problem}\n")
     domain = (
         a.domain_id if a.domain_id is not None else random.Random(os.getpid()).randint(150, 199)
     )
@@ -140,6 +134,28 @@ def parse_args(argv: Sequence[str] | None = None) -> DemoConfig:
         domain_id=domain,
         stack=a.stack,
     )
+
+
+def argument_problem(a: argparse.Namespace) -> str | None:
+    """What is wrong with the demo's arguments (None if nothing): checked before
+    anything starts, the scenario by loading it."""
+    from relloc_sim.core.scenario import ScenarioError, load_scenario
+
+    if not (a.duration > 0 and a.rate > 0) or not math.isfinite(a.duration + a.rate):
+        return f"--duration and --rate must be finite and > 0 (got {a.duration:g}, {a.rate:g})"
+    if a.robots is not None and a.robots < 2:
+        return "--robots must be at least 2"
+    if a.hardware_emulation and a.rate != 1.0:
+        return "--hardware-emulation runs the emulated sensor nodes on the wall clock: use --rate 1"
+    if a.ros2_run and shutil.which("ros2") is None:
+        return "--ros2-run needs the 'ros2' command (a full ROS 2 install)"
+    try:
+        n = len(load_scenario(a.scenario).robots)
+    except (ScenarioError, OSError) as e:
+        return str(e)
+    if a.robots is not None and a.robots > n:
+        return f"scenario {a.scenario} has {n} robots, --robots {a.robots} asked"
+    return None
 
 
 def scenario_robot_ids(scenario: str, limit: int | None) -> list[int]:
@@ -196,6 +212,23 @@ def team_relpose_spec(scenario: str) -> str:
         ids = relative_pose_setup(rid, types)[0]["holonomic_target_ids"]
         out.append(f"{rid}:" + ",".join(str(m) for m in ids if m > 0))
     return " ".join(out)
+
+
+def record_topics(robot_ids: Sequence[int]) -> list[str]:
+    """Topics a run records (demo and scripts/team.sh): estimates, truth, the
+    track exchange and each robot's inputs."""
+    topics = ["/clock", "/relloc/tracks"]
+    for rid in robot_ids:
+        ns = f"/robot{rid}"
+        topics += [
+            f"/truth/robot{rid}",
+            f"{ns}/relloc/estimates",
+            f"{ns}/relloc/relative_poses",
+            f"{ns}/relloc/range_bearing",
+            f"{ns}/odom",
+            f"{ns}/imu/data",
+        ]
+    return topics
 
 
 class Demo:
@@ -299,18 +332,7 @@ class Demo:
         )
 
     def record_topics(self) -> list[str]:
-        topics = ["/clock", "/relloc/tracks"]
-        for rid in self.robot_ids:
-            ns = f"/robot{rid}"
-            topics += [
-                f"/truth/robot{rid}",
-                f"{ns}/relloc/estimates",
-                f"{ns}/relloc/relative_poses",
-                f"{ns}/relloc/range_bearing",
-                f"{ns}/odom",
-                f"{ns}/imu/data",
-            ]
-        return topics
+        return record_topics(self.robot_ids)
 
     def wait(self) -> bool:
         """Wait for the simulator to finish, printing progress; False if a node died."""
@@ -347,6 +369,18 @@ class Demo:
         return codes
 
 
+def run_info(cfg: DemoConfig, robot_ids: Sequence[int]) -> dict[str, Any]:
+    """How the run was made, stored beside the bag (plot titles, later evaluations)."""
+    return {
+        "scenario": cfg.scenario,
+        "seed": cfg.seed,
+        "duration": cfg.duration,
+        "rate": cfg.rate,
+        "robots": list(robot_ids),
+        "made_by": "relloc_sim.demo",
+    }
+
+
 def tail(text: str, n: int) -> str:
     return "\n".join(text.rstrip().splitlines()[-n:])
 
@@ -355,126 +389,17 @@ def say(msg: str) -> None:
     print(f"[demo] {msg}", flush=True)
 
 
-def _num(v: Any, scale: float = 1.0, digits: int = 3) -> str:
-    try:
-        x = float(v) * scale
-    except (TypeError, ValueError):
-        return "—"
-    return f"{x:.{digits}f}" if x == x else "—"
-
-
-def demo_table(rows: Sequence[dict[str, Any]], title: str) -> str:
-    """The demo's table: whole-run accuracy (always finite) beside post-convergence figures.
-
-    Columns: convergence time (error RMS over 1 s below 0.2 m and 10° until the
-    end), position and heading RMSE over the whole run and after convergence,
-    ANEES over the whole run with its two-sided 95 % χ² bounds.
-    """
-    head = (
-        f"## {title}\n\n"
-        "| pair | t_conv [s] | pos RMSE [m] | θ RMSE [°] | pos RMSE conv. [m] | θ RMSE conv. [°] "
-        "| ANEES (dof) | 95 % bounds | consistent |\n"
-        "|---|---|---|---|---|---|---|---|---|\n"
-    )
-    lines = []
-    for r in rows:
-        a, c = r["accuracy"], r["consistency"]
-        ac = r.get("accuracy_after_convergence") or {}
-        lo, hi = c["anees_bounds"]
-        lines.append(
-            f"| {r['observer']}→{r['target']} | {_num(r['convergence_time'], digits=1)} "
-            f"| {_num(a['rmse_position'])} | {_num(a['rmse_theta'], 57.29577951308232, 2)} "
-            f"| {_num(ac.get('rmse_position'))} "
-            f"| {_num(ac.get('rmse_theta'), 57.29577951308232, 2)} "
-            f"| {_num(c['anees'], digits=2)} ({c['dof']}) | [{_num(lo, digits=2)}, "
-            f"{_num(hi, digits=2)}] | {'yes' if c['consistent'] else 'no'} |"
-        )
-    return head + "\n".join(lines) + "\n"
-
-
-def plot_summary(path: Path, series: dict[str, dict[tuple[int, int], Any]]) -> Path:
-    """One PNG for the whole run: per ordered pair (columns) the position error norm
-    and the heading error of each estimator with their 3σ bounds (thesis Fig. 5.4 style)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
-
-    pairs = sorted({pair for per in series.values() for pair in per})
-    fig, axes = plt.subplots(
-        2, len(pairs), figsize=(3.2 * len(pairs), 5.2), squeeze=False, sharex=True
-    )
-    for col, pair in enumerate(pairs):
-        for k, (label, per) in enumerate(sorted(series.items())):
-            err = per.get(pair)
-            if err is None or len(err) == 0:
-                continue
-            t = err.t - err.t[0]
-            sig = err.sigma()
-            pos = np.linalg.norm(err.e[:, :3], axis=1)
-            axes[0][col].plot(t, pos, color=f"C{k}", lw=0.8, label=label)
-            axes[0][col].plot(
-                t, 3 * np.linalg.norm(sig[:, :3], axis=1), color=f"C{k}", lw=0.6, ls="--"
-            )
-            axes[1][col].plot(t, np.degrees(err.e[:, 3]), color=f"C{k}", lw=0.8)
-            axes[1][col].fill_between(
-                t, -3 * np.degrees(sig[:, 3]), 3 * np.degrees(sig[:, 3]), color=f"C{k}", alpha=0.15
-            )
-        axes[0][col].set_title(f"{pair[0]}→{pair[1]}", fontsize=9)
-        axes[0][col].set_yscale("log")
-        axes[1][col].set_xlabel("t [s]")
-        for ax in (axes[0][col], axes[1][col]):
-            ax.grid(True, lw=0.3)
-    axes[0][0].set_ylabel("|position error| [m]\n(dashed: 3σ)")
-    axes[1][0].set_ylabel("heading error [°]\n(band: ±3σ)")
-    axes[0][0].legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
-
-
 def evaluate(bag_dir: Path, out: Path) -> int:
-    """Evaluate the recorded bag, print one table per estimator; return pairs scored."""
-    from relloc_sim.bag.reader import BagReader
-    from relloc_sim.eval.bagio import load_run, pair_truths
-    from relloc_sim.eval.metrics import evaluate_pair
-    from relloc_sim.eval.report import plot_errors, write_json
+    """Score the recorded bag per estimator (relloc_sim.eval.estimators, the same code
+    as ``evaluate <bag>``), write the report, print the tables; return pairs scored."""
+    from relloc_sim.eval.estimators import bag_topics, estimators_of, evaluate_run, write_outputs
 
-    with BagReader(bag_dir) as reader:
-        recorded = list(reader.topics)
-    results: dict[str, list[dict[str, Any]]] = {}
-    all_errors: dict[str, dict[tuple[int, int], Any]] = {}
-    tables = []
-    plot_dir = out / "plots"
-    for label, suffix, title in (
-        ("fuser", "relloc/estimates", "fuser_node (distributed fuser, relloc/estimates)"),
-        ("filters", "relloc/relative_poses", "relative_pose_node (IEKF, relloc/relative_poses)"),
-    ):
-        topics = [t for t in recorded if t.endswith(suffix)]
-        if not topics:
-            continue
-        estimates, world = load_run(bag_dir, topics)
-        rows = []
-        for (l, i), (est, truth) in sorted(pair_truths(estimates, world).items()):
-            pm, err = evaluate_pair(est, truth)
-            rows.append(pm.as_dict())
-            all_errors.setdefault(label, {})[(l, i)] = err
-            plot_dir.mkdir(parents=True, exist_ok=True)
-            plot_errors(plot_dir / f"{label}_errors_{l}_{i}.png", [err], title=f"{label} {l}->{i}")
-        if rows:
-            results[label] = rows
-            tables.append(demo_table(rows, title=title))
+    results, t_start = evaluate_run(bag_dir, estimators_of(bag_topics(bag_dir)))
     if not results:
         say("no estimates were recorded: nothing to evaluate")
         return 0
-    write_json(out / "metrics.json", results)
-    plot_summary(out / "summary.png", all_errors)
-    text = "\n".join(tables)
-    (out / "metrics.md").write_text(text)
-    print(text, flush=True)
-    return sum(len(r) for r in results.values())
+    print(write_outputs(out, bag_dir, results, t_start), flush=True)
+    return sum(len(r.rows) for r in results)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -506,11 +431,65 @@ def main(argv: Sequence[str] | None = None) -> int:
     if cfg.stack == "sim":
         say(f"smoke run done: bag {demo.bag_dir}; echo_node logs in {cfg.out / 'logs'}")
         return 0
+    from relloc_sim.eval.estimators import write_run_info
+
+    write_run_info(demo.bag_dir, run_info(cfg, demo.robot_ids))
     n = evaluate(demo.bag_dir, cfg.out)
     say(f"bag: {demo.bag_dir}  (plays back with: relloc_run relloc_sim play {demo.bag_dir})")
     say(f"table: {cfg.out / 'metrics.md'}  summary plot: {cfg.out / 'summary.png'}")
     say(f"per-pair plots: {cfg.out / 'plots'}  logs: {cfg.out / 'logs'}")
     return 0 if n > 0 else 1
+
+
+class _OneLineParser(argparse.ArgumentParser):
+    """Argument errors in one line (no usage dump): team.sh shows them as its own."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def _team_parser() -> argparse.ArgumentParser:
+    p = _OneLineParser(prog="team.sh", add_help=False)
+    p.add_argument("step", choices=("plan", "finish"))
+    p.add_argument("bag", nargs="?", default=None)
+    p.add_argument("--scenario", required=True)
+    p.add_argument("--duration", type=float, required=True)
+    p.add_argument("--seed", type=int, required=True)
+    p.add_argument("--rate", type=float, required=True)
+    return p
+
+
+def team_main(argv: Sequence[str] | None = None) -> int:
+    """scripts/team.sh's Python steps, so that it checks and reports as the demo does.
+
+    ``plan --scenario S --duration D --seed K --rate X``: check the arguments (one
+    line on stderr and exit 2 if wrong, before anything starts) and print the
+    shell lines ``IDS=…``, ``SPEC=…`` (:func:`team_relpose_spec`) and ``TOPICS=…``.
+    ``finish BAG --scenario …``: store the run description beside the bag and
+    print the demo's tables (:func:`evaluate`, into the bag's parent folder).
+    """
+    p = _team_parser()
+    a = p.parse_args(argv)
+    a.robots, a.hardware_emulation, a.ros2_run = None, False, False
+    problem = argument_problem(a)
+    if problem:
+        p.exit(2, f"team.sh: error: {problem}\n")
+    ids = scenario_robot_ids(a.scenario, None)
+    if a.step == "plan":
+        print(f"IDS='{' '.join(map(str, ids))}'")
+        print(f"SPEC='{team_relpose_spec(a.scenario)}'")
+        print(f"TOPICS='{' '.join(record_topics(ids))}'")
+        return 0
+    if a.bag is None:
+        p.exit(2, "team.sh: error: finish needs the bag folder\n")
+    from relloc_sim.eval.estimators import write_run_info
+
+    bag = Path(a.bag)
+    cfg = DemoConfig(
+        a.scenario, a.duration, None, a.seed, a.rate, False, False, bag.parent, 0, "full"
+    )
+    write_run_info(bag, {**run_info(cfg, ids), "made_by": "scripts/team.sh"})
+    return 0 if evaluate(bag, bag.parent) > 0 else 1
 
 
 if __name__ == "__main__":

@@ -9,6 +9,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import re
@@ -52,7 +53,7 @@ def _alive(procs: list[psutil.Process]) -> list[str]:
     return out
 
 
-@pytest.mark.timeout(240)
+@pytest.mark.timeout(420)
 def test_short_demo_prints_finite_table_and_cleans_up(tmp_path: Path) -> None:
     demo = _start_demo(tmp_path, "--duration", "20", "--rate", "2", "--domain-id", "135")
     seen: dict[int, psutil.Process] = {}
@@ -68,12 +69,19 @@ def test_short_demo_prints_finite_table_and_cleans_up(tmp_path: Path) -> None:
     fuser = out.split("## fuser_node", 1)[1].split("##", 1)[0]
     rows = re.findall(r"^\| (\d)→(\d) \|(.*)$", fuser, flags=re.M)
     assert {(a, b) for a, b, _ in rows} == {(a, b) for a in "123" for b in "123" if a != b}, fuser
+    whole_run_rmse = []
     for _, _, rest in rows:
         cells = [c.strip() for c in rest.split("|")]
         pos_rmse, theta_rmse, anees = cells[1], cells[2], cells[5].split()[0]
         assert all(math.isfinite(float(x)) for x in (pos_rmse, theta_rmse, anees)), rest
-        assert float(pos_rmse) < 1.0, rest  # metres: a working fuser, not a diverged one
+        whole_run_rmse.append(float(pos_rmse))
+    # Measured on the loaded 2-core machine at --rate 2 (20 s, seed 1): whole-run
+    # position RMSE 0.04-0.20 m per pair, median 0.07 m (README: ~0.05 m at rate 1).
+    # Margins 2.5x (per pair) and 2x (median): a diverged or biased fuser fails.
+    assert max(whole_run_rmse) < 0.5, fuser
+    assert sorted(whole_run_rmse)[len(whole_run_rmse) // 2] < 0.15, fuser
     bag = next(tmp_path.glob("*/bag"))
+    _evaluate_gives_the_demo_tables(bag, out, tmp_path)
     from relloc_sim.bag.reader import BagReader
 
     with BagReader(bag) as reader:
@@ -107,6 +115,40 @@ def test_short_demo_prints_finite_table_and_cleans_up(tmp_path: Path) -> None:
         assert spin_until(node, lambda: len(got) >= 10, timeout=30), len(got)
         node.destroy_node()
     assert all(m.observer_id == 1 for m in got)
+
+
+def _evaluate_gives_the_demo_tables(bag: Path, demo_out: str, tmp_path: Path) -> None:
+    """``evaluate <bag>`` prints exactly the demo's tables (one per estimator, scored on
+    its own topics only), and the run's description travels with the bag."""
+    demo_tables = demo_out[demo_out.index("## ") : demo_out.index("[demo] bag:")].strip()
+    res = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "relloc_sim.eval.cli",
+            str(bag),
+            "--out",
+            str(tmp_path / "ev"),
+            "--no-plots",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=240,
+    )
+    assert res.returncode == 0, res.stderr
+    assert res.stdout[: res.stdout.index("[evaluate]")].strip() == demo_tables
+    assert demo_tables.count("## ") == 2  # fuser_node and relative_pose_node
+    report = json.loads((tmp_path / "ev" / "metrics.json").read_text())
+    assert report["run"]["scenario"] == "demo_3robots" and report["run"]["seed"] == 1
+    from relloc_sim.bag.reader import BagReader
+
+    with BagReader(bag) as reader:
+        counts = reader.message_counts
+    for label, suffix in (("fuser", "relloc/estimates"), ("filters", "relloc/relative_poses")):
+        for row in report["estimators"][label]["pairs"]:
+            topic = f"/robot{row['observer']}/{suffix}"
+            # at most one sample per message of its own topic: nothing merged in
+            assert 0 < row["accuracy"]["n"] <= counts[topic], (label, row["accuracy"]["n"])
 
 
 @pytest.mark.timeout(120)

@@ -133,8 +133,10 @@ def test_evaluate_single_bag_outputs(tmp_path, capsys):
     out = tmp_path / 'out'
     assert cli.main([str(bag), '--out', str(out), '--tum', '--pos-tol', '0.3']) == 0
     report = json.loads((out / 'metrics.json').read_text())
-    assert report['mode'] == 'single'
-    pairs = {(p['observer'], p['target']): p for p in report['pairs']}
+    assert report['mode'] == 'single' and list(report['estimators']) == ['filters']
+    filters = report['estimators']['filters']
+    assert filters['topics'] == ['/robot1/relloc/relative_poses']
+    pairs = {(p['observer'], p['target']): p for p in filters['pairs']}
     assert set(pairs) == {(1, 2), (1, 3)}
     p12 = pairs[(1, 2)]
     assert p12['accuracy']['rmse_x'] == pytest.approx(0.05, rel=0.25)
@@ -142,19 +144,25 @@ def test_evaluate_single_bag_outputs(tmp_path, capsys):
     assert p12['consistency']['dof'] == 3  # z not estimated
     assert p12['consistency']['consistent'] is True
     assert p12['convergence_time'] == pytest.approx(0.0)
-    purity = report['purity']['1']
+    purity = filters['purity']['1']
     assert purity['purity'] == 1.0 and purity['label_match'] == 1.0
     assert purity['targets_tracked'] == [2, 3]
     md = (out / 'metrics.md').read_text()
-    assert '| 1→2 |' in md and '| 1→3 |' in md and md in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert '| 1→2 |' in md and '| 1→3 |' in md
+    tables = md.split('\n## ')[0]  # the estimator tables, printed as the demo prints them
+    assert tables.startswith('## relative_pose_node (IEKF') and tables in printed
+    assert 'RMSE: whole run; conv.: from t_conv' in tables
+    assert 'x RMSE conv. [mm]' in md  # the per-component table says which RMSE it is
     for name in ('errors_1_2.png', 'errors_1_3.png', 'nees_1_2.png', 'trajectories_1.png'):
-        data = (out / 'plots' / name).read_bytes()
+        data = (out / 'plots' / 'filters' / name).read_bytes()
         assert data[:8] == b'\x89PNG\r\n\x1a\n' and len(data) > 5000
-    t, p, th = read_tum(out / 'tum' / 'est_1_2.txt')
+    assert (out / 'summary.png').read_bytes()[:4] == b'\x89PNG'
+    t, p, th = read_tum(out / 'tum' / 'filters' / 'est_1_2.txt')
     est, _ = pair_truths(*load_run(bag))[(1, 2)]
     assert t == pytest.approx(est.t) and p == pytest.approx(est.p, abs=1e-6)
     assert np.max(np.abs(np.angle(np.exp(1j * (th - est.theta))))) < 1e-6
-    t_truth, _, _ = read_tum(out / 'tum' / 'truth_1_2.txt')
+    t_truth, _, _ = read_tum(out / 'tum' / 'filters' / 'truth_1_2.txt')
     assert t_truth.size == N
 
 
@@ -171,11 +179,12 @@ def test_evaluate_monte_carlo_over_bags_flags_overconfidence(tmp_path, capsys):
     for name, expect in (('good', True), ('bad', False)):
         rep = results[name]
         assert rep['mode'] == 'monte_carlo' and len(rep['bags']) == 5
-        for pair in rep['pairs']:
+        assert list(rep['estimators']) == ['filters']
+        for pair in rep['estimators']['filters']['pairs']:
             assert pair['runs'] == 5
             assert pair['consistency']['n_runs'] == 5
             assert pair['consistency']['consistent'] is expect, (name, pair['consistency'])
-    anees_bad = results['bad']['pairs'][0]['consistency']['anees']
+    anees_bad = results['bad']['estimators']['filters']['pairs'][0]['consistency']['anees']
     assert anees_bad == pytest.approx(3 / 0.2, rel=0.2)
 
 
@@ -196,8 +205,10 @@ def test_runner_mode_and_seed_parsing(tmp_path):
     )
     assert rc == 0
     rep = json.loads((out / 'metrics.json').read_text())
-    assert rep['seeds'] == list(range(8)) and rep['runner'] == 'relloc_sim.eval.synthetic:run'
-    assert all(p['consistency']['consistent'] for p in rep['pairs'])
+    assert rep['runner'] == 'relloc_sim.eval.synthetic:run'
+    runner = rep['estimators']['runner']
+    assert runner['seeds'] == list(range(8))
+    assert all(p['consistency']['consistent'] for p in runner['pairs'])
 
 
 def test_report_json_and_markdown_handle_nan(tmp_path):
@@ -209,7 +220,7 @@ def test_report_json_and_markdown_handle_nan(tmp_path):
         'observer': 1,
         'target': 2,
         'convergence_time': float('nan'),
-        'accuracy': {'rmse_x': 0.001},
+        'accuracy_after_convergence': {'rmse_x': 0.001},
         'consistency': {'anees': 3.0, 'dof': 3, 'anees_bounds': [0.2, 9.3], 'consistent': True},
     }
     md = markdown_table([row], 'T')

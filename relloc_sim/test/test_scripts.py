@@ -7,10 +7,12 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
+import sys
 import time
 from pathlib import Path
 
 import psutil
+import pytest
 
 from relloc_sim.procs import wait_for
 
@@ -52,6 +54,8 @@ def test_team_script_runs_and_leaves_nothing(tmp_path: Path) -> None:
             "138",
             "--log-dir",
             str(tmp_path),
+            "--out",
+            str(tmp_path / "runs"),
         ],
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
@@ -78,6 +82,60 @@ def test_team_script_runs_and_leaves_nothing(tmp_path: Path) -> None:
     relpose_3 = (tmp_path / "robot3" / "relative_pose_node.log").read_text()
     assert "holonomic targets 3" in relpose_1, relpose_1
     assert "holonomic targets none" in relpose_3, relpose_3
+    # it recorded a bag and printed the demo's tables for it, one per estimator
+    (run,) = (tmp_path / "runs").iterdir()
+    assert (run / "bag" / "metadata.yaml").is_file() and (run / "summary.png").is_file()
+    assert "## fuser_node (distributed fuser" in out, out
+    assert "## relative_pose_node (IEKF" in out, out
+    assert (run / "metrics.md").read_text().split("\n## ")[0].strip() in out
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--duration", "-3"], "--duration and --rate must be finite and > 0"),
+        (["--scenario", "demo_3robot"], "no scenario 'demo_3robot'"),
+        (["--domain", "999"], "--domain must be an integer 0..232"),
+        (["--bogus"], "unknown option --bogus"),
+    ],
+)
+def test_team_script_refuses_bad_arguments_before_starting(
+    tmp_path: Path, args: list[str], message: str
+) -> None:
+    res = subprocess.run(
+        [str(ROOT / "scripts/team.sh"), *args, "--out", str(tmp_path / "runs")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert res.returncode == 2, res
+    assert res.stderr.strip().splitlines() == [res.stderr.strip()], res.stderr  # one line
+    assert message in res.stderr and "Traceback" not in res.stderr
+    assert "[team]" not in res.stdout  # nothing started
+    assert not (tmp_path / "runs").exists()
+
+
+def test_demo_refuses_a_misspelled_scenario_in_one_line(tmp_path: Path) -> None:
+    res = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "relloc_sim.demo",
+            "--scenario",
+            "demo_3robot",
+            "--out",
+            str(tmp_path / "d"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert res.returncode == 2
+    assert (
+        res.stderr.strip() == (res.stderr.strip().splitlines()[0])
+        and "no scenario 'demo_3robot'; ready-made: demo_3robots" in res.stderr
+    )
+    assert not (tmp_path / "d").exists()
 
 
 def test_robot_script_stops_all_nodes_on_sigterm(tmp_path: Path) -> None:
@@ -92,6 +150,8 @@ def test_robot_script_stops_all_nodes_on_sigterm(tmp_path: Path) -> None:
             "139",
             "--log-dir",
             str(tmp_path),
+            "--out",
+            str(tmp_path / "runs"),
         ],
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
@@ -122,6 +182,8 @@ def test_robot_script_stops_the_rest_when_a_node_dies(tmp_path: Path) -> None:
             "139",
             "--log-dir",
             str(tmp_path),
+            "--out",
+            str(tmp_path / "runs"),
         ],
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,

@@ -2,17 +2,26 @@
 
 Single run (a bag holding estimates and ``/truth/robotN``)::
 
-    evaluate run_bag --out results/run1
+    evaluate run_bag --out results/run1 [--estimates relloc/estimates] [--tum]
 
-Monte Carlo over recorded runs (one bag per seed) or over a run function::
+Each estimator is scored on its own topics (``relloc_sim.eval.estimators``): the
+fuser (``/robotN/relloc/estimates``) and the relative-pose filters
+(``/robotN/relloc/relative_poses``) get one table each, the same tables the demo
+prints; ``--estimates`` picks topics or suffixes (``/relloc/tracks`` scores the
+track exchange). Writes ``metrics.json``, ``metrics.md``, ``summary.png``, plots
+under ``plots/<estimator>/`` and, with ``--tum``, TUM trajectories
+(``tum/<estimator>/est_<l>_<i>.txt``, ``truth_<l>_<i>.txt``) for ``evo``.
+
+Monte Carlo over recorded runs (one bag per seed; per estimator) or over a run function::
 
     evaluate runs/seed_*/ --out results/mc
     evaluate --runner mypkg.bench:run --seeds 0-49 --out results/mc
 
 ``--runner MODULE:FUNC`` names a function ``run(seed) -> {(l, i): (EstimateSeries,
-TruthSeries)}`` (see :mod:`relloc_sim.eval.montecarlo`). Writes ``metrics.json``,
-``metrics.md``, PNG plots under ``plots/`` and, with ``--tum``, TUM trajectories
-(``tum/est_<l>_<i>.txt``, ``tum/truth_<l>_<i>.txt``) for ``evo``.
+TruthSeries)}`` (see :mod:`relloc_sim.eval.montecarlo`).
+
+User mistakes (no such bag, topic or runner) end with a one-line error (exit 2)
+and leave no output folder behind.
 """
 
 from __future__ import annotations
@@ -26,17 +35,15 @@ from pathlib import Path
 from typing import Any
 
 from relloc_sim.eval.bagio import load_run, pair_truths
-from relloc_sim.eval.metrics import evaluate_pair, track_purity
-from relloc_sim.eval.montecarlo import RunData, monte_carlo
-from relloc_sim.eval.report import (
-    markdown_table,
-    plot_errors,
-    plot_nees,
-    plot_trajectories,
-    write_json,
+from relloc_sim.eval.estimators import (
+    EvaluationError,
+    bag_topics,
+    estimators_of,
+    evaluate_run,
+    write_outputs,
 )
-from relloc_sim.eval.series import TrackSeries, relative_truth
-from relloc_sim.eval.tum import write_tum
+from relloc_sim.eval.montecarlo import RunData, monte_carlo
+from relloc_sim.eval.report import markdown_table, plot_errors, plot_nees, write_json
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -66,7 +73,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument('--seeds', default='0-9', help="seeds for --runner, e.g. '0-49' or '1,5,9'")
     p.add_argument('--out', required=True, help='output directory')
-    p.add_argument('--estimates', nargs='+', default=None, help='estimate topics (default: all)')
+    p.add_argument(
+        '--estimates',
+        nargs='+',
+        default=None,
+        metavar='TOPIC',
+        help='estimate topics or suffixes to score, e.g. relloc/estimates or '
+        '/robot1/relloc/relative_poses or /relloc/tracks (default: every RelativePoseArray '
+        'topic, one table per estimator)',
+    )
     p.add_argument(
         '--pairs', nargs='+', type=parse_pair, default=None, help="pairs 'l:i' (default all)"
     )
@@ -93,73 +108,39 @@ def build_parser() -> argparse.ArgumentParser:
 def _load_runner(spec: str) -> Callable[[int], RunData]:
     module, _, func = spec.partition(':')
     if not func:
-        raise SystemExit(f'--runner must be MODULE:FUNC, got {spec!r}')
-    return getattr(importlib.import_module(module), func)  # type: ignore[no-any-return]
+        raise EvaluationError(f'--runner must be MODULE:FUNC, got {spec!r}')
+    try:
+        return getattr(importlib.import_module(module), func)  # type: ignore[no-any-return]
+    except (ImportError, AttributeError) as e:
+        raise EvaluationError(f'--runner {spec}: {e}') from e
 
 
 def _select(data: RunData, pairs: list[tuple[int, int]] | None) -> RunData:
     return {k: v for k, v in data.items() if pairs is None or k in pairs}
 
 
-def _single(args: argparse.Namespace, out: Path) -> dict[str, Any]:
-    estimates, world = load_run(args.bags[0], args.estimates)
-    data = _select(pair_truths(estimates, world), args.pairs)
-    if not data:
-        raise SystemExit(f'{args.bags[0]}: no estimate with truth of both robots')
-    results = []
-    by_observer: dict[int, dict[int, Any]] = {}
-    for (l, i), (est, truth) in sorted(data.items()):
-        metrics, err = evaluate_pair(
-            est,
-            truth,
-            pos_tol=args.pos_tol,
-            heading_tol=math.radians(args.heading_tol_deg),
-            window=args.conv_window,
-            states=args.states,
-            alpha=args.alpha,
-        )
-        results.append(metrics.as_dict())
-        by_observer.setdefault(l, {})[i] = (est, truth)
-        if not args.no_plots:
-            plot_errors(out / 'plots' / f'errors_{l}_{i}.png', [err], f'robot {l} → robot {i}')
-            plot_nees(
-                out / 'plots' / f'nees_{l}_{i}.png', metrics.consistency, f'robot {l} → robot {i}'
-            )
-        if args.tum:
-            write_tum(out / 'tum' / f'est_{l}_{i}.txt', est)
-            write_tum(out / 'tum' / f'truth_{l}_{i}.txt', truth)
-    if not args.no_plots:
-        for l, pairs in by_observer.items():
-            plot_trajectories(out / 'plots' / f'trajectories_{l}.png', l, pairs)
+def _metric_kw(args: argparse.Namespace) -> dict[str, Any]:
     return {
-        'mode': 'single',
-        'bag': str(args.bags[0]),
-        'pairs': results,
-        'purity': _purity(estimates, world, args.purity_gate),
+        'pos_tol': args.pos_tol,
+        'heading_tol': math.radians(args.heading_tol_deg),
+        'window': args.conv_window,
+        'states': args.states,
+        'alpha': args.alpha,
     }
 
 
-def _purity(estimates: dict[Any, Any], world: dict[int, Any], gate: float) -> dict[str, Any]:
-    """Track purity per observer: every estimate series is a track, its label the target id.
-
-    ``label_match`` is the share of tracks whose dominant true target is their label
-    (1 for a correct identity-aware estimator; meaningful for anonymous ones).
-    """
-    out: dict[str, Any] = {}
-    for l in sorted({k[0] for k in estimates}):
-        if l not in world:
-            continue
-        tracks = [
-            TrackSeries(l, i, e.t, e.p) for (ll, i), e in sorted(estimates.items()) if ll == l
-        ]
-        truths = {j: relative_truth(world[l], w) for j, w in world.items() if j != l}
-        res = track_purity(tracks, truths, gate=gate)
-        d = res.as_dict()
-        d['label_match'] = float(
-            sum(1 for tid, v in res.per_track.items() if v['target'] == tid) / max(len(tracks), 1)
-        )
-        out[str(l)] = d
-    return out
+def _single(args: argparse.Namespace, out: Path) -> str:
+    """Score one bag per estimator; write the outputs; return the tables."""
+    bag = args.bags[0]
+    estimators = estimators_of(bag_topics(bag), args.estimates)
+    if not estimators:
+        raise EvaluationError(f'{bag}: no estimate topics (RelativePoseArray) in the bag')
+    results, t_start = evaluate_run(
+        bag, estimators, pairs=args.pairs, purity_gate=args.purity_gate, **_metric_kw(args)
+    )
+    if not results:
+        raise EvaluationError(f'{bag}: no estimate with truth of both robots')
+    return write_outputs(out, bag, results, t_start, plots=not args.no_plots, tum=args.tum)
 
 
 def _monte_carlo(args: argparse.Namespace, out: Path) -> dict[str, Any]:
@@ -170,51 +151,75 @@ def _monte_carlo(args: argparse.Namespace, out: Path) -> dict[str, Any]:
         def run(seed: int) -> RunData:
             return _select(runner(seed), args.pairs)
 
-        source: dict[str, Any] = {'runner': args.runner}
-    else:
-        bags = list(args.bags)
-        seeds = list(range(len(bags)))
+        report = _pooled(run, seeds, args, out, 'runner', args.runner)
+        return {'mode': 'monte_carlo', 'runner': args.runner, 'estimators': {'runner': report}}
+    bags = list(args.bags)
+    estimators = estimators_of(bag_topics(bags[0]), args.estimates)
+    for bag in bags[1:]:
+        bag_topics(bag)  # each one a bag: a one-line error otherwise
+    reports = {}
+    for est in estimators:
 
-        def run(seed: int) -> RunData:
-            estimates, world = load_run(bags[seed], args.estimates)
+        def run_bag(seed: int, topics: tuple[str, ...] = est.topics) -> RunData:
+            estimates, world = load_run(bags[seed], topics)
             return _select(pair_truths(estimates, world), args.pairs)
 
-        source = {'bags': bags}
-    result = monte_carlo(
-        run,
-        seeds,
-        pos_tol=args.pos_tol,
-        heading_tol=math.radians(args.heading_tol_deg),
-        window=args.conv_window,
-        states=args.states,
-        alpha=args.alpha,
-    )
+        reports[est.label] = _pooled(run_bag, range(len(bags)), args, out, est.label, est.title)
+    return {'mode': 'monte_carlo', 'bags': bags, 'estimators': reports}
+
+
+def _pooled(
+    run: Callable[[int], RunData],
+    seeds: Any,
+    args: argparse.Namespace,
+    out: Path,
+    label: str,
+    title: str,
+) -> dict[str, Any]:
+    """Monte Carlo of one estimator: its summary (title, seeds, pairs); plots unless
+    ``--no-plots``."""
+    result = monte_carlo(run, list(seeds), **_metric_kw(args))
     if not args.no_plots:
         for (l, i), pmc in result.pairs.items():
+            name = f'{title}: robot {l} → robot {i}'
             plot_errors(
-                out / 'plots' / f'errors_{l}_{i}.png',
+                out / 'plots' / label / f'errors_{l}_{i}.png',
                 pmc.errors,
-                f'robot {l} → robot {i}, {len(pmc.errors)} runs',
+                f'{name}, {len(pmc.errors)} runs',
             )
-            plot_nees(
-                out / 'plots' / f'anees_{l}_{i}.png', pmc.consistency, f'robot {l} → robot {i}'
-            )
-    return {'mode': 'monte_carlo', **source, **result.summary()}
+            plot_nees(out / 'plots' / label / f'anees_{l}_{i}.png', pmc.consistency, name)
+    return {'title': title, **result.summary()}
+
+
+def _run(args: argparse.Namespace, out: Path) -> str:
+    if len(args.bags) == 1 and not args.runner:
+        return _single(args, out)
+    report = _monte_carlo(args, out)
+    write_json(out / 'metrics.json', report)
+    text = '\n'.join(
+        markdown_table(r['pairs'], (args.title + ': ' if args.title else '') + r['title'])
+        for r in report['estimators'].values()
+    )
+    (out / 'metrics.md').write_text(text)
+    return text
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
     if not args.bags and not args.runner:
-        build_parser().error('give a bag, several bags, or --runner')
+        parser.error('give a bag, several bags, or --runner')
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    report = (
-        _single(args, out) if len(args.bags) == 1 and not args.runner else _monte_carlo(args, out)
-    )
-    write_json(out / 'metrics.json', report)
-    table = markdown_table(report['pairs'], args.title)
-    (out / 'metrics.md').write_text(table)
-    print(table)
+    existed = out.exists()
+    try:
+        text = _run(args, out)
+    except EvaluationError as e:
+        if not existed and out.is_dir() and not any(out.iterdir()):
+            out.rmdir()
+        print(f'evaluate: error: {e}', file=sys.stderr)
+        return 2
+    print(text)
+    print(f'[evaluate] tables {out / "metrics.md"}, metrics {out / "metrics.json"}', flush=True)
     return 0
 
 

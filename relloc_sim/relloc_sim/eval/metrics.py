@@ -421,11 +421,19 @@ def evaluate_pair(
     states: Sequence[str] | None = None,
     alpha: float = 0.05,
     max_gap: float = 0.5,
+    t_start: float | None = None,
 ) -> tuple[PairMetrics, ErrorSeries]:
-    """Accuracy (all samples and after convergence), convergence time and NEES of one pair."""
+    """Accuracy (all samples and after convergence), convergence time and NEES of one pair.
+
+    The convergence time is counted from ``t_start`` [s], the start of the run
+    (default: the first truth sample, where the simulator starts), not from the
+    first estimate: an estimator that starts late is charged for it.
+    """
     err = errors(est, truth, max_gap)
-    t_conv = convergence_time(err, pos_tol, heading_tol, window=window)
-    after = err.window(err.t[0] + t_conv) if np.isfinite(t_conv) else err.window(np.inf)
+    if t_start is None:
+        t_start = float(truth.t[0]) if len(truth) else (float(err.t[0]) if len(err) else 0.0)
+    t_conv = convergence_time(err, pos_tol, heading_tol, t_start=t_start, window=window)
+    after = err.window(t_start + t_conv) if np.isfinite(t_conv) else err.window(np.inf)
     cons = consistency([err], states, alpha)
     metrics = PairMetrics(est.observer, est.target, accuracy(err), accuracy(after), t_conv, cons)
     return metrics, err

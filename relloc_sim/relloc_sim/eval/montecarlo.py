@@ -127,12 +127,24 @@ def pool_pair(
     window: float = 1.0,
     states: Sequence[str] | None = None,
     alpha: float = 0.05,
+    t_starts: Sequence[float | None] | None = None,
 ) -> PairMonteCarlo:
-    """Pool the error series of one pair from several runs."""
+    """Pool the error series of one pair from several runs.
+
+    ``t_starts``: per run, the start of the run [s] from which its convergence time
+    is counted (default: its first error sample).
+    """
     if not errs:
         raise ValueError('no runs to pool')
-    ct = [convergence_time(e, pos_tol, heading_tol, window=window) for e in errs]
-    after = [e.window(e.t[0] + c) for e, c in zip(errs, ct) if np.isfinite(c) and len(e)]
+    starts = [
+        (s if s is not None else (float(e.t[0]) if len(e) else 0.0))
+        for e, s in zip(errs, t_starts if t_starts is not None else [None] * len(errs))
+    ]
+    ct = [
+        convergence_time(e, pos_tol, heading_tol, t_start=s, window=window)
+        for e, s in zip(errs, starts)
+    ]
+    after = [e.window(s + c) for e, c, s in zip(errs, ct, starts) if np.isfinite(c) and len(e)]
     if after:
         pooled = ErrorSeries(
             errs[0].observer,
@@ -175,10 +187,12 @@ def monte_carlo(
     bar.update(0)
     start = time.monotonic()
     per_pair: dict[Pair, list[ErrorSeries]] = {}
+    starts: dict[Pair, list[float]] = {}
     for k, seed in enumerate(seeds, 1):
         data = run(seed)
         for pair, (est, truth) in sorted(data.items()):
             per_pair.setdefault(pair, []).append(errors(est, truth, max_gap))
+            starts.setdefault(pair, []).append(float(truth.t[0]) if len(truth) else float('nan'))
         bar.update(k, f'seed={seed}')
     result = MonteCarloResult(seeds=seeds)
     for pair, errs in sorted(per_pair.items()):
@@ -189,6 +203,7 @@ def monte_carlo(
             window=window,
             states=states,
             alpha=alpha,
+            t_starts=[s if np.isfinite(s) else None for s in starts[pair]],
         )
     result.seconds = time.monotonic() - start
     return result

@@ -62,16 +62,20 @@ def markdown_table(pairs: Sequence[Mapping[str, Any]], title: str = '') -> str:
     """A markdown table of pair summaries (``PairMetrics.as_dict`` or ``PairMonteCarlo.summary``).
 
     Columns follow thesis Table 5.1 (RMSE and mean 3σ per component, mm and degrees)
-    plus convergence time and ANEES with its bounds.
+    after convergence (t ≥ t_conv, t_conv from the run start; Monte Carlo: median),
+    plus ANEES over the whole run with its bounds.
     """
     head = (
-        '| pair | runs | t_conv [s] | x RMSE [mm] | x 3σ | y RMSE [mm] | y 3σ | z RMSE [mm] | z 3σ '
-        '| θ RMSE [°] | θ 3σ | ANEES (dof) | bounds | consistent |\n'
+        'RMSE and mean 3σ after convergence (from t_conv, counted from the run start, to the '
+        'end); ANEES over the whole run.\n\n'
+        '| pair | runs | t_conv [s] | x RMSE conv. [mm] | x 3σ | y RMSE conv. [mm] | y 3σ '
+        '| z RMSE conv. [mm] | z 3σ | θ RMSE conv. [°] | θ 3σ | ANEES (dof) | bounds '
+        '| consistent |\n'
         '|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n'
     )
     rows = []
     for p in pairs:
-        acc = p.get('accuracy_after_convergence') or p.get('accuracy') or {}
+        acc = p.get('accuracy_after_convergence') or {}
         cons = p['consistency']
         runs = p.get('runs', 1)
         tconv = p.get('convergence_time', p.get('convergence_time_median'))
@@ -187,5 +191,148 @@ def plot_nees(path: str | Path, cons: Consistency, title: str = '') -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+_DEG = 180.0 / math.pi
+
+
+def estimator_table(rows: Sequence[Mapping[str, Any]], title: str) -> str:
+    """One estimator's table (the demo's and ``evaluate``'s): whole-run accuracy beside
+    the figures after convergence.
+
+    Columns: convergence time t_conv from the run start (error RMS over 1 s below
+    0.2 m and 10° from then to the end), position and heading RMSE over the whole
+    run and after convergence (t ≥ t_conv), ANEES over the whole run with its
+    two-sided 95 % χ² bounds.
+    """
+    head = (
+        f'## {title}\n\n'
+        'RMSE: whole run; conv.: from t_conv (counted from the run start) to the end.\n\n'
+        '| pair | t_conv [s] | pos RMSE [m] | θ RMSE [°] | pos RMSE conv. [m] | θ RMSE conv. [°] '
+        '| ANEES (dof) | 95 % bounds | consistent |\n'
+        '|---|---|---|---|---|---|---|---|---|\n'
+    )
+    lines = []
+    for r in rows:
+        a, c = r['accuracy'], r['consistency']
+        ac = r.get('accuracy_after_convergence') or {}
+        lo, hi = c['anees_bounds']
+        lines.append(
+            f'| {r["observer"]}→{r["target"]} | {_fmt(r["convergence_time"], digits=1)} '
+            f'| {_fmt(a["rmse_position"])} | {_fmt(a["rmse_theta"], _DEG, 2)} '
+            f'| {_fmt(ac.get("rmse_position"))} | {_fmt(ac.get("rmse_theta"), _DEG, 2)} '
+            f'| {_fmt(c["anees"], digits=2)} ({c["dof"]}) | [{_fmt(lo, digits=2)}, '
+            f'{_fmt(hi, digits=2)}] | {_verdict(c["consistent"])} |'
+        )
+    return head + '\n'.join(lines) + '\n'
+
+
+def with_gaps(t: np.ndarray, *ys: np.ndarray, gap: float) -> tuple[np.ndarray, ...]:
+    """``t`` and ``ys`` with a NaN row inserted wherever consecutive times are more
+    than ``gap`` [s] apart, so that a plotted line breaks there instead of bridging."""
+    t = np.asarray(t, dtype=float)
+    cut = np.flatnonzero(np.diff(t) > gap) + 1
+    out = [np.insert(t, cut, np.nan)]
+    out += [np.insert(np.asarray(y, dtype=float), cut, np.nan, axis=0) for y in ys]
+    return tuple(out)
+
+
+def summary_grid(n_pairs: int) -> tuple[int, int]:
+    """(rows, columns) of pair cells for ``n_pairs`` pairs: at most 3 columns up to 9
+    pairs, 4 up to 20, 5 beyond (every cell stays ~4 in wide)."""
+    cols = min(max(n_pairs, 1), 3 if n_pairs <= 9 else 4 if n_pairs <= 20 else 5)
+    return -(-max(n_pairs, 1) // cols), cols
+
+
+def plot_summary(
+    path: str | Path,
+    errors: Mapping[str, Mapping[tuple[int, int], ErrorSeries]],
+    *,
+    t_start: float = 0.0,
+    title: str = '',
+    heading_linear_deg: float = 2.0,
+) -> Path:
+    """The run on one page: per ordered pair (grid cell) the position error norm (log
+    scale, dashed: 3σ) above the heading error (symmetric log scale, linear within
+    ±``heading_linear_deg`` so that converged errors of a degree stay visible; band:
+    ±3σ clipped at ±180°) of every estimator.
+
+    Args:
+        errors: estimator name (the table's title, used as legend) -> pair -> errors.
+        t_start: run start [s]: the time axis is t − t_start.
+        title: figure title (scenario, seed, commit).
+
+    Lines break where an estimator published nothing for more than max(1 s, 3×
+    its median interval) (thesis Fig. 5.4 style otherwise).
+    """
+    plt = _pyplot()
+    pairs = sorted({pair for per in errors.values() for pair in per})
+    rows, cols = summary_grid(len(pairs))
+    height = 3.4 * rows + 0.9
+    fig = plt.figure(figsize=(4.2 * cols, height))
+    outer = fig.add_gridspec(rows, cols, hspace=0.32, wspace=0.28)
+    t_end = max(
+        (float(e.t[-1]) for per in errors.values() for e in per.values() if len(e)),
+        default=t_start + 1.0,
+    )
+    handles = {}
+    for cell, pair in enumerate(pairs):
+        r, c = divmod(cell, cols)
+        inner = outer[r, c].subgridspec(2, 1, hspace=0.08)
+        ax_p = fig.add_subplot(inner[0])
+        ax_h = fig.add_subplot(inner[1], sharex=ax_p)
+        for k, (name, per) in enumerate(errors.items()):
+            err = per.get(pair)
+            if err is None or len(err) == 0:
+                continue
+            dt = np.diff(err.t)
+            gap = max(1.0, 3.0 * float(np.median(dt))) if dt.size else 1.0
+            sig = err.sigma()
+            t, e, s = with_gaps(err.t - t_start, err.e, sig, gap=gap)
+            color = f'C{k}'
+            (line,) = ax_p.plot(
+                t, np.linalg.norm(e[:, :3], axis=1), color=color, lw=0.8, marker='.', ms=2
+            )
+            handles[name] = line
+            ax_p.plot(t, 3.0 * np.linalg.norm(s[:, :3], axis=1), color=color, lw=0.6, ls='--')
+            ax_h.plot(t, e[:, 3] * _DEG, color=color, lw=0.8, marker='.', ms=2)
+            band = np.minimum(3.0 * s[:, 3] * _DEG, 180.0)
+            ax_h.fill_between(t, -band, band, color=color, alpha=0.15, lw=0)
+        ax_p.set_yscale('log')
+        ax_h.set_yscale('symlog', linthresh=heading_linear_deg)
+        ax_h.set_ylim(-200.0, 200.0)
+        ticks = [-100.0, -10.0, -heading_linear_deg, 0.0, heading_linear_deg, 10.0, 100.0]
+        ax_h.set_yticks(ticks, [f'{v:g}' for v in ticks])
+        ax_h.set_xlim(0.0, t_end - t_start)
+        ax_p.set_title(f'{pair[0]}→{pair[1]}', fontsize=9, pad=2)
+        ax_p.tick_params(labelbottom=False, labelsize=7)
+        ax_h.tick_params(labelsize=7)
+        for ax in (ax_p, ax_h):
+            ax.grid(True, lw=0.3)
+        if c == 0:
+            ax_p.set_ylabel('|pos. error| [m]\n(dashed 3σ)', fontsize=7)
+            ax_h.set_ylabel('heading error [°]\n(band ±3σ)', fontsize=7)
+        if r == rows - 1 or cell + cols >= len(pairs):
+            ax_h.set_xlabel('t from run start [s]', fontsize=7)
+    if title:
+        fig.suptitle(title, fontsize=10, y=1.0 - 0.08 / height)
+    if handles:
+        fig.legend(
+            list(handles.values()),
+            list(handles),
+            loc='upper center',
+            ncol=min(len(handles), 3),
+            fontsize=8,
+            bbox_to_anchor=(0.5, 1.0 - 0.32 / height),
+            frameon=False,
+        )
+    fig.subplots_adjust(
+        top=1.0 - 0.85 / height, bottom=0.45 / height, left=0.6 / (4.2 * cols), right=0.98
+    )
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=100)
     plt.close(fig)
     return path

@@ -28,11 +28,24 @@ def tum_lines(t: ArrayLike, p: ArrayLike, theta: ArrayLike) -> list[str]:
     ]
 
 
+def last_per_stamp(t: ArrayLike) -> np.ndarray:
+    """Indices of the last sample of each stamp of non-decreasing times ``t`` (N,).
+
+    An estimator may publish twice at one (simulated) stamp; a TUM trajectory has
+    one pose per timestamp (``evo`` rejects repeated ones), the latest.
+    """
+    t = np.asarray(t, dtype=float)
+    if t.size == 0:
+        return np.zeros(0, dtype=int)
+    return np.flatnonzero(np.append(np.diff(t) > 0.0, True))
+
+
 def write_tum(path: str | Path, series: EstimateSeries | TruthSeries) -> Path:
-    """Write ``series`` as a TUM file; returns the path."""
+    """Write ``series`` as a TUM file, one pose per stamp; returns the path."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    lines = tum_lines(series.t, series.p, series.theta)
+    k = last_per_stamp(series.t)
+    lines = tum_lines(series.t[k], series.p[k], series.theta[k])
     path.write_text('\n'.join(lines) + ('\n' if lines else ''))
     return path
 
