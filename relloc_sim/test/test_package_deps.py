@@ -49,6 +49,8 @@ EXEMPT = {
     "(bench/requirements.txt)",
     "vqf": "benchmark-only peer, imported inside a function behind ImportError "
     "(bench/requirements.txt)",
+    "h5py": "optional, imported inside the BROAD loader only for MAT v7.3 (HDF5) files, "
+    "behind ImportError with a one-line message",
 }
 
 #: Packages that run on a robot: they must never need the simulator.
