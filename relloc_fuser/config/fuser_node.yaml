@@ -26,6 +26,8 @@
     reorder_tolerance: 0.2       # [s]
     max_input_future: 0.1        # [s] own inputs stamped further ahead of the node clock: rejected
     max_input_age: 60.0          # [s] own inputs stamped further behind the node clock: rejected
+    max_input_rate: 500.0        # [Hz] most messages/s taken from each own input topic (imu: 2x)
+    max_scan_size: 64            # anonymous scans with more measurements are rejected
     default_range_variance: 0.0001   # [m^2]
     default_angle_variance: 0.000004 # [rad^2]
     seed: 0

@@ -28,6 +28,7 @@
     odom_latency: 0.2       # [s] commanded velocity -> motion delay
     scale_prior_std: 0.2    # prior sigma of the odometry scale errors
     publish_rate: 20.0      # [Hz] relloc/self_pose
+    max_input_rate: 500.0   # [Hz] most messages per second taken from each input topic
     max_input_future: 0.1   # [s] inputs stamped further ahead of the node clock: rejected
     max_input_age: 60.0     # [s] inputs stamped further behind the node clock: rejected
     seed: 0

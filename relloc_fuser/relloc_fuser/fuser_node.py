@@ -32,6 +32,7 @@ order (``received_timestamp`` of the middleware), then publishes; the count is
 from __future__ import annotations
 
 import math
+import time
 from collections import Counter
 from collections.abc import Callable
 from typing import Any
@@ -53,10 +54,18 @@ from relloc_filters.geometry import (
     polar_to_cartesian_cov,
     quat_wxyz_yaw,
 )
-from relloc_filters.rosutil import declare_read_only, publish_diagnostics, spin
+from relloc_filters.rosutil import (
+    callback_guard,
+    declare_read_only,
+    guarded,
+    publish_diagnostics,
+    publish_finite,
+    spin,
+)
+from relloc_filters.validation import RateLimiter
 from relloc_fuser.auth import TeamKey
 from relloc_fuser.core.fuser import Fuser, Measurement
-from relloc_fuser.core.guard import check_stamp
+from relloc_fuser.core.guard import Plausibility, check_stamp
 from relloc_fuser.core.intake import TrackListIntake, seal
 from relloc_fuser.core.params import FuserParams
 from relloc_fuser.msg_conv import (
@@ -76,6 +85,7 @@ _RATE = FloatingPointRange(from_value=0.01, to_value=50.0, step=0.0)
 _POS = FloatingPointRange(from_value=0.0, to_value=1e9, step=0.0)
 _ID = IntegerRange(from_value=1, to_value=65535, step=1)
 _COUNT = IntegerRange(from_value=1, to_value=100000, step=1)
+_RATE_IN = FloatingPointRange(from_value=1.0, to_value=1e5, step=0.0)
 
 #: most messages taken from one subscription by one tick (bounds the drain when
 #: messages keep arriving while it runs; the QoS depths are 5 and 10)
@@ -131,6 +141,13 @@ _PARAMETERS: list[tuple[str, object, str, object]] = [
         "own inputs stamped more than this [s] behind the node clock are rejected",
         _POS,
     ),
+    (
+        "max_input_rate",
+        500.0,
+        "[Hz] most messages per second taken from each own input topic (imu/data: twice)",
+        _RATE_IN,
+    ),
+    ("max_scan_size", 64, "anonymous scans with more measurements are rejected", _COUNT),
     ("default_range_variance", 1e-4, "[m^2] used when a measurement says 0 (unknown)", _POS),
     ("default_angle_variance", 4e-6, "[rad^2] used when a measurement says 0 (unknown)", _POS),
     ("seed", 0, "seed of the random birth headings and RANSAC sampling", None),
@@ -196,6 +213,21 @@ class FuserNode(Node):
         self.tol = float(g("reorder_tolerance").value)
         self.max_input_future = float(g("max_input_future").value)
         self.max_input_age = float(g("max_input_age").value)
+        #: physical bounds of every numeric input (issue 20: 1e308 is finite)
+        self.plausible = Plausibility()
+        rate = float(g("max_input_rate").value)
+        #: per-topic rate limits (token buckets on the monotonic clock, burst 0.2 s worth)
+        self._limits = {
+            topic: RateLimiter(r, burst=max(5.0, 0.2 * r))
+            for topic, r in (
+                ("measurement", rate),
+                ("scan", rate),
+                ("odom", rate),
+                ("pose", rate),
+                ("imu", 2.0 * rate),
+            )
+        }
+        self.max_scan_size = int(g("max_scan_size").value)
         self.var_r0 = float(g("default_range_variance").value)
         self.var_a0 = float(g("default_angle_variance").value)
         self.frame = f"robot{self.robot_id}/base_stabilized"
@@ -265,18 +297,19 @@ class FuserNode(Node):
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
+    def _budget(self, topic: str) -> None:
+        """Per-topic rate limit; raises Rejected("rate_exceeded"), counted by the guard."""
+        self._limits[topic].check(time.monotonic())
+
     # -- inputs ---------------------------------------------------------------
     def _measurement(self, m: RangeBearing) -> Measurement | None:
-        vals = [
-            m.range,
-            m.azimuth,
-            m.elevation,
-            m.range_variance,
-            m.azimuth_variance,
+        reason = self.plausible.measurement(
+            m.range, m.azimuth, m.elevation, m.range_variance, m.azimuth_variance,
             m.elevation_variance,
-        ]
-        if not all(math.isfinite(v) for v in vals) or m.range <= 0.0 or min(vals[3:]) < 0.0:
+        )  # fmt: skip
+        if reason is not None:
             self.rejected["measurement_invalid"] += 1
+            self.rejected[f"measurement_{reason}"] += 1
             return None
         vr = m.range_variance or self.var_r0
         va = m.azimuth_variance or self.var_a0
@@ -287,7 +320,9 @@ class FuserNode(Node):
             z, R = L @ z, L @ R @ L.T
         return Measurement(int(m.target_id), z, R)
 
+    @guarded("range_bearing")
     def _on_rb(self, m: RangeBearing) -> None:
+        self._budget("measurement")
         if m.observer_id not in (0, self.robot_id):
             self.rejected["measurement_foreign"] += 1
             return
@@ -296,7 +331,12 @@ class FuserNode(Node):
         if meas is not None and t is not None:
             self.fuser.correct(t, [meas])
 
+    @guarded("detections")
     def _on_scan(self, msg: RangeBearingArray) -> None:
+        self._budget("scan")
+        if len(msg.measurements) > self.max_scan_size:
+            self.rejected["scan_too_many"] += 1
+            return
         t = self._time(msg.header.stamp, "measurement")
         if t is None:
             return
@@ -305,23 +345,35 @@ class FuserNode(Node):
             m.target_id = 0
         self.fuser.correct_anonymous(t, ms)
 
+    @guarded("odom")
     def _on_odom(self, msg: Odometry) -> None:
+        self._budget("odom")
+        tw = msg.twist.twist
+        v = np.array([tw.linear.x, tw.linear.y, tw.linear.z], dtype=float)
+        reason = self.plausible.odometry(v, tw.angular.z, msg.twist.covariance)
+        if reason is not None:
+            self.rejected[f"odom_{reason}"] += 1
+            return
         t = self._time(msg.header.stamp, "odom")
         if t is None:
             return
-        tw = msg.twist.twist
         C = np.asarray(msg.twist.covariance, dtype=float).reshape(6, 6)
-        v = np.array([tw.linear.x, tw.linear.y, tw.linear.z])
         var_v = float(np.mean(np.diag(C)[:3])) if np.all(np.diag(C)[:3] > 0) else 0.0
         var_w = float(C[5, 5]) if C[5, 5] > 0 else 0.0
         self.fuser.odometry(t, v, float(tw.angular.z), var_v, var_w)
 
+    @guarded("self_pose")
     def _on_self_pose(self, msg: Odometry) -> None:
+        self._budget("pose")
+        p = msg.pose.pose.position
+        q = msg.pose.pose.orientation
+        reason = self.plausible.pose([p.x, p.y, p.z], [q.w, q.x, q.y, q.z], msg.pose.covariance)
+        if reason is not None:
+            self.rejected[f"pose_{reason}"] += 1
+            return
         t = self._time(msg.header.stamp, "pose")
         if t is None:
             return
-        p = msg.pose.pose.position
-        q = msg.pose.pose.orientation
         try:
             yaw = quat_wxyz_yaw([q.w, q.x, q.y, q.z])
         except ValueError:
@@ -332,14 +384,17 @@ class FuserNode(Node):
         P = C[np.ix_(idx, idx)]
         self.fuser.self_pose(t, np.array([p.x, p.y, p.z, yaw]), P)
 
+    @guarded("imu")
     def _on_imu(self, msg: Imu) -> None:
+        self._budget("imu")
         q = msg.orientation
-        qv = np.array([q.w, q.x, q.y, q.z])
-        if not np.all(np.isfinite(qv)) or np.linalg.norm(qv) < 1e-6:
+        qv = np.array([q.w, q.x, q.y, q.z], dtype=float)
+        if self.plausible.quaternion(qv) is not None:
             self.rejected["imu_bad_quaternion"] += 1
             return
         self.q_level = qv / np.linalg.norm(qv)
 
+    @guarded("tracks")
     def _on_tracks(self, msg: TrackListMsg) -> None:
         if msg.sender_id == self.robot_id:
             return  # own list, echoed by DDS
@@ -390,23 +445,29 @@ class FuserNode(Node):
         self.inputs_applied_at_tick += len(pending)
         return len(pending)
 
+    @guarded("broadcast")
     def _broadcast(self) -> None:
         self._drain_inputs()
         if self.fuser.t is None:
             return
         lst = self.fuser.track_list()
         msg = signed_list_to_msg(seal(lst, self.key), self.frame)
-        self.tracks_pub.publish(msg)
+        if not publish_finite(self, self.tracks_pub, msg, "tracks_out"):
+            return
         self.lists_sent += 1
         self.bytes_sent += lst.wire_bytes()
 
+    @guarded("publish")
     def _publish_estimates(self) -> None:
         self._drain_inputs()
         if self.fuser.t is None:
             return
         est = self.fuser.estimates()
         t = self.fuser.t
-        self.est_pub.publish(estimates_to_msg(est, self.robot_id, self.frame, t))
+        if not publish_finite(
+            self, self.est_pub, estimates_to_msg(est, self.robot_id, self.frame, t), "estimates"
+        ):
+            return
         ma = MarkerArray()
         for rid, e in sorted(est.items()):
             for k, typ in enumerate((Marker.ARROW, Marker.SPHERE)):
@@ -430,8 +491,9 @@ class FuserNode(Node):
                     mk.color.b, mk.color.a = 1.0, 0.3
                 mk.lifetime.sec = 2
                 ma.markers.append(mk)
-        self.marker_pub.publish(ma)
+        publish_finite(self, self.marker_pub, ma, "markers")
 
+    @guarded("diagnostics")
     def _diagnostics(self) -> None:
         st = DiagnosticStatus()
         st.name = f"relloc_fuser: robot{self.robot_id}"
@@ -459,6 +521,8 @@ class FuserNode(Node):
             kv.append(KeyValue(key=f"rejected_{reason}", value=str(n)))
         for reason, n in sorted(self.intake.rejected.items()):
             kv.append(KeyValue(key=f"rejected_peer_{reason}", value=str(n)))
+        for key, value in callback_guard(self).diagnostic_values().items():
+            kv.append(KeyValue(key=key, value=value))
         st.values = kv
         st.level = DiagnosticStatus.OK if self.fuser.mixtures else DiagnosticStatus.WARN
         st.message = f"{len(self.fuser.mixtures)} robots tracked"

@@ -28,6 +28,7 @@ a stamp jump back by more than 2 s (a bag loop) restarts the filter.
 from __future__ import annotations
 
 import math
+import time
 from collections import Counter
 from typing import Any
 
@@ -37,8 +38,15 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 
-from relloc_filters.rosutil import declare_read_only, publish_diagnostics, spin
-from relloc_filters.validation import Rejected, StampGuard
+from relloc_filters.rosutil import (
+    callback_guard,
+    declare_read_only,
+    guarded,
+    publish_diagnostics,
+    publish_finite,
+    spin,
+)
+from relloc_filters.validation import RateLimiter, Rejected, StampGuard
 from relloc_fuser.core.guard import all_finite, check_stamp
 from relloc_fuser.msg_conv import sec_to_stamp, stamp_to_sec
 from relloc_fuser.selfloc.ekf import FUSED, EkfSlam, LandmarkEKF, SelfLocParams
@@ -49,6 +57,7 @@ _NONNEG = FloatingPointRange(from_value=0.0, to_value=1e6, step=0.0)
 _PROB = FloatingPointRange(from_value=0.5, to_value=0.999999, step=0.0)
 _ID = IntegerRange(from_value=1, to_value=65535, step=1)
 _RATE = FloatingPointRange(from_value=0.1, to_value=200.0, step=0.0)
+_RATE_IN = FloatingPointRange(from_value=1.0, to_value=1e5, step=0.0)
 
 #: (name, default, description, range); all read-only (the filter is built once)
 _PARAMETERS: list[tuple[str, Any, str, Any]] = [
@@ -67,6 +76,7 @@ _PARAMETERS: list[tuple[str, Any, str, Any]] = [
     ("odom_latency", 0.2, "[s] odometry describes the motion this much later", _NONNEG),
     ("scale_prior_std", 0.2, "prior sigma of the odometry scale errors", _NONNEG),
     ("publish_rate", 20.0, "[Hz] relloc/self_pose", _RATE),
+    ("max_input_rate", 500.0, "[Hz] most messages per second taken per input topic", _RATE_IN),
     (
         "max_input_future",
         0.1,
@@ -130,6 +140,9 @@ class SelfLocNode(Node):
         self.guard_odom = StampGuard(reset_backwards=2.0, reset_confirm=3)
         self.guard_lm = StampGuard(reset_backwards=2.0, allow_out_of_order=True, reset_confirm=3)
         self.n_published = 0
+        rate = float(g("max_input_rate").value)
+        #: per-topic rate limits (monotonic clock); excess is counted as rate_exceeded
+        self._limits = {k: RateLimiter(rate, burst=max(5.0, 0.2 * rate)) for k in ("odom", "lm")}
         self.n_resets = 0
         self._last_twist = (0.0, 0.0)
 
@@ -162,7 +175,9 @@ class SelfLocNode(Node):
         return True
 
     # -- inputs ---------------------------------------------------------------
+    @guarded("odom")
     def _on_odom(self, msg: Odometry) -> None:
+        self._limits["odom"].check(time.monotonic())
         if not self._stamp_ok(msg.header.stamp, "odom"):
             return
         t = stamp_to_sec(msg.header.stamp)
@@ -182,7 +197,9 @@ class SelfLocNode(Node):
             return
         self._last_twist = (v, w)
 
+    @guarded("landmarks")
     def _on_landmark(self, m: RangeBearing) -> None:
+        self._limits["lm"].check(time.monotonic())
         if not self._stamp_ok(m.header.stamp, "landmark"):
             return
         t = stamp_to_sec(m.header.stamp)
@@ -206,6 +223,7 @@ class SelfLocNode(Node):
             self.rejected[f"sighting_{out.reason}"] += 1
 
     # -- outputs --------------------------------------------------------------
+    @guarded("publish")
     def _publish(self) -> None:
         f = self.filter
         if f.t is None or not f.initialized:
@@ -235,9 +253,10 @@ class SelfLocNode(Node):
         v, w = self._last_twist
         msg.twist.twist.linear.x = v * (1.0 + float(f.x[3]))
         msg.twist.twist.angular.z = w * (1.0 + float(f.x[4]))
-        self.pose_pub.publish(msg)
-        self.n_published += 1
+        if publish_finite(self, self.pose_pub, msg, "self_pose"):
+            self.n_published += 1
 
+    @guarded("diagnostics")
     def _diagnostics(self) -> None:
         f = self.filter
         st = DiagnosticStatus()
@@ -254,6 +273,8 @@ class SelfLocNode(Node):
             KeyValue(key="resets", value=str(self.n_resets)),
         ]
         kv += [KeyValue(key=f"rejected_{k}", value=str(n)) for k, n in sorted(rej.items())]
+        guard = callback_guard(self).diagnostic_values()
+        kv += [KeyValue(key=k, value=v) for k, v in guard.items()]
         st.values = kv
         st.level = DiagnosticStatus.OK if f.initialized else DiagnosticStatus.WARN
         st.message = f"{self.mode}: " + ("localized" if f.initialized else "not localized yet")

@@ -19,6 +19,7 @@ import pytest
 rclpy = pytest.importorskip("rclpy")
 from nav_msgs.msg import Odometry  # noqa: E402
 
+from relloc_filters.rosutil import callback_guard  # noqa: E402
 from relloc_fuser.fuser_node import FuserNode  # noqa: E402
 from relloc_fuser.msg_conv import sec_to_stamp  # noqa: E402
 from relloc_fuser.selfloc_node import SelfLocNode  # noqa: E402
@@ -121,5 +122,69 @@ def test_selfloc_node_stamp_repros(ros) -> None:
         assert node.rejected["odom_stamp_future"] == 1
         node._on_odom(odom(now_of(node)))
         assert math.isfinite(float(node.filter.x[0]))
+    finally:
+        node.destroy_node()
+
+
+def test_fuser_node_magnitude_repros(ros) -> None:
+    node = FuserNode()
+    try:
+        feed_good(node)
+        # one odom with twist.linear.x = 1e308 used to kill the node (LinAlgError)
+        node._on_odom(odom(now_of(node), v=1e308))
+        bad = odom(now_of(node))
+        bad.twist.covariance[0] = math.inf
+        node._on_odom(bad)
+        assert node.rejected["odom_implausible"] == 1
+        assert node.rejected["odom_non_finite"] == 1
+        # range_variance = 1e300 gave "Singular matrix"
+        m = rb(now_of(node))
+        m.range_variance = 1e300
+        node._on_rb(m)
+        assert node.rejected["measurement_implausible_variance"] == 1
+        # a self pose with a huge position, a bad quaternion, an imu quaternion of norm 10
+        sp = odom(now_of(node))
+        sp.pose.pose.orientation.w = 1.0
+        sp.pose.pose.position.x = 1e300
+        node._on_self_pose(sp)
+        assert node.rejected["pose_implausible"] == 1
+        from sensor_msgs.msg import Imu
+
+        imu = Imu()
+        imu.orientation.w = 10.0
+        node._on_imu(imu)
+        assert node.rejected["imu_bad_quaternion"] == 1
+        # the last-resort guard: a callback given something that is not a message
+        node._on_odom(None)
+        guard = callback_guard(node).counter.counts
+        assert guard[("odom", "exception_AttributeError")] == 1
+        feed_good(node)
+        assert 2 in node.fuser.estimates() and estimates_finite(node)
+        node._publish_estimates()
+        node._broadcast()
+        assert not any(r.startswith("exception") for (_, r) in guard if _ != "odom")
+    finally:
+        node.destroy_node()
+
+
+def test_selfloc_node_magnitude_repro_publishes_only_finite(ros) -> None:
+    node = SelfLocNode()
+    published: list[Odometry] = []
+    node.pose_pub.publish = published.append  # type: ignore[method-assign]
+    try:
+        for _ in range(5):
+            node._on_odom(odom(now_of(node), v=0.2, w=0.1))
+        # one v = 1e308 odom: before, x = 9.8e306 with NaN covariance, for ever
+        node._on_odom(odom(now_of(node), v=1e308))
+        assert node.filter.rejected["odom_implausible"] == 1
+        for _ in range(5):
+            node._on_odom(odom(now_of(node), v=0.2, w=0.1))
+            node._publish()
+        assert published, "no pose published"
+        for msg in published:
+            p = msg.pose.pose.position
+            assert math.isfinite(p.x) and math.isfinite(p.y)
+            assert all(math.isfinite(c) for c in msg.pose.covariance)
+            assert abs(p.x) < 10.0
     finally:
         node.destroy_node()

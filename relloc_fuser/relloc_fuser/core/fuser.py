@@ -159,6 +159,8 @@ class Fuser:
         #: verdicts of the peer consistency check ("pass", "fail", "unknown")
         self.verdicts: Counter = Counter()
         self._tracked_since: dict[int, float] = {}
+        #: fuser time each team member was last named (team cap eviction order)
+        self._team_seen: dict[int, float] = {}
         #: clean resets after time jumped back (:meth:`check_clock`)
         self.resets = 0
         self._clock = StampGuard(
@@ -445,7 +447,7 @@ class Fuser:
         measurements = self.hood.admit_measurements(measurements, self.mixtures, self.t or t)
         good = []
         for m in measurements:
-            if not is_valid_gaussian(np.asarray(m.z, float), np.asarray(m.R, float), 3):
+            if not _plausible_measurement(m):
                 self.rejected["measurement_invalid"] += 1
                 continue
             if m.target_id == self.id:
@@ -464,7 +466,9 @@ class Fuser:
         gate = p.gate(3)
         birth_gate = p.gate_birth(3)
         for target, ms in by_target.items():
-            self.team.add(target)
+            if not self._admit(target):
+                continue
+            self._team_add(target)
             mix = self.mixtures.get(target, [])
             absorbed = [False] * len(ms)
             new: list[Track] = []
@@ -574,11 +578,7 @@ class Fuser:
         for them only. None means every robot of the team.
         """
         self.check_clock(t)
-        valid = [
-            m
-            for m in measurements
-            if is_valid_gaussian(np.asarray(m.z, float), np.asarray(m.R, float), 3)
-        ]
+        valid = [m for m in measurements if _plausible_measurement(m)]
         self.rejected["measurement_invalid"] += len(measurements) - len(valid)
         measurements = valid
         if not self.advance(t):
@@ -630,6 +630,8 @@ class Fuser:
             if used_any[k]:
                 continue
             for rid in sorted(candidates - {self.id}):  # rule 6
+                if not self._admit(rid):
+                    continue
                 mix = self.mixtures.get(rid, [])
                 mix = [*mix, self._birth(rid, m.z, m.R, mix)]
                 self.mixtures[rid] = prune(
@@ -705,6 +707,7 @@ class Fuser:
         if reason is not None:
             self.rejected[reason] += 1
             return FuseReport(False, reason)
+        lst = self._limit_new_robots(lst)
         last = self.last_sequence.get(lst.sender_id)
         if last is not None and lst.sequence <= last:
             # a lower sequence with a newer stamp is a restarted peer, not a replay
@@ -728,6 +731,9 @@ class Fuser:
             return FuseReport(False, "ahead")
         i = lst.sender_id
         nav_i, comm = self._predict_comm(lst, age)
+        if p.consistency_check and nav_i is not None and not self._velocity_consistent(i, nav_i):
+            self.rejected["inconsistent_velocity"] += 1
+            return FuseReport(False, "inconsistent_velocity")
         if p.consistency_check:
             refusal = self._peer_gatekeeper(i, comm)
             if refusal is not None:
@@ -737,8 +743,8 @@ class Fuser:
         self.last_sequence[lst.sender_id] = lst.sequence
         self.last_stamp[lst.sender_id] = lst.stamp
         self.last_exchange[lst.sender_id] = self.t
-        self.team.add(i)
-        self.team.update(d.robot_id for d in lst.tracks if d.robot_id != self.id)
+        for rid in (i, *(d.robot_id for d in lst.tracks if d.robot_id != self.id)):
+            self._team_add(rid)
         rep = FuseReport(True)
         trust = p.trust_heading_var
 
@@ -932,6 +938,121 @@ class Fuser:
             self._pass_streak[i] = 0
         return "inconsistent"
 
+    # ------------------------------------------------------------------
+    # bounds on id-keyed state and on insiders (issue 20; our addition)
+    # ------------------------------------------------------------------
+
+    def _admit(self, rid: int) -> bool:
+        """May robot ``rid`` have a mixture? At most ``max_robots`` (see :class:`FuserParams`).
+
+        A new id beyond the cap evicts the mixture updated least recently if that
+        one is older than ``velocity_info_age`` (``robot_evicted``), else it is
+        refused (``robot_cap``): a flood of made-up target ids cannot displace
+        the robots being tracked, and memory and per-input cost stay bounded.
+        """
+        if rid in self.mixtures or len(self.mixtures) < self.params.max_robots:
+            return True
+
+        def last(r: int) -> float:
+            return max((tr.last_update for tr in self.mixtures[r]), default=-math.inf)
+
+        victim = min(self.mixtures, key=last)
+        if (self.t or 0.0) - last(victim) > self.params.velocity_info_age:
+            del self.mixtures[victim]
+            self.register.pop(victim, None)
+            self.rejected["robot_evicted"] += 1
+            return True
+        self.rejected["robot_cap"] += 1
+        return False
+
+    def _team_add(self, rid: int) -> None:
+        """Add ``rid`` to the team (rule 6 births for every member), at most ``max_robots``.
+
+        Beyond the cap, the member heard least recently that has no mixture
+        makes room; if every member has one, ``rid`` is not added (``team_cap``).
+        The same pass bounds the per-peer tables of the exchange.
+        """
+        now = self.t or 0.0
+        self._team_seen[rid] = now
+        if rid in self.team or rid == self.id:
+            return
+        if len(self.team) >= self.params.max_robots:
+            spare = [r for r in self.team if r not in self.mixtures]
+            if not spare:
+                self.rejected["team_cap"] += 1
+                self._team_seen.pop(rid, None)
+                return
+            old = min(spare, key=lambda r: self._team_seen.get(r, -math.inf))
+            self.team.discard(old)
+            self._team_seen.pop(old, None)
+        self.team.add(rid)
+        self._prune_peer_tables()
+
+    def _prune_peer_tables(self) -> None:
+        """Keep the per-sender tables at most 2 × ``max_robots`` entries (oldest dropped)."""
+        cap = 2 * self.params.max_robots
+        if len(self.last_exchange) <= cap and len(self._team_seen) <= cap:
+            return
+        keep = set(self.mixtures) | self.team
+        for table in (
+            self.last_exchange, self.last_sequence, self.last_stamp, self._last_fail,
+            self._team_seen,
+        ):  # fmt: skip
+            for r in [r for r in table if r not in keep]:
+                del table[r]
+        for counter in (self._fail_streak, self._pass_streak):
+            for r in [r for r in counter if r not in keep]:
+                del counter[r]
+
+    def _limit_new_robots(self, lst: TrackList) -> TrackList:
+        """Drop the tracks of robots beyond the first ``max_new_robots`` this list introduces.
+
+        An insider with the team key could plant hundreds of phantom robots in
+        one list (issue 20: 500 accepted at once). Ids the receiver does not
+        track yet are admitted at most ``max_new_robots`` per list (lowest ids
+        first, ``new_robots_deferred`` counts the tracks held back): a genuine
+        list of a large team still introduces everyone within a few lists.
+        """
+        known = set(self.mixtures) | {self.id, lst.sender_id}
+        new = sorted({d.robot_id for d in lst.tracks} - known)
+        if len(new) <= self.params.max_new_robots:
+            return lst
+        allowed = known | set(new[: self.params.max_new_robots])
+        kept = tuple(d for d in lst.tracks if d.robot_id in allowed)
+        self.rejected["new_robots_deferred"] += len(lst.tracks) - len(kept)
+        return TrackList(lst.sender_id, lst.sequence, lst.stamp, kept)
+
+    def _velocity_consistent(self, i: int, nav_i: Track) -> bool:
+        """Does the speed i reports for itself agree with the local track of i? (issue 20)
+
+        The horizontal speed |v^i_xy| of i's navigation track (its own odometry,
+        navigation fusion eq. 5.8) is compared with that of the heaviest local
+        component of Gm^{l,i}: speed does not depend on the unknown heading, and
+        the local track observes it from the own position fixes (ṗ = R_θ v^i − …).
+        Tested only when that component is older than ``consistency_warmup`` and
+        its speed σ is below 0.5 m/s; a difference above ``max_nav_speed_gap``
+        plus 4 σ (both) fails. What it cannot catch: a lie the local track has
+        already absorbed (a member that lies consistently from the start).
+        """
+        mix = self.mixtures.get(i)
+        since = self._tracked_since.get(i)
+        t = self.t or 0.0
+        if not mix or since is None or t - since < self.params.consistency_warmup:
+            return True
+        best = max(mix, key=lambda tr: tr.w)
+
+        def speed(x: FloatArray, P: FloatArray) -> tuple[float, float]:
+            v = x[4:6]
+            s = float(np.hypot(v[0], v[1]))
+            u = v / s if s > 1e-9 else np.array([1.0, 0.0])
+            return s, float(u @ P[4:6, 4:6] @ u)
+
+        s_l, var_l = speed(best.x, best.P)
+        if var_l > 0.25:
+            return True
+        s_i, var_i = speed(nav_i.x, nav_i.P)
+        return abs(s_l - s_i) <= self.params.max_nav_speed_gap + 4.0 * math.sqrt(var_l + var_i)
+
     def quarantined_peers(self) -> list[int]:
         """Peers whose lists are currently not fused (peer consistency check)."""
         t = self.t if self.t is not None else 0.0
@@ -1006,7 +1127,7 @@ class Fuser:
         s = sols[0]
         g = s.pose
         thr = p.heading_init_var
-        if i not in self.mixtures:
+        if i not in self.mixtures and self._admit(i):
             x = np.zeros(8)
             x[:4] = g
             P = np.zeros((8, 8))
@@ -1110,7 +1231,7 @@ class Fuser:
             rep.fused[em.kind] += 1
         if not absorbed and birth is not None and em.kind in (NAVIGATION, MUTUAL, INDIRECT):
             x, P = birth
-            if is_valid_gaussian(x, P):
+            if (mix or self._admit(target)) and is_valid_gaussian(x, P):
                 w = p.p_b * (max(tr.w for tr in mix) if mix else 1.0)
                 tr = Track(target, x.copy(), P.copy(), w)
                 tr.last_update = tr.velocity_stamp = self.t or 0.0
@@ -1197,6 +1318,7 @@ class Fuser:
         out = {}
         thr = self.params.heading_init_var
         for rid, mix in self.mixtures.items():
+            mix = [tr for tr in mix if np.all(np.isfinite(tr.x)) and np.all(np.isfinite(tr.P))]
             if not mix:
                 continue
             b = max(mix, key=lambda tr: tr.w)
@@ -1207,6 +1329,20 @@ class Fuser:
 
     def n_tracks(self) -> int:
         return sum(len(m) for m in self.mixtures.values())
+
+
+#: bounds of a Cartesian measurement (issue 20): |z| [m], eigenvalues of R [m²]
+_MAX_Z = 1e4
+_R_EIG = (1e-14, 1e6)
+
+
+def _plausible_measurement(m: Measurement) -> bool:
+    """z finite within ``_MAX_Z``, R symmetric positive definite with eigenvalues in ``_R_EIG``."""
+    z, R = np.asarray(m.z, float), np.asarray(m.R, float)
+    if not is_valid_gaussian(z, R, 3) or float(np.max(np.abs(z))) > _MAX_Z:
+        return False
+    ev = np.linalg.eigvalsh(0.5 * (R + R.T))
+    return bool(_R_EIG[0] <= ev[0] and ev[-1] <= _R_EIG[1])
 
 
 def wrap_state(x: FloatArray) -> FloatArray:

@@ -135,9 +135,46 @@ class Plausibility:
         q = np.asarray(q_wxyz, dtype=float).reshape(-1)
         if q.size != 4 or not np.all(np.isfinite(q)):
             return "non_finite"
+        if float(np.max(np.abs(q))) > 2.0:  # before squaring: 1e308² overflows
+            return "bad_quaternion"
         if abs(float(np.linalg.norm(q)) - 1.0) > self.quaternion_tol:
             return "bad_quaternion"
         return None
+
+    def measurement(
+        self, r: float, az: float, el: float, var_r: float, var_az: float, var_el: float
+    ) -> str | None:
+        """A range/bearing reading: 0 < r ≤ max_range, finite angles within ±4π, variances."""
+        for v in (r, az, el):
+            if not math.isfinite(v):
+                return "non_finite"
+        if not 0.0 < r <= self.max_range:
+            return "bad_range"
+        if abs(az) > 4.0 * math.pi or abs(el) > 4.0 * math.pi:
+            return "implausible"
+        for v in (var_r, var_az, var_el):
+            reason = self.variance(v)
+            if reason is not None:
+                return reason
+        return None
+
+    def odometry(self, v: ArrayLike, omega: float, twist_cov: ArrayLike | None) -> str | None:
+        """Own velocity (3,) [m/s], yaw rate [rad/s] and the 6x6 twist covariance (or None)."""
+        reason = self.values(np.asarray(v, dtype=float).reshape(-1), self.max_speed)
+        if reason is None:
+            reason = self.values((float(omega),), self.max_turn_rate)
+        if reason is None and twist_cov is not None:
+            reason = self.covariance(twist_cov, 6)
+        return reason
+
+    def pose(self, position: ArrayLike, q_wxyz: ArrayLike, pose_cov: ArrayLike) -> str | None:
+        """A pose input: position (3,) [m], quaternion, 6x6 covariance."""
+        reason = self.values(np.asarray(position, dtype=float).reshape(-1), self.max_position)
+        if reason is None:
+            reason = self.quaternion(q_wxyz)
+        if reason is None:
+            reason = self.covariance(pose_cov, 6)
+        return reason
 
 
 def all_finite(*arrays: ArrayLike) -> bool:

@@ -508,6 +508,8 @@ class EkfSlam(_PlanarFilter):
         super().__init__(params or SelfLocParams())
         self.index: dict[int, int] = {}
         self._candidates: dict[int, tuple[FloatArray, FloatArray]] = {}
+        #: filter time [s] of the last sighting fused or added per landmark (eviction order)
+        self._last_seen: dict[int, float] = {}
 
     def sighting(self, t: float, landmark_id: int, r: float, alpha: float) -> Outcome:
         """Range r [m] and bearing α [rad] to landmark ``landmark_id`` at t [s]."""
@@ -549,6 +551,7 @@ class EkfSlam(_PlanarFilter):
         self.P = A @ self.P @ A.T + K @ R @ K.T
         self.P = 0.5 * (self.P + self.P.T)
         self.accepted[landmark_id] += 1
+        self._last_seen[landmark_id] = self.t or 0.0
         return Outcome(FUSED, "", d2)
 
     def _candidate(self, landmark_id: int, z: FloatArray, R: FloatArray) -> Outcome:
@@ -557,6 +560,9 @@ class EkfSlam(_PlanarFilter):
         P_mm = J_g @ self.P[:3, :3] @ J_g.T + J_z @ R @ J_z.T
         prev = self._candidates.get(landmark_id)
         if prev is None:
+            if len(self._candidates) >= self.params.max_candidates:
+                del self._candidates[next(iter(self._candidates))]  # the oldest
+                self.rejected["candidate_evicted"] += 1
             self._candidates[landmark_id] = (m, P_mm)
             return Outcome(CANDIDATE)
         m0, P0 = prev
@@ -568,6 +574,9 @@ class EkfSlam(_PlanarFilter):
             self.rejected["candidate_replaced"] += 1
             return Outcome(CANDIDATE, "candidate_replaced", d2)
         del self._candidates[landmark_id]
+        if len(self.index) >= self.params.max_landmarks:
+            # the one sighted least recently; m, P_mm only involve the pose rows
+            self._evict(min(self.index, key=lambda j: self._last_seen.get(j, -math.inf)))
         n = len(self.x)
         P = np.zeros((n + 2, n + 2))
         P[:n, :n] = self.P
@@ -579,7 +588,21 @@ class EkfSlam(_PlanarFilter):
         self.P = 0.5 * (P + P.T)
         self.index[landmark_id] = n
         self.accepted[landmark_id] += 1
+        self._last_seen[landmark_id] = self.t or 0.0
         return Outcome(ADDED, "", d2)
+
+    def _evict(self, landmark_id: int) -> None:
+        """Remove landmark ``landmark_id`` (its two state rows) from the map (``max_landmarks``)."""
+        k = self.index.pop(landmark_id)
+        keep = np.r_[0:k, k + 2 : len(self.x)]
+        self.x = self.x[keep]
+        self.P = self.P[np.ix_(keep, keep)]
+        for j, row in self.index.items():
+            if row > k:
+                self.index[j] = row - 2
+        self._last_seen.pop(landmark_id, None)
+        self.accepted.pop(landmark_id, None)
+        self.rejected["landmark_evicted"] += 1
 
     def _landmarks(self) -> dict[int, tuple[FloatArray, FloatArray, int | None]]:
         return {
