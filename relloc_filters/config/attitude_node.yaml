@@ -23,8 +23,10 @@
     odom_compensation: full         # off | centripetal (w x v) | full (w x v + dv/dt): remove the
                                     #   platform acceleration seen on `odom` from the accelerometer
     odom_timeout: 0.25              # [s] older odometry is not used (uncompensated, WARN)
-    check_stamps_against_clock: false  # reject stamps max_stamp_future ahead / max_stamp_age behind
-                                    #   the node clock (needs use_sim_time or live stamps)
+    check_stamps_against_clock: true  # reject stamps max_stamp_future ahead / max_stamp_age behind
+                                    #   the node clock (use_sim_time with /clock, or live stamps);
+                                    #   false to replay a bag without /clock
     max_stamp_future: 0.5           # [s]
     max_stamp_age: 5.0              # [s]
     reset_backwards: 2.0            # [s] stamps jumping back this far reset the filter (bag loop)
+    max_input_rate: 2000.0          # [Hz] per input topic; beyond it messages are rejected (flood)

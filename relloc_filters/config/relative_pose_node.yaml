@@ -35,8 +35,13 @@
     ssiekf_parameters: [0.135, 25.44, 0.092, 7.888, 0.114]
     ssiekf_dt: 0.05                 # [s]
     attitude_timeout: 1.0           # [s] older imu/data is not used: fixes levelled assuming level (WARN)
-    check_stamps_against_clock: false  # reject stamps max_stamp_future ahead / max_stamp_age behind
-                                    #   the node clock (needs use_sim_time or live stamps)
+    check_stamps_against_clock: true  # reject stamps max_stamp_future ahead / max_stamp_age behind
+                                    #   the node clock (use_sim_time with /clock, or live stamps);
+                                    #   false to replay a bag without /clock
     max_stamp_future: 0.5           # [s]
     max_stamp_age: 5.0              # [s]
     reset_backwards: 2.0            # [s] stamps jumping back this far reset the tracker (bag loop)
+    max_input_rate: 1000.0          # [Hz] per input topic; beyond it messages are rejected (flood)
+    max_targets: 64                 # filters kept at most (a new id evicts a LOST target)
+    max_pending: 64                 # initialisation windows kept at most
+    max_prediction_gap: 30.0        # [s] a longer silence drops the target before predicting

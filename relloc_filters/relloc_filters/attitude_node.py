@@ -24,9 +24,18 @@ Publishes
 
 Stamps are checked for order on every stream; a jump back by more than
 ``reset_backwards`` (bag loop, simulator restart) resets the filter (logged, counted
-in ``resets_time_jump``). With ``check_stamps_against_clock`` stamps more than
-``max_stamp_future`` ahead of or ``max_stamp_age`` behind the node clock are rejected
-(off by default: a bag replayed without ``/clock`` carries stamps of another time).
+in ``resets_time_jump``). Unset (zero) and malformed stamps (nanosec ≥ 1e9) are
+rejected. With ``check_stamps_against_clock`` (default on) stamps more than
+``max_stamp_future`` ahead of or ``max_stamp_age`` behind the node clock are rejected,
+and inputs while the clock reads 0 (sim time before /clock) are rejected as
+``clock_unset``; set it false to replay a bag without ``/clock`` (its stamps are of
+another time).
+
+Every callback runs under :func:`relloc_filters.rosutil.guarded` (an unforeseen
+exception rejects that message, is counted as ``rejected_<stream>_exception_<Type>``
+and logged rate-limited; the node keeps running); each input topic has a rate budget
+(``max_input_rate``, ``rejected_<stream>_rate_exceeded``); ``imu/data`` is published
+only when all its values are finite (``rejected_imu_data_non_finite_output``).
 
 Gains are computed at start-up from the noise parameters; all logic is in
 :mod:`relloc_filters.core.attitude.service`.
@@ -44,6 +53,7 @@ from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import Imu, MagneticField
 
+from relloc_filters import validation
 from relloc_filters.core.attitude.compensation import COMPENSATION_MODES, STATE_STALE
 from relloc_filters.core.attitude.model import AttitudeNoise
 from relloc_filters.core.attitude.service import (
@@ -53,7 +63,16 @@ from relloc_filters.core.attitude.service import (
     AttitudeServiceConfig,
 )
 from relloc_filters.geometry import quat_wxyz_to_xyzw
-from relloc_filters.rosutil import publish_diagnostics, spin
+from relloc_filters.rosutil import (
+    InputBudget,
+    callback_guard,
+    guarded,
+    publish_diagnostics,
+    publish_finite,
+    spin,
+    stamp_of,
+    stamp_reference,
+)
 
 _D = ParameterType.PARAMETER_DOUBLE
 _B = ParameterType.PARAMETER_BOOL
@@ -100,7 +119,7 @@ PARAMS: dict[str, tuple[int, Any, str, tuple[float, float] | None]] = {
     "odom_timeout": (_D, _CFG.odom_timeout, "[s] older odometry is not used", (1e-3, 10.0)),
     "check_stamps_against_clock": (
         _B,
-        False,
+        True,
         "reject stamps too far ahead of / behind the node clock (needs a clock matching stamps)",
         None,
     ),
@@ -111,6 +130,12 @@ PARAMS: dict[str, tuple[int, Any, str, tuple[float, float] | None]] = {
         _CFG.reset_backwards,
         "[s] a stamp this far behind the last one resets the filter (bag loop)",
         (1e-3, 1e6),
+    ),
+    "max_input_rate": (
+        _D,
+        2000.0,
+        "[Hz] per input topic; messages beyond it are rejected (flood protection)",
+        (1.0, 1e6),
     ),
 }
 
@@ -153,6 +178,8 @@ class AttitudeNode(Node):
             )
         )
         self._clock_check = bool(p["check_stamps_against_clock"])
+        rate = float(p["max_input_rate"])
+        self._budget = InputBudget({"imu": rate, "mag": rate, "odom": rate})
         self._resets_logged = 0
         fs = noise.sample_rate
         self._gyro_var = noise.gyro_noise_density**2 * fs
@@ -168,15 +195,10 @@ class AttitudeNode(Node):
             f"attitude_node: {p['filter_type']} filter, gains designed for {fs:g} Hz"
         )
 
-    @staticmethod
-    def _stamp(msg: Any) -> float:
-        return float(msg.header.stamp.sec) + 1e-9 * float(msg.header.stamp.nanosec)
-
-    def _now(self) -> float | None:
-        """Reference time of the stamp checks, or None (order checks only)."""
-        if not self._clock_check:
-            return None
-        return 1e-9 * float(self.get_clock().now().nanoseconds)
+    def _admit(self, stream: str, msg: Any) -> tuple[float, float | None]:
+        """Rate budget and stamp form of one input; returns (stamp, reference time)."""
+        self._budget.check(stream)
+        return stamp_of(msg.header.stamp), stamp_reference(self, self._clock_check)
 
     def _log_reset(self) -> None:
         if self.service.resets > self._resets_logged:
@@ -185,28 +207,31 @@ class AttitudeNode(Node):
                 f"time jumped back (bag loop / sim restart): filter reset #{self.service.resets}"
             )
 
+    @guarded("mag")
     def _on_mag(self, msg: MagneticField) -> None:
+        t, now = self._admit("mag", msg)
         f = msg.magnetic_field
         self.service.on_mag(
-            self._stamp(msg),
+            t,
             TESLA_TO_MICROTESLA * np.array([f.x, f.y, f.z], dtype=float),
-            self._now(),
+            now,
         )
         self._log_reset()
 
+    @guarded("odom")
     def _on_odom(self, msg: Odometry) -> None:
+        t, now = self._admit("odom", msg)
         lin, ang = msg.twist.twist.linear, msg.twist.twist.angular
-        self.service.on_odom(
-            self._stamp(msg), [lin.x, lin.y, lin.z], [ang.x, ang.y, ang.z], self._now()
-        )
+        self.service.on_odom(t, [lin.x, lin.y, lin.z], [ang.x, ang.y, ang.z], now)
         self._log_reset()
 
+    @guarded("imu")
     def _on_imu(self, msg: Imu) -> None:
+        t, now = self._admit("imu", msg)
         w, a = msg.angular_velocity, msg.linear_acceleration
         gyro = np.array([w.x, w.y, w.z], dtype=float)
-        est = self.service.on_imu(
-            self._stamp(msg), gyro, np.array([a.x, a.y, a.z], dtype=float), self._now()
-        )
+        acc = np.array([a.x, a.y, a.z], dtype=float)
+        est = self.service.on_imu(t, gyro, acc, now)
         self._log_reset()
         if est is None:
             return
@@ -232,8 +257,13 @@ class AttitudeNode(Node):
         out.linear_acceleration_covariance = [
             float(v) for v in np.eye(3).reshape(9) * self._acc_var
         ]
-        self.pub.publish(out)
+        if not publish_finite(self, self.pub, out, "imu_data"):
+            # the filter state itself went non-finite: start afresh (counted, logged)
+            self.service.reset()
+            self._resets_logged = self.service.resets
+            raise validation.Rejected("non_finite_state", "filter state reset")
 
+    @guarded("diagnostics")
     def _diagnostics(self) -> None:
         s = self.service
         st = DiagnosticStatus()
@@ -249,6 +279,7 @@ class AttitudeNode(Node):
             st.message = "odometry stale: accelerometer uncompensated"
         else:
             st.level, st.message = DiagnosticStatus.OK, "ok"
+        callback_guard(self).merge_into(values)
         st.values = [KeyValue(key=k, value=v) for k, v in values.items()]
         publish_diagnostics(self, self.diag_pub, st)
 

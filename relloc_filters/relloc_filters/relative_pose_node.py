@@ -32,9 +32,20 @@ Publishes
     the last is older than ``attitude_timeout``: WARN) and ``resets_time_jump``.
 
 Stamps jumping back by more than ``reset_backwards`` (bag loop, simulator restart)
-reset the tracker (logged). With ``check_stamps_against_clock`` stamps more than
-``max_stamp_future`` ahead of or ``max_stamp_age`` behind the node clock are rejected
-(off by default: a bag replayed without ``/clock`` carries stamps of another time).
+reset the tracker (logged). Unset (zero) and malformed stamps (nanosec ≥ 1e9) are
+rejected. With ``check_stamps_against_clock`` (default on) stamps more than
+``max_stamp_future`` ahead of or ``max_stamp_age`` behind the node clock are rejected,
+and inputs while the clock reads 0 (sim time before /clock) as ``clock_unset``; set it
+false to replay a bag without ``/clock`` (its stamps are of another time).
+
+Every callback runs under :func:`relloc_filters.rosutil.guarded` (an unforeseen
+exception rejects that message, counted ``rejected_<stream>_exception_<Type>``, logged
+rate-limited; the node keeps running); each input topic has a rate budget
+(``max_input_rate``, ``rejected_<stream>_rate_exceeded``); a target whose estimate is
+not finite is left out of ``relloc/relative_poses`` and restarted
+(``rejected_relative_poses_non_finite_output``). The tracker's tables are capped
+(``max_targets``, ``max_pending``) and no prediction spans more than
+``max_prediction_gap``.
 
 All estimation is in :mod:`relloc_filters.core.relpose.tracker`; this file
 only translates messages and parameters.
@@ -59,13 +70,24 @@ from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import Imu
 
+from relloc_filters import validation
 from relloc_filters.core.relpose.tracker import (
     FILTER_TYPES,
     RelPoseTracker,
     TrackerConfig,
 )
 from relloc_filters.geometry import quat_wxyz_to_xyzw, quat_xyzw_to_wxyz
-from relloc_filters.rosutil import publish_diagnostics, spin
+from relloc_filters.rosutil import (
+    InputBudget,
+    callback_guard,
+    check_finite_message,
+    guarded,
+    publish_diagnostics,
+    publish_finite,
+    spin,
+    stamp_of,
+    stamp_reference,
+)
 from relloc_msgs.msg import RangeBearing, RelativePose, RelativePoseArray
 
 _D = ParameterType.PARAMETER_DOUBLE
@@ -198,6 +220,24 @@ _TRACKER_PARAMS: dict[str, tuple[int, str, tuple[float, float] | None, bool]] = 
         (1e-4, 10.0),
         True,
     ),
+    "max_targets": (
+        ParameterType.PARAMETER_INTEGER,
+        "filters kept at most; a new id evicts a LOST target, else it is rejected",
+        None,
+        True,
+    ),
+    "max_pending": (
+        ParameterType.PARAMETER_INTEGER,
+        "initialisation windows kept at most (the one with the fewest fixes is evicted)",
+        None,
+        True,
+    ),
+    "max_prediction_gap": (
+        _D,
+        "[s] a target silent longer is dropped before it would be predicted",
+        (0.1, 1e4),
+        True,
+    ),
 }
 
 
@@ -250,8 +290,22 @@ class RelativePoseNode(Node):
             ),
         )
         self.declare_parameter(
+            "max_input_rate",
+            1000.0,
+            ParameterDescriptor(
+                type=_D,
+                read_only=True,
+                description="[Hz] per input topic; messages beyond it are rejected (flood)",
+                floating_point_range=[FloatingPointRange(from_value=1.0, to_value=1e6)],
+            ),
+        )
+        rate = float(self.get_parameter("max_input_rate").value)
+        self._budget = InputBudget(
+            {k: rate for k in ("range_bearing", "odom", "attitude", "target_velocity")}
+        )
+        self.declare_parameter(
             "check_stamps_against_clock",
-            False,
+            True,
             ParameterDescriptor(
                 type=_B,
                 read_only=True,
@@ -305,15 +359,10 @@ class RelativePoseNode(Node):
         )
 
     # ---------------------------------------------------------------- input
-    @staticmethod
-    def _t(stamp: Any) -> float:
-        return float(stamp.sec) + 1e-9 * float(stamp.nanosec)
-
-    def _now(self) -> float | None:
-        """Reference time of the stamp checks, or None (order checks only)."""
-        if not self._clock_check:
-            return None
-        return 1e-9 * float(self.get_clock().now().nanoseconds)
+    def _admit(self, stream: str, msg: Any) -> tuple[float, float | None]:
+        """Rate budget and stamp form of one input; returns (stamp, reference time)."""
+        self._budget.check(stream)
+        return stamp_of(msg.header.stamp), stamp_reference(self, self._clock_check)
 
     def _log_reset(self) -> None:
         if self.tracker.resets > self._resets_logged:
@@ -322,9 +371,11 @@ class RelativePoseNode(Node):
                 f"time jumped back (bag loop / sim restart): tracker reset #{self.tracker.resets}"
             )
 
+    @guarded("range_bearing")
     def _on_rb(self, m: RangeBearing) -> None:
+        t, now = self._admit("range_bearing", m)
         self.tracker.on_range_bearing(
-            self._t(m.header.stamp),
+            t,
             int(m.target_id),
             float(m.range),
             float(m.azimuth),
@@ -332,32 +383,38 @@ class RelativePoseNode(Node):
             float(m.range_variance),
             float(m.azimuth_variance),
             float(m.elevation_variance),
-            self._now(),
+            now,
         )
         self._log_reset()
 
+    @guarded("odom")
     def _on_odom(self, m: Odometry) -> None:
+        t, now = self._admit("odom", m)
         tw = m.twist.twist
         self.tracker.on_odom(
-            self._t(m.header.stamp),
+            t,
             [tw.linear.x, tw.linear.y, tw.linear.z],
             [tw.angular.x, tw.angular.y, tw.angular.z],
             np.array(m.twist.covariance, dtype=float),
-            self._now(),
+            now,
         )
         self._log_reset()
 
+    @guarded("attitude")
     def _on_imu(self, m: Imu) -> None:
+        t, now = self._admit("attitude", m)
         o = m.orientation
         self.tracker.on_attitude(
-            self._t(m.header.stamp),
+            t,
             quat_xyzw_to_wxyz([o.x, o.y, o.z, o.w]),
             np.array(m.orientation_covariance, dtype=float),
-            self._now(),
+            now,
         )
         self._log_reset()
 
+    @guarded("target_velocity")
     def _on_target_odom(self, tid: int, m: Odometry) -> None:
+        t, now = self._admit("target_velocity", m)
         tw = m.twist.twist
         C = np.array(m.twist.covariance, dtype=float).reshape(6, 6)
         Rv = C[:3, :3].copy()
@@ -368,19 +425,20 @@ class RelativePoseNode(Node):
         q = quat_xyzw_to_wxyz([o.x, o.y, o.z, o.w])
         has_q = bool(np.any(q != 0.0))  # all zeros: no pose, the twist is taken as level
         self.tracker.on_target_velocity(
-            self._t(m.header.stamp),
+            t,
             tid,
             [tw.linear.x, tw.linear.y, tw.linear.z],
             float(tw.angular.z),
             Rv,
             var_w,
-            self._now(),
+            now,
             q_wxyz=q if has_q else None,
             w_body=[tw.angular.x, tw.angular.y, tw.angular.z] if has_q else None,
         )
         self._log_reset()
 
     # --------------------------------------------------------------- output
+    @guarded("publish")
     def _publish(self) -> None:
         t = self.tracker.latest_t
         if not self.tracker.tracks or not math.isfinite(t):
@@ -407,15 +465,28 @@ class RelativePoseNode(Node):
             rp.twist.covariance = [float(v) for v in e.twist_cov6.reshape(-1)]
             rp.status = e.status
             rp.weight = 1.0
-            msg.poses.append(rp)
-        self.pub.publish(msg)
+            self._append_finite(msg, rp)
+        publish_finite(self, self.pub, msg, "relative_poses")
 
+    def _append_finite(self, msg: RelativePoseArray, rp: RelativePose) -> None:
+        """Append ``rp`` if all its values are finite; else drop that target's filter
+        (it restarts from its next fixes) and count it."""
+        try:
+            check_finite_message(rp, f"target {rp.target_id}")
+        except validation.Rejected as exc:
+            self.tracker.tracks.pop(int(rp.target_id), None)
+            callback_guard(self).reject("relative_poses", exc)
+            return
+        msg.poses.append(rp)
+
+    @guarded("diagnostics")
     def _diagnostics(self) -> None:
         st = DiagnosticStatus()
         st.name = f"{self.get_name()}: relative pose ({self.get_namespace()})"
         st.hardware_id = self.frame_id
         counters = self.tracker.counters()
         rejected = sum(v for k, v in counters.items() if k.startswith("rejected_"))
+        rejected += callback_guard(self).total()
         attitude = self.tracker.attitude_source
         ok = not rejected and attitude == "imu/data"
         st.level = DiagnosticStatus.OK if ok else DiagnosticStatus.WARN
@@ -430,6 +501,7 @@ class RelativePoseNode(Node):
             "holonomic_targets": ",".join(str(t) for t in self.tracker.cfg.holonomic_target_ids),
             **{k: str(v) for k, v in counters.items()},
         }
+        callback_guard(self).merge_into(values)
         st.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
         publish_diagnostics(self, self.diag_pub, st)
 

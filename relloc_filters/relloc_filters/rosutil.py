@@ -172,6 +172,14 @@ class CallbackGuard:
     def total(self) -> int:
         return self.counter.total()
 
+    def merge_into(self, values: dict[str, str], prefix: str = "rejected_") -> dict[str, str]:
+        """Add :meth:`diagnostic_values` to ``values`` (counts summed where a key of the
+        node's own counters coincides); returns ``values``."""
+        for key, n in self.diagnostic_values(prefix).items():
+            old = values.get(key, "0")
+            values[key] = str(int(n) + (int(old) if old.isdigit() else 0))
+        return values
+
     def diagnostic_values(self, prefix: str = "rejected_") -> dict[str, str]:
         """``{"<prefix><source>_<reason>": count}`` as strings, for KeyValue entries."""
         return {
@@ -274,3 +282,37 @@ def stamp_of(stamp: Any, name: str = "stamp") -> float:
 def clock_seconds(node: Node) -> float:
     """The node clock now [s] (sim time under ``use_sim_time``); 0 while /clock is unset."""
     return 1e-9 * float(node.get_clock().now().nanoseconds)
+
+
+class InputBudget:
+    """Per-topic rate limits of a node's inputs (token buckets on the monotonic clock,
+    not on message stamps, which a sender chooses): a flood on one topic is rejected
+    (``rate_exceeded``) before it costs any filter work and cannot starve the others.
+
+    ``rates``: topic key → maximum rate [Hz]; the burst is ``burst_s`` seconds of it
+    (at least 5 messages), so DDS delivering a batch at once is not mistaken for a flood.
+    """
+
+    def __init__(self, rates: dict[str, float], burst_s: float = 0.2) -> None:
+        self.limiters = {
+            k: validation.RateLimiter(max_rate=float(r), burst=max(5.0, float(r) * burst_s))
+            for k, r in rates.items()
+        }
+
+    def check(self, key: str) -> None:
+        """Raise ``Rejected("rate_exceeded")`` if ``key`` is over its budget now."""
+        lim = self.limiters.get(key)
+        if lim is not None:
+            lim.check(time.monotonic())
+
+
+def stamp_reference(node: Node, enabled: bool) -> float | None:
+    """The reference time of stamp checks against ``node``'s clock, or None when
+    ``enabled`` is False (order checks only). A clock reading 0 (``use_sim_time``
+    before the first /clock) rejects the input (``clock_unset``)."""
+    if not enabled:
+        return None
+    now = clock_seconds(node)
+    if now <= 0.0:
+        raise validation.Rejected("clock_unset", "node clock not set (use_sim_time, no /clock)")
+    return now

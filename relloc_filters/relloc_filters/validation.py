@@ -86,7 +86,7 @@ def nonzero_vector(value: ArrayLike, name: str, n: int = 3, *, min_norm: float =
     """A finite n-vector of norm above ``min_norm`` (a direction measurement such as an
     accelerometer or magnetometer sample; zero means the sensor returned nothing)."""
     a = finite_array(value, name, (n,))
-    if float(a @ a) <= min_norm * min_norm:
+    if float(np.max(np.abs(a))) <= min_norm and float(a @ a) <= min_norm * min_norm:
         raise Rejected("zero_vector", f"{name} has zero norm")
     return a
 

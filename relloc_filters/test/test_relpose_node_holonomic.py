@@ -33,6 +33,8 @@ def test_holonomic_ids_and_remapped_target_odom_reach_the_tracker():
                 "holonomic_target_ids:=[3, 0]",
                 "-p",
                 "target_odom_ids:=[3]",
+                "-p",
+                "check_stamps_against_clock:=false",  # synthetic data times
             ],
         )
         assert node.tracker.cfg.holonomic_target_ids == (3,)

@@ -85,7 +85,12 @@ def test_attitude_node_process_publishes_and_survives_malformed_input() -> None:
     gyro, acc, mag = _samples(n, 2)
     bad = {50: "nan_gyro", 60: "zero_acc", 70: "old_stamp", 80: "nan_mag", 90: "zero_mag"}
     with ProcessGroup(domain_id=DOMAIN) as group:
-        proc = group.start("relloc_filters", "attitude_node", namespace="/robot7")
+        proc = group.start(
+            "relloc_filters",
+            "attitude_node",
+            namespace="/robot7",
+            params={"check_stamps_against_clock": False},  # synthetic data times
+        )
         with ros_context(DOMAIN) as ctx:
             node = rclpy.create_node("attitude_probe", context=ctx)
             got: dict[str, list[Any]] = {"imu": [], "diag": []}

@@ -73,7 +73,13 @@ def test_relative_pose_node_imu_silent_odom_stall_clock_jump() -> None:
             "relloc_filters",
             "relative_pose_node",
             namespace="/robot1",
-            params={"robot_id": 1, "publish_rate": 20.0, "initial_speed": 0.5},
+            params={
+                "robot_id": 1,
+                "publish_rate": 20.0,
+                "initial_speed": 0.5,
+                # synthetic data times (a clock jump is the point), not the wall clock
+                "check_stamps_against_clock": False,
+            },
         )
         node = rclpy.create_node("fault_feeder", context=ctx)
         sd = qos_profile_sensor_data
@@ -186,7 +192,12 @@ def test_attitude_node_clock_jump_and_odometry_stall() -> None:
     rng = np.random.default_rng(6)
     b_t = 50e-6 * mag_reference(math.radians(60.0))
     with ProcessGroup(domain_id=DOMAIN) as group, ros_context(DOMAIN) as ctx:
-        proc = group.start("relloc_filters", "attitude_node", namespace="/robot4")
+        proc = group.start(
+            "relloc_filters",
+            "attitude_node",
+            namespace="/robot4",
+            params={"check_stamps_against_clock": False},  # synthetic data times
+        )
         node = rclpy.create_node("attitude_fault_feeder", context=ctx)
         sd = qos_profile_sensor_data
         pub_imu = node.create_publisher(Imu, "/robot4/imu/data_raw", 50)

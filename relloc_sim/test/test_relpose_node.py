@@ -64,7 +64,13 @@ def test_node_publishes_poses_and_survives_malformed_input():
             "relloc_filters",
             "relative_pose_node",
             namespace="/robot1",
-            params={"robot_id": 1, "publish_rate": 20.0, "initial_speed": 0.5},
+            params={
+                "robot_id": 1,
+                "publish_rate": 20.0,
+                "initial_speed": 0.5,
+                # synthetic data times, not the wall clock
+                "check_stamps_against_clock": False,
+            },
         )
         node = rclpy.create_node("feeder", context=ctx)
         pub_rb = node.create_publisher(

@@ -17,13 +17,25 @@ restart), confirmed by ``reset_confirm`` consecutive samples, resets the service
 fresh filter, no magnetometer/odometry sample kept,
 :attr:`AttitudeService.resets` incremented; the sample is then processed as the first
 of the new timeline.
+
+Plausibility bounds (issue 20) beside finiteness: gyro ≤ ``MAX_ANGULAR_RATE``,
+accelerometer ≤ ``MAX_ACCELERATION``, magnetometer ≤ ``MAX_MAG_FIELD_UT``, odometry
+≤ ``MAX_SPEED`` / ``MAX_ANGULAR_RATE`` (:mod:`relloc_filters.validation`), rejected as
+``implausible``.
+
+Degenerate magnetometer geometry at (re)initialisation: when the magnetometer sample
+is (nearly) parallel to gravity its horizontal part gives no heading. The filter then
+starts gravity-only (heading 0, counted ``init_gravity_only``), its published heading
+variance is at least :data:`HEADING_UNKNOWN_VAR` while :attr:`AttitudeService.heading_unknown`,
+and the first later sample whose magnetometer does define a heading re-initialises
+attitude from it, keeping the gyro bias (``heading_acquired``).
 """
 
 from __future__ import annotations
 
 import math
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -37,6 +49,12 @@ from relloc_filters.core.attitude.ncf import Ncf
 from relloc_filters.core.attitude.rincf import ROBUST_EXTENSIONS, Rincf, RincfExtensions
 
 FILTER_TYPES = ("rincf", "ncf", "ekf")
+# [rad²] published heading variance while the heading is unknown: a uniform heading
+# on (-π, π] has variance π²/3.
+HEADING_UNKNOWN_VAR = math.pi**2 / 3.0
+# Smallest horizontal fraction |m × â| / |m| of a magnetometer sample that defines a
+# heading at initialisation (sin 3°: a dip up to 87°, the field near a magnetic pole).
+MIN_MAG_HORIZONTAL = math.sin(math.radians(3.0))
 EXTENSION_PRESETS = ("none", "robust")
 
 
@@ -126,6 +144,7 @@ class AttitudeService:
         self.mag_accepted = 0
         self.mag_disturbed_count = 0
         self.resets = 0
+        self.heading_events: Counter[str] = Counter()
         self.guards = {
             s: validation.StampGuard(
                 max_future=cfg.max_stamp_future,
@@ -148,6 +167,7 @@ class AttitudeService:
         self._t_prev: float | None = None
         self._t_first: float | None = None
         self.waiting_for_mag = 0
+        self.heading_unknown = False
         self.compensator.reset()
 
     def reset(self, stream: str | None = None) -> None:
@@ -174,6 +194,7 @@ class AttitudeService:
         """Store a magnetometer sample (3,) [µT, body frame]; False (counted) if rejected."""
         try:
             m = validation.nonzero_vector(mag, "magnetic field")
+            validation.bounded_array(m, "magnetic field", validation.MAX_MAG_FIELD_UT)
         except validation.Rejected as e:
             self.rejected[f"mag_{e.reason}"] += 1
             return False
@@ -190,8 +211,10 @@ class AttitudeService:
         Only the velocity is used (ω comes from the gyro); the rate is checked finite.
         """
         try:
-            v = validation.finite_array(v_body, "odometry velocity", (3,))
-            validation.finite_array(w_body, "odometry angular velocity", (3,))
+            v = validation.bounded_array(v_body, "odometry velocity", validation.MAX_SPEED, (3,))
+            validation.bounded_array(
+                w_body, "odometry angular velocity", validation.MAX_ANGULAR_RATE, (3,)
+            )
         except validation.Rejected as e:
             self.rejected[f"odom_{e.reason}"] += 1
             return False
@@ -206,8 +229,9 @@ class AttitudeService:
         """Run one filter update with the freshest magnetometer sample (if recent enough)
         and the accelerometer compensated with odometry (if configured and fresh)."""
         try:
-            w = validation.finite_array(gyro, "gyro", (3,))
+            w = validation.bounded_array(gyro, "gyro", validation.MAX_ANGULAR_RATE, (3,))
             a = validation.nonzero_vector(acc, "accelerometer")
+            validation.bounded_array(a, "accelerometer", validation.MAX_ACCELERATION)
         except validation.Rejected as e:
             self.rejected[f"imu_{e.reason}"] += 1
             return None
@@ -233,6 +257,7 @@ class AttitudeService:
                     a, compensated = a_c, True
         if isinstance(self.filter, Rincf):
             self.filter.acc_compensated = compensated
+        mag = self._degenerate_heading_guard(a, mag)
         try:
             est = self.filter.update(t, w, a, mag)
         except InvalidSample as e:
@@ -247,8 +272,46 @@ class AttitudeService:
             dt = t - self._t_prev
             self._dt_ema = dt if self._dt_ema is None else self._dt_ema + 0.05 * (dt - self._dt_ema)
         self._t_prev = t
+        if self.heading_unknown:
+            est = self._with_unknown_heading(est)
         self.last = est
         return est
+
+    # -- degenerate magnetometer geometry ------------------------------------------
+    def _degenerate_heading_guard(
+        self, acc: FloatArray, mag: FloatArray | None
+    ) -> FloatArray | None:
+        """The magnetometer sample to give the filter for this update.
+
+        Before initialisation, a sample that defines no heading (:func:`heading_defined`)
+        is withheld: the filter starts gravity-only and the heading is marked unknown.
+        While the heading is unknown, the first sample that defines one re-initialises
+        the attitude from ``acc`` and it (gyro bias kept) and is then not fused again.
+        """
+        if mag is None:
+            return None
+        defined = heading_defined(acc, mag)
+        if not defined:
+            if not self.filter.initialised:
+                self.heading_unknown = True
+                self.heading_events["init_gravity_only"] += 1
+            return None if self.heading_unknown else mag
+        if self.heading_unknown and self.filter.initialised:
+            bias = self.filter.gyro_bias.copy()
+            self.filter.initialise(acc, mag)
+            self.filter.gyro_bias = bias
+            self.heading_events["heading_acquired"] += 1
+        self.heading_unknown = False
+        return mag
+
+    def _with_unknown_heading(self, est: AttitudeEstimate) -> AttitudeEstimate:
+        """``est`` with the heading variance (about the earth z axis) raised to at least
+        :data:`HEADING_UNKNOWN_VAR` (no covariance stays no covariance: all 0 = unknown)."""
+        if est.covariance is None:
+            return est
+        cov = np.array(est.covariance, dtype=float)
+        cov[2, 2] = max(float(cov[2, 2]), HEADING_UNKNOWN_VAR)
+        return replace(est, covariance=cov)
 
     # -- health ------------------------------------------------------------------
     @property
@@ -275,7 +338,24 @@ class AttitudeService:
             "odom_compensated_samples": str(self.compensator.compensated),
             "odom_stale_samples": str(self.compensator.uncompensated_stale),
             "resets_time_jump": str(self.resets),
+            "heading_unknown": str(self.heading_unknown),
+            "init_gravity_only": str(self.heading_events["init_gravity_only"]),
+            "heading_acquired": str(self.heading_events["heading_acquired"]),
         }
         for reason, n in sorted(self.rejected.items()):
             values[f"rejected_{reason}"] = str(n)
         return values
+
+
+def heading_defined(
+    acc: ArrayLike, mag: ArrayLike, min_horizontal: float = MIN_MAG_HORIZONTAL
+) -> bool:
+    """True if the magnetometer sample ``mag`` has a horizontal part (with respect to
+    the accelerometer's up direction ``acc``) of at least ``min_horizontal`` of its norm,
+    i.e. its heading is defined (model.initial_attitude would raise otherwise)."""
+    a = np.asarray(acc, dtype=float).reshape(3)
+    m = np.asarray(mag, dtype=float).reshape(3)
+    na, nm = float(np.linalg.norm(a)), float(np.linalg.norm(m))
+    if not (math.isfinite(na) and math.isfinite(nm) and na > 0.0 and nm > 0.0):
+        return False
+    return float(np.linalg.norm(np.cross(m / nm, a / na))) >= min_horizontal
