@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import functools
 import math
+import threading
 import time
 import traceback
 from collections.abc import Callable, Iterable
@@ -128,6 +129,7 @@ class CallbackGuard:
         self.counter = validation.RejectCounter()
         self._last_log: dict[tuple[str, str], float] = {}
         self._suppressed: dict[tuple[str, str], int] = {}
+        self._lock = threading.Lock()  # callbacks may run on worker threads too
 
     def run(self, source: str, fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
         """``fn(*args, **kwargs)``; on an exception count/log it and return None."""
@@ -147,21 +149,35 @@ class CallbackGuard:
 
     def reject(self, source: str, exc: validation.Rejected) -> None:
         """Count ``exc`` for ``source``; log it unless this reason was logged recently."""
-        self.counter.add(source, exc)
-        key = (source, exc.reason)
+        with self._lock:
+            self.counter.add(source, exc)
+        self.log_limited(
+            (source, exc.reason),
+            f"{source}: rejected ({exc.reason}): {exc.detail}",
+            error=exc.reason.startswith("exception_"),
+        )
+
+    def log_limited(self, key: tuple[str, str], text: str, *, error: bool = False) -> bool:
+        """Log ``text`` (sanitised: printable ASCII, length cap) unless ``key`` was logged
+        within ``log_period``; the next report says how many were suppressed. Returns
+        True if logged. Keys must come from a bounded set (sources x reasons)."""
         now = time.monotonic()
-        last = self._last_log.get(key)
-        if last is not None and now - last < self.log_period:
-            self._suppressed[key] = self._suppressed.get(key, 0) + 1
-            return
-        self._last_log[key] = now
-        more = self._suppressed.pop(key, 0)
+        with self._lock:
+            last = self._last_log.get(key)
+            if last is not None and now - last < self.log_period:
+                self._suppressed[key] = self._suppressed.get(key, 0) + 1
+                return False
+            self._last_log[key] = now
+            more = self._suppressed.pop(key, 0)
         tail = f" (+{more} more since last report)" if more else ""
-        text = validation.sanitize_text(f"{source}: rejected ({exc.reason}): {exc.detail}{tail}")
-        if exc.reason.startswith("exception_"):
-            self.node.get_logger().error(text)
+        clean = validation.sanitize_text(text) + tail
+        if not self._context_ok():
+            return False
+        if error:
+            self.node.get_logger().error(clean)
         else:
-            self.node.get_logger().warning(text)
+            self.node.get_logger().warning(clean)
+        return True
 
     def _context_ok(self) -> bool:
         try:

@@ -5,6 +5,7 @@
     port: /dev/ttyUSB0              # coordinator radio (XBee transparent mode) or pyserial URL
     baud: 115200
     xbee_mode: transparent          # transparent (ATAP 0) | api (ATAP 1) | api_escaped (ATAP 2)
+    max_xbee_sources: 64            # API mode: source radios with own parser (LRU, flood bound)
     node_ids: [1, 2, 3]             # robot ids of the sensor nodes; Mesh transmit order
     configuration: star             # star | mesh  (thesis §2.3.4)
     star_transmitter: 0             # Star's fixed transmitter; 0 = first of node_ids

@@ -32,7 +32,14 @@ from rcl_interfaces.msg import (
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, qos_profile_system_default
 
-from relloc_filters.rosutil import publish_diagnostics, spin
+from relloc_filters import validation
+from relloc_filters.rosutil import (
+    callback_guard,
+    guarded,
+    publish_diagnostics,
+    publish_finite,
+    spin,
+)
 from relloc_msgs.msg import RangeBearing, RawSensorFrame
 
 from .core.calibration import (
@@ -77,6 +84,17 @@ PARAMS: list[tuple[str, Any, ParameterDescriptor]] = [
         "baud",
         115200,
         _desc("UART bit rate", ParameterType.PARAMETER_INTEGER, _RO, irange=(1200, 4000000)),
+    ),
+    (
+        "max_xbee_sources",
+        64,
+        _desc(
+            "API mode: source radios with a frame parser of their own, at most (the least "
+            "recently heard is evicted: a flood of forged 64-bit source addresses stays bounded)",
+            ParameterType.PARAMETER_INTEGER,
+            _RO,
+            irange=(1, 4096),
+        ),
     ),
     (
         "xbee_mode",
@@ -262,9 +280,11 @@ class SensorNode(Node):
             stamp=lambda: self.get_clock().now().to_msg(),
             on_measurement=self._publish_measurement,
             on_raw=self._publish_raw,
-            on_error=lambda text: self.get_logger().info(text),
+            on_error=self._on_link_text,
             clock=clock,
             xbee_mode=str(p["xbee_mode"]),
+            max_sources=int(p["max_xbee_sources"]),
+            on_exception=self._on_worker_exception,
         )
         # one topic for all observers, or one per observer when the format has {id}
         rb_fmt = str(p["range_bearing_topic_format"])
@@ -312,8 +332,29 @@ class SensorNode(Node):
         self._worker.join(timeout=2.0)
         self.link.close()
 
-    # -- publishing (worker thread) ------------------------------------------------
+    # -- worker thread events ------------------------------------------------------
+    def _on_link_text(self, text: str) -> None:
+        """Link events and node ERROR frames (already sanitised by the core): logged,
+        at most once per period per kind (a flood of ERROR frames is not a log flood)."""
+        kind = "link" if text.startswith("link ") else "node_error"
+        callback_guard(self).log_limited(("sensor_link", kind), text)
 
+    def _on_worker_exception(self, exc: Exception) -> bool:
+        """An exception escaped one serial loop iteration: counted (diagnostics
+        ``rejected_serial_worker_exception_<Type>``), logged rate-limited; the worker
+        goes on. After shutdown (``RCLError: publisher's context is invalid``) it
+        stops quietly."""
+        guard = callback_guard(self)
+        if not guard._context_ok():
+            return False
+        detail = f"{type(exc).__name__}: {exc}"
+        guard.reject(
+            "serial_worker", validation.Rejected(f"exception_{type(exc).__name__}", detail)
+        )
+        return True
+
+    # -- publishing (worker thread) ------------------------------------------------
+    @guarded("range_bearing_out")
     def _publish_measurement(self, m: Measurement, stamp: Any, t_arrival: float) -> None:
         msg = RangeBearing()
         msg.header.stamp = stamp
@@ -329,9 +370,10 @@ class SensorNode(Node):
         msg.bearing_source = m.bearing_source
         msg.tdma_cycle = m.cycle & 0xFFFFFFFF
         msg.tdma_slot = m.slot
-        self._pubs_rb[m.observer_id].publish(msg)
-        self.core.latency.add(self._clock_mono() - t_arrival)
+        if publish_finite(self, self._pubs_rb[m.observer_id], msg, "range_bearing_out"):
+            self.core.latency.add(self._clock_mono() - t_arrival)
 
+    @guarded("raw_frames_out")
     def _publish_raw(self, rep: MeasurementReport, stamp: Any, slot: Slot | None) -> None:
         msg = RawSensorFrame()
         msg.header.stamp = stamp
@@ -350,6 +392,7 @@ class SensorNode(Node):
         self._pub_raw.publish(msg)
 
     # -- diagnostics (executor thread) ---------------------------------------------
+    @guarded("diagnostics")
     def _publish_diagnostics(self) -> None:
         now = self._clock_mono()
         dt = max(1e-6, now - self._last_diag["t"])
@@ -361,6 +404,7 @@ class SensorNode(Node):
             "measurements": core.measurements,
             "missing": sum(ts.missing_reports.values()),
             "expected": ts.reports_ok + sum(ts.missing_reports.values()),
+            "evicted": core.sources_evicted,
         }
         delta = {k: v - self._last_counts.get(k, 0) for k, v in counts.items()}
         self._last_counts = counts
@@ -378,6 +422,9 @@ class SensorNode(Node):
             lvl, msg = DiagnosticStatus.ERROR, "link lost, reconnecting"
         elif delta["frames_ok"] == 0:
             lvl, msg = DiagnosticStatus.WARN, "connected, no frames"
+        elif delta["evicted"]:
+            lvl = DiagnosticStatus.WARN
+            msg = f"xbee source table full: {delta['evicted']} sources evicted (forged addresses?)"
         statuses.append(
             DiagnosticStatus(
                 level=lvl,
@@ -397,12 +444,15 @@ class SensorNode(Node):
                         "bytes_rx": link.bytes_rx,
                         "bytes_tx": link.bytes_tx,
                         "xbee_mode": core.xbee_mode,
+                        "worker_errors": core.worker_errors,
+                        **callback_guard(self).diagnostic_values(),
                         **(
                             {
                                 "xbee_frames_ok": core.api.stats.frames_ok,
                                 "xbee_bad_checksum": core.api.stats.bad_checksum,
                                 "xbee_bad_length": core.api.stats.bad_length,
                                 "xbee_sources": len(core.source_parsers),
+                                "xbee_sources_evicted": core.sources_evicted,
                             }
                             if core.api is not None
                             else {}

@@ -14,10 +14,12 @@ from __future__ import annotations
 import select
 import threading
 import time
-from collections import deque
+from collections import OrderedDict, deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
+
+from relloc_filters.validation import sanitize_text
 
 from .calibration import Measurement, MeasurementModel
 from .protocol import (
@@ -35,6 +37,7 @@ from .tdma import Slot, TdmaScheduler
 from .xbee import ApiDecoder, encode_api, parse_receive_packet, transmit_request
 
 XBEE_MODES = ("transparent", "api", "api_escaped")
+ERROR_TEXT_MAX = 120  # [characters] of a node's ERROR text kept for logs and diagnostics
 
 Clock = Callable[[], float]
 
@@ -218,8 +221,14 @@ class DriverCore:
             its sync is sent; opaque to the core.
         on_measurement(meas, stamp, t_arrival): a calibrated measurement.
         on_raw(report, stamp, slot): every measurement report (for recording).
-        on_error(text): node ERROR frames and link events, for logging.
+        on_error(text): node ERROR frames and link events, for logging (node text is
+            sanitised: printable ASCII, at most ERROR_TEXT_MAX characters).
         clock: monotonic clock [s].
+        max_sources: API mode: source radios with a parser of their own, at most
+            (least recently heard evicted, ``sources_evicted``).
+        on_exception(exc): an exception escaping one loop iteration (a bug, or a
+            callback that raised); counted in ``worker_errors``; the loop goes on
+            while it returns True (default: always, the exception is lost).
     """
 
     def __init__(
@@ -233,6 +242,8 @@ class DriverCore:
         on_error: Callable[[str], None] | None = None,
         clock: Clock = time.monotonic,
         xbee_mode: str = "transparent",
+        max_sources: int = 64,
+        on_exception: Callable[[Exception], bool] | None = None,
     ) -> None:
         if xbee_mode not in XBEE_MODES:
             raise ValueError(f"xbee_mode must be one of {XBEE_MODES}, got {xbee_mode!r}")
@@ -252,7 +263,15 @@ class DriverCore:
         stall = (MAX_PAYLOAD + 10) * 10 / max(link.baud, 1) + 0.02
         self._stall = stall
         self.parser = FrameParser(stall_timeout=stall)
-        self.source_parsers: dict[int, FrameParser] = {}  # API mode: per source radio
+        # API mode: one parser per source radio, least recently heard first; at most
+        # max_sources (the 64-bit source address is chosen by whoever transmits: a flood
+        # of fake sources evicts fake sources, counted in sources_evicted)
+        self.source_parsers: OrderedDict[int, FrameParser] = OrderedDict()
+        self.max_sources = int(max_sources)
+        self.sources_evicted = 0
+        self._evicted_stats = ParserStats()
+        self.worker_errors = 0
+        self.on_exception = on_exception
         self.stamps: dict[tuple[int, int], Any] = {}
         self.health: dict[int, NodeHealth] = {n: NodeHealth() for n in scheduler.node_ids}
         self.latency = LatencyStats()
@@ -268,9 +287,16 @@ class DriverCore:
         self._stop.set()
 
     def run(self) -> None:
-        """Loop until :meth:`stop`; never raises on link trouble."""
+        """Loop until :meth:`stop`; never raises (link trouble is handled in
+        :meth:`step`; any other exception goes to ``on_exception``, see the class)."""
         while not self._stop.is_set():
-            self.step(max_wait=0.02)
+            try:
+                self.step(max_wait=0.02)
+            except Exception as exc:  # the serial worker must not die silently
+                self.worker_errors += 1
+                if self.on_exception is not None and not self.on_exception(exc):
+                    return
+                self._stop.wait(0.001)  # an exception on every step must not spin hot
 
     def step(self, max_wait: float = 0.02) -> None:
         """One iteration: (re)connect, send a due sync, read and handle frames."""
@@ -309,27 +335,33 @@ class DriverCore:
             if pkt is None:
                 continue  # transmit / modem status: counted by the decoder
             src, rf = pkt
-            parser = self.source_parsers.get(src)
-            if parser is None:
-                parser = self.source_parsers[src] = FrameParser(stall_timeout=self._stall)
-            frames += parser.feed(rf, now)
+            frames += self._source_parser(src).feed(rf, now)
         for parser in self.source_parsers.values():
             frames += parser.poll(now)
         return frames
 
+    def _source_parser(self, src: int) -> FrameParser:
+        """The parser of source radio ``src`` (created, and the least recently heard
+        one evicted beyond ``max_sources``)."""
+        parser = self.source_parsers.get(src)
+        if parser is not None:
+            self.source_parsers.move_to_end(src)
+            return parser
+        while len(self.source_parsers) >= self.max_sources:
+            _, old = self.source_parsers.popitem(last=False)
+            _add_stats(self._evicted_stats, old.stats)
+            self.sources_evicted += 1
+        parser = self.source_parsers[src] = FrameParser(stall_timeout=self._stall)
+        return parser
+
     def parser_stats(self) -> ParserStats:
-        """Counters of all relloc parsers (one, or one per source radio in API mode)."""
+        """Counters of all relloc parsers (one, or one per source radio in API mode,
+        including those of evicted sources)."""
         parsers = [self.parser, *self.source_parsers.values()]
         total = ParserStats()
+        _add_stats(total, self._evicted_stats)
         for p in parsers:
-            st = p.stats
-            total.bytes_in += st.bytes_in
-            total.garbage_bytes += st.garbage_bytes
-            total.frames_ok += st.frames_ok
-            for k, v in st.frames_by_type.items():
-                total.frames_by_type[k] = total.frames_by_type.get(k, 0) + v
-            for k, v in st.rejected.items():
-                total.rejected[k] += v
+            _add_stats(total, p.stats)
         return total
 
     def _reset_parsers(self) -> None:
@@ -372,12 +404,15 @@ class DriverCore:
                 msg.uptime_ms,
             )
         elif isinstance(msg, ErrorReport):
+            # the text comes from the radio channel: never log it raw (forged log
+            # lines, terminal escape sequences)
+            text = sanitize_text(msg.text, ERROR_TEXT_MAX)
             h = self.health.get(msg.node_id)
             if h is not None:
                 h.errors += 1
-                h.last_error = f"{msg.code}: {msg.text}"
+                h.last_error = f"{msg.code}: {text}"
             if self.on_error:
-                self.on_error(f"node {msg.node_id} error {msg.code}: {msg.text}")
+                self.on_error(f"node {msg.node_id} error {msg.code}: {text}")
         elif isinstance(msg, CycleSync):
             # another coordinator on the channel (or an echo): worth a diagnostic
             self.foreign_syncs += 1
@@ -408,3 +443,14 @@ class DriverCore:
         self.measurements += 1
         if self.on_measurement:
             self.on_measurement(meas, stamp, t_arrival)
+
+
+def _add_stats(total: ParserStats, st: ParserStats) -> None:
+    """Add the counters of ``st`` to ``total`` (in place)."""
+    total.bytes_in += st.bytes_in
+    total.garbage_bytes += st.garbage_bytes
+    total.frames_ok += st.frames_ok
+    for k, v in st.frames_by_type.items():
+        total.frames_by_type[k] = total.frames_by_type.get(k, 0) + v
+    for k, v in st.rejected.items():
+        total.rejected[k] += v
