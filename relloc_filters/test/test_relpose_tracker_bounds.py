@@ -111,3 +111,19 @@ def test_prediction_gap_is_bounded_whatever_drop_after_says():
     assert time.perf_counter() - t0 < 5.0
     assert est == [] and tr.counters()["accepted_dropped_silent"] == 1
     assert all(math.isfinite(v) for v in tr.u)
+
+
+def test_filter_prediction_cost_is_bounded():
+    from relloc_filters.core.relpose.base import MAX_PREDICTION_STEPS, prediction_steps
+    from relloc_filters.core.relpose.tracker import make_filter
+
+    assert prediction_steps(0.35, 0.1) == 4
+    assert prediction_steps(1e9, 0.1) == MAX_PREDICTION_STEPS
+    assert prediction_steps(math.inf, 0.1) == MAX_PREDICTION_STEPS
+    for kind in ("iekf", "ekf", "se3"):
+        f = make_filter(TrackerConfig(filter_type=kind), 0.0, np.zeros(8), np.eye(8))
+        f.set_input(np.array([0.5, 0.0, 0.0, 0.1]) if kind != "se3" else np.zeros(6))
+        t0 = time.perf_counter()
+        f.predict(3600.0)  # one hour: 36 000 steps of 0.1 s before
+        assert time.perf_counter() - t0 < 2.0, kind
+        assert np.all(np.isfinite(f.state())) and np.all(np.isfinite(f.covariance()))

@@ -205,6 +205,20 @@ class RelPoseFilter(ABC):
         return c
 
 
+# Most steps of one prediction (issue 20: cost bounded whatever the gap): a gap longer
+# than MAX_PREDICTION_STEPS * max_step (6.4 s at 0.1 s) is covered in this many equal
+# steps. The tracker drops targets silent beyond its max_prediction_gap anyway.
+MAX_PREDICTION_STEPS = 64
+
+
+def prediction_steps(dt: float, max_step: float) -> int:
+    """Number of equal steps for a prediction over ``dt`` [s]: ⌈dt / max_step⌉, at
+    least 1, at most :data:`MAX_PREDICTION_STEPS`."""
+    if not math.isfinite(dt):
+        return MAX_PREDICTION_STEPS
+    return min(MAX_PREDICTION_STEPS, max(1, math.ceil(dt / max_step - 1e-9)))
+
+
 class Kalman25Filter(RelPoseFilter):
     """Shared machinery of the 8-state 2.5D IEKF and EKF.
 
@@ -255,7 +269,7 @@ class Kalman25Filter(RelPoseFilter):
 
     # prediction ---------------------------------------------------------
     def _predict(self, dt: float) -> None:
-        n = max(1, math.ceil(dt / self.noise.max_step - 1e-9))
+        n = prediction_steps(dt, self.noise.max_step)
         h = dt / n
         Qc = np.diag(self.noise.q)
         for _ in range(n):

@@ -46,6 +46,7 @@ from relloc_filters.core.relpose.base import (
     GateRejected,
     NoiseModel,
     RelPoseFilter,
+    prediction_steps,
 )
 from relloc_filters.core.relpose.model import check_covariance, gamma_matrix, van_loan
 from relloc_filters.geometry import (
@@ -177,7 +178,7 @@ class Se3Iekf(RelPoseFilter):
         self.u = a
 
     def _predict(self, dt: float) -> None:
-        n = max(1, math.ceil(dt / self.max_step - 1e-9))
+        n = prediction_steps(dt, self.max_step)
         h = dt / n
         Qc = np.diag(self.q)
         A = se3_jacobian(self.v, self.w)
