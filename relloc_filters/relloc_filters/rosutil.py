@@ -17,6 +17,7 @@ reason with sanitised text, and the node keeps spinning. Outputs go through
 
 from __future__ import annotations
 
+import array
 import functools
 import math
 import threading
@@ -270,11 +271,42 @@ def _first_non_finite(value: Any, path: str, depth: int = 0) -> str | None:
     return None
 
 
+_FIELD_NAMES: dict[type, tuple[str, ...]] = {}
+
+
+def _all_finite(value: Any, depth: int = 0) -> bool:
+    """True if every float in ``value`` (a ROS message, sequence, array) is finite; the
+    fast path of :func:`check_finite_message` (field names cached per message type)."""
+    t = type(value)
+    if t is float:
+        return math.isfinite(value)
+    if t is bool or t is int or t is str or t is bytes or depth > 16:
+        return True
+    if t is np.ndarray:
+        return value.dtype.kind != "f" or bool(np.isfinite(value).all())
+    if t is array.array:
+        return value.typecode not in "fd" or all(map(math.isfinite, value))
+    names = _FIELD_NAMES.get(t)
+    if names is None:
+        fields = getattr(value, "get_fields_and_field_types", None)
+        names = tuple(fields()) if fields is not None else ()
+        _FIELD_NAMES[t] = names
+    if names:
+        return all(_all_finite(getattr(value, n), depth + 1) for n in names)
+    if isinstance(value, list | tuple):
+        return all(_all_finite(v, depth + 1) for v in value)
+    if isinstance(value, np.floating):
+        return bool(np.isfinite(value))
+    return True
+
+
 def check_finite_message(msg: Any, name: str = "msg") -> None:
-    """Raise ``Rejected("non_finite_output")`` if any float field of ``msg`` is NaN/inf."""
-    bad = _first_non_finite(msg, name)
-    if bad is not None:
-        raise validation.Rejected("non_finite_output", f"{bad} is NaN or inf")
+    """Raise ``Rejected("non_finite_output")`` if any float field of ``msg`` is NaN/inf
+    (the detail names the first such field)."""
+    if _all_finite(msg):
+        return
+    bad = _first_non_finite(msg, name) or name
+    raise validation.Rejected("non_finite_output", f"{bad} is NaN or inf")
 
 
 def publish_finite(node: Node, publisher: Publisher, msg: Any, source: str) -> bool:

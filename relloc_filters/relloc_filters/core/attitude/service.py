@@ -41,7 +41,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from relloc_filters import validation
-from relloc_filters.core.attitude.base import AttitudeFilter, InvalidSample
+from relloc_filters.core.attitude.base import AttitudeFilter, InvalidSample, cross3
 from relloc_filters.core.attitude.compensation import COMPENSATION_MODES, OdomCompensator
 from relloc_filters.core.attitude.ekf import EkfAhrs
 from relloc_filters.core.attitude.model import AttitudeEstimate, AttitudeNoise, FloatArray
@@ -288,8 +288,8 @@ class AttitudeService:
         While the heading is unknown, the first sample that defines one re-initialises
         the attitude from ``acc`` and it (gyro bias kept) and is then not fused again.
         """
-        if mag is None:
-            return None
+        if mag is None or (self.filter.initialised and not self.heading_unknown):
+            return mag
         defined = heading_defined(acc, mag)
         if not defined:
             if not self.filter.initialised:
@@ -358,4 +358,4 @@ def heading_defined(
     na, nm = float(np.linalg.norm(a)), float(np.linalg.norm(m))
     if not (math.isfinite(na) and math.isfinite(nm) and na > 0.0 and nm > 0.0):
         return False
-    return float(np.linalg.norm(np.cross(m / nm, a / na))) >= min_horizontal
+    return float(np.linalg.norm(cross3(m / nm, a / na))) >= min_horizontal
