@@ -1,33 +1,41 @@
-"""Scale: fuser CPU and memory per robot for 5-50 robots vs the centralized EKF; bandwidth.
+"""Scale: bounded fuser vs all-to-all vs centralized EKF for 5-100 robots; bytes; accuracy.
 
-    python bench/scale.py [--quick] [--seed K] [--sizes 5,10,20,50]
+    python bench/scale.py [--quick] [--seed K] [--sizes 5,10,20,50,100] [--accuracy-sizes ...]
 
-Team: N robots at seeded random poses in a 20 m square (headings uniform), every robot
-sees every other one. Every fuser starts with one heading-initialised track per
-neighbour at its true relative pose (σ 1 cm / 0.01 rad), so the timed work is steady-state
-tracking, not initialisation. One **cycle** = one second of operation of one fuser
-(robot 1): 20 odometry predictions, 10 scans of all N − 1 neighbours
-(``Fuser.correct``, σ 1 cm), the lists of all N − 1 peers fused (``Fuser.fuse``; peers
-broadcast at 1 Hz; up to ``MAX_FUSED`` = 6 lists are fused and timed per cycle, rotating
-through the peers, and the time is scaled to N − 1 lists) and its own list built.
+Cost (issue 19). Team: N robots at seeded random poses in a 20 m square (headings
+uniform), every robot sees every other one (the worst case for a neighbourhood bound).
+Every fuser starts with one heading-initialised track per neighbour at its true relative
+pose (σ 1 cm / 0.01 rad), so the timed work is steady-state tracking, not
+initialisation. One **cycle** = one second of operation of one fuser (robot 1): 20
+odometry predictions, 10 scans of all N − 1 neighbours (``Fuser.correct``, σ 1 cm), the
+1 Hz lists of all N − 1 peers and its own list built. Two modes, peers in the same mode:
+
+* **bounded** — the shipped defaults (:class:`FuserParams`: neighbourhood k = 8 with
+  slack 2, list budget): every list goes through the neighbourhood's sender check
+  (``Neighbourhood.admit_sender``) and the fair budget (``ListScheduler``) as in
+  ``fuser_node``, and every admitted list is fused and timed;
+* **all-to-all** — the thesis (neighbourhood and budget off): up to ``MAX_FUSED`` = 6
+  lists are fused and timed per cycle, rotating through the peers, and the time is
+  scaled to N − 1 lists.
+
 CPU = ``time.process_time`` of those calls only, median over the cycles. Memory:
-tracemalloc of building robot 1's fuser and running one cycle (current size after the
-cycle), and the process RSS.
+tracemalloc of building robot 1's fuser and running one cycle.
 
 Centralized EKF (``relloc_fuser.core.centralized.CentralizedEKF``, §5.2) relative to
 robot 1 over the same team: one second of it = 20 predictions + 10 N (N − 1)
 corrections (every robot's scan of every neighbour); predict and correct are timed
-(median of repeated calls) and scaled to one second — a central node does all of it,
-each fuser only its own share. The growth exponent b is the least-squares slope of
-log(CPU per second) against log N.
+(median of repeated calls) and scaled to one second. The growth exponent b is the
+least-squares slope of log(CPU per second) against log N.
 
-Bandwidth per robot on the network: **distributed** = one relloc_msgs/TrackList per
-second (1 Hz broadcast), size = ``rclpy.serialization.serialize_message`` of the real
-message built by ``relloc_fuser.msg_conv.track_list_to_msg`` from robot 1's list;
-**centralized** = what each robot must ship to the central node: its 10 Hz scans
-(one relloc_msgs/RangeBearingArray of N − 1 RangeBearing per scan, or N − 1
-individual RangeBearing messages) and its 20 Hz nav_msgs/Odometry, same serializer.
-Payload bytes (CDR), without RTPS/UDP/IP headers.
+Bandwidth per robot: one relloc_msgs/TrackList per second, size =
+``rclpy.serialization.serialize_message`` of the real message built by
+``relloc_fuser.msg_conv.track_list_to_msg`` from robot 1's list, float64 (Track) and
+float32 (CompactTrack, the node default); raw relay = the robot's 10 Hz scans (one
+RangeBearingArray of N − 1 RangeBearing) and 20 Hz nav_msgs/Odometry shipped to a
+central node. Payload bytes (CDR), without RTPS/UDP/IP headers.
+
+Accuracy inside the neighbourhood: :func:`accuracy_study` (team runs of
+``relloc_fuser.synthetic`` with the node's list path; see its docstring).
 """
 
 from __future__ import annotations
@@ -46,9 +54,13 @@ from common import fit_exponent, fmt, table, write_result
 from relloc_filters.geometry import rot_z, wrap_angle
 from relloc_fuser.core.centralized import CentralizedEKF
 from relloc_fuser.core.fuser import Fuser, Measurement
+from relloc_fuser.core.params import FuserParams
+from relloc_fuser.core.schedule import ListScheduler
 from relloc_fuser.core.tracks import Track
 
 R_MEAS = 1e-4 * np.eye(3)
+#: [m] sensing range of the accuracy study's robots
+ACC_RANGE = 6.0
 #: peer lists fused and timed per cycle; the time is scaled to all N - 1 lists
 MAX_FUSED = 6
 P0 = np.diag([1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-5])
@@ -70,8 +82,15 @@ def rel(gl: np.ndarray, gi: np.ndarray) -> np.ndarray:
     return x
 
 
-def make_fuser(l: int, g: dict[int, np.ndarray]) -> Fuser:
-    f = Fuser(l, seed=l, team=tuple(g), nav_register=False)
+#: the shipped defaults (bounded neighbourhood, list budget) and the thesis' all-to-all
+MODES = {
+    "bounded": FuserParams(),
+    "all-to-all": FuserParams(neighbourhood_k=0, list_budget=0.0),
+}
+
+
+def make_fuser(l: int, g: dict[int, np.ndarray], params: FuserParams | None = None) -> Fuser:
+    f = Fuser(l, params, seed=l, team=tuple(g), nav_register=False)
     f.advance(0.0)
     for i in g:
         if i != l:
@@ -79,13 +98,16 @@ def make_fuser(l: int, g: dict[int, np.ndarray]) -> Fuser:
     return f
 
 
-def fuser_cycles(n: int, seed: int, cycles: int) -> dict[str, Any]:
+def fuser_cycles(n: int, seed: int, cycles: int, mode: str = "bounded") -> dict[str, Any]:
+    params = MODES[mode]
+    bounded = params.neighbourhood_k > 0 or params.neighbourhood_range > 0.0
     g = team(n, seed)
     rng = np.random.default_rng([seed, n, 1])
     gc.collect()
     tracemalloc.start()
-    f1 = make_fuser(1, g)
-    peers = {j: make_fuser(j, g) for j in g if j != 1}
+    f1 = make_fuser(1, g, params)
+    peers = {j: make_fuser(j, g, params) for j in g if j != 1}
+    sched: ListScheduler[Any] = ListScheduler(params.list_budget)
     truth = {i: rel(g[1], g[i])[:3] for i in g if i != 1}
     parts: dict[str, list[float]] = {"odometry": [], "correct": [], "fuse": [], "list": []}
     totals = []
@@ -110,13 +132,22 @@ def fuser_cycles(n: int, seed: int, cycles: int) -> dict[str, Any]:
         for p in peers.values():
             p.odometry(t, np.zeros(3), 0.0, 1e-4, 1e-6)
             lists.append(p.track_list())
-        # fuse MAX_FUSED lists (rotating through the peers), scale to all N - 1
-        k0 = (c * MAX_FUSED) % len(lists)
-        chosen = [lists[(k0 + j) % len(lists)] for j in range(min(MAX_FUSED, len(lists)))]
-        c0 = time.process_time()
-        reps = [f1.fuse(lst) for lst in chosen]
-        tf += (time.process_time() - c0) * len(lists) / len(chosen)
-        fused += len(reps)
+        if bounded:
+            # every list: the neighbourhood's sender check, the budget's fair schedule, fuse
+            c0 = time.process_time()
+            for lst in lists:
+                if f1.hood.admit_sender(lst.sender_id, lst.tracks, f1.mixtures, t, commit=False):
+                    sched.offer(lst.sender_id, lst, t)
+            reps = [f1.fuse(lst) for _, lst in sched.due(t)]
+            tf += time.process_time() - c0
+        else:
+            # fuse MAX_FUSED lists (rotating through the peers), scale to all N - 1
+            k0 = (c * MAX_FUSED) % len(lists)
+            chosen = [lists[(k0 + j) % len(lists)] for j in range(min(MAX_FUSED, len(lists)))]
+            c0 = time.process_time()
+            reps = [f1.fuse(lst) for lst in chosen]
+            tf += (time.process_time() - c0) * len(lists) / len(chosen)
+        fused += len(reps) if bounded else len(lists)
         registered += sum(bool(r.registered) for r in reps)
         c0 = time.process_time()
         own = f1.track_list()
@@ -130,7 +161,7 @@ def fuser_cycles(n: int, seed: int, cycles: int) -> dict[str, Any]:
     # memory of robot 1's fuser alone: build one more and run one cycle under tracemalloc
     gc.collect()
     tracemalloc.start()
-    f_alone = make_fuser(1, g)
+    f_alone = make_fuser(1, g, params)
     for k in range(20):
         f_alone.odometry((k + 1) * 0.05, np.zeros(3), 0.0, 1e-4, 1e-6)
     f_alone.correct(1.0, [Measurement(i, z, R_MEAS) for i, z in truth.items()])
@@ -140,6 +171,8 @@ def fuser_cycles(n: int, seed: int, cycles: int) -> dict[str, Any]:
     tracemalloc.stop()
     return {
         "robots": n,
+        "mode": mode,
+        "lists_per_cycle_fused": fused / cycles,
         "cpu_s_per_cycle_median": float(np.median(totals)),
         "cpu_s_per_cycle_all": totals,
         "parts_s_median": {k: float(np.median(v)) for k, v in parts.items()},
@@ -201,6 +234,9 @@ def bandwidth(n: int, own_list: Any) -> dict[str, Any]:
 
     tl = track_list_to_msg(own_list, "robot1/base_stabilized")
     tl_bytes = len(serialize_message(tl))
+    compact_bytes = len(
+        serialize_message(track_list_to_msg(own_list, "robot1/base_stabilized", "float32"))
+    )
     rb = RangeBearing()
     rb.header.frame_id = "robot1/base_link"
     rb.observer_id, rb.target_id = 1, 2
@@ -220,6 +256,8 @@ def bandwidth(n: int, own_list: Any) -> dict[str, Any]:
         "wire_bytes_estimate_of_fuser": own_list.wire_bytes(),
         "distributed_msgs_per_s": 1.0,
         "distributed_bytes_per_s": float(tl_bytes),
+        "compact_bytes": compact_bytes,
+        "compact_bytes_per_s": float(compact_bytes),
         "range_bearing_bytes": rb_bytes,
         "range_bearing_array_bytes": arr_bytes,
         "odometry_bytes": od_bytes,
@@ -230,141 +268,337 @@ def bandwidth(n: int, own_list: Any) -> dict[str, Any]:
     }
 
 
-def crossover(rows: list[dict[str, Any]]) -> str:
-    """N at which distributed bytes/s reach the centralized (batched) ones, by the linear
-    fits of both against N (a projection beyond the measured sizes when above them)."""
-    ns = np.array([r["robots"] for r in rows], dtype=float)
-    d = np.polyfit(ns, [r["bandwidth"]["distributed_bytes_per_s"] for r in rows], 1)
-    c = np.polyfit(ns, [r["bandwidth"]["central_batched_bytes_per_s"] for r in rows], 1)
-    if d[0] <= c[0]:
-        return "never reaches 1 (the distributed bytes grow more slowly)"
-    return f"reaches 1 near N ≈ {(c[1] - d[1]) / (d[0] - c[0]):.0f} (linear fits)"
+# ----------------------------------------------------------------------------- accuracy
+def accuracy_scenario(n: int, seed: int, t_end: float) -> Any:
+    """N robots weaving at 0.2 m/s in a square of 20 m² per robot, sensing within 6 m."""
+    from relloc_fuser import synthetic as syn
+
+    rng = np.random.default_rng([seed, n, 3])
+    side = math.sqrt(20.0 * n)
+    robots = [
+        syn.RobotSpec(
+            r,
+            (*rng.uniform(0.0, side, 2), 0.0, rng.uniform(-math.pi, math.pi)),
+            syn.oscillating(0.2, 0.3, float(rng.uniform(6.0, 12.0))),
+        )
+        for r in range(1, n + 1)
+    ]
+    return syn.Scenario(robots, t_end=t_end, dt=0.1, meas_every=2, sensing_range=ACC_RANGE)
+
+
+def accuracy_run(n: int, seed: int, t_end: float, mode: str) -> dict[str, Any]:
+    """One team run (relloc_fuser.synthetic) with every fuser in ``mode``; per-pair errors.
+
+    Lists reach a receiver through the node's path: the neighbourhood's sender check, the
+    list budget's fair schedule (:class:`ListScheduler`, served at each delivery), then
+    ``Fuser.fuse``. Beside it, what a :class:`DeltaEncoder` (0.5 σ, complete list every 5)
+    would have sent of each list is counted (the receivers get complete lists).
+    """
+    from relloc_fuser import synthetic as syn
+    from relloc_fuser.core.encoding import DeltaEncoder
+
+    params = MODES[mode]
+    sc = accuracy_scenario(n, seed, t_end)
+    sched: dict[int, ListScheduler[Any]] = {}
+    deltas: dict[int, DeltaEncoder] = {}
+    sent = {"complete_tracks": 0, "delta_tracks": 0}
+
+    def deliver(f: Fuser, lst: Any, t: float) -> None:
+        s = sched.setdefault(f.id, ListScheduler(params.list_budget))
+        if f.hood.admit_sender(lst.sender_id, lst.tracks, f.mixtures, t, commit=False):
+            s.offer(lst.sender_id, lst, t)
+        for _, x in s.due(t):
+            f.fuse(x)
+        if f.id == (2 if lst.sender_id == 1 else 1):  # once per broadcast
+            enc = deltas.setdefault(lst.sender_id, DeltaEncoder(0.5, full_every=5))
+            tracks, _ = enc.encode(lst)
+            sent["complete_tracks"] += len(lst.tracks)
+            sent["delta_tracks"] += len(tracks)
+
+    c0 = time.process_time()
+    res = syn.run(sc, seed, params=params, nav_register=False, record_every=1.0, deliver=deliver)
+    cpu = time.process_time() - c0
+    hood = {l: set(f.hood.members) for l, f in res.fusers.items()}
+    return {
+        "samples": res.samples,
+        "hood": hood,
+        "cpu_fuser_s_per_s": res.cpu_fuser / n / t_end,
+        "cpu_wall_s": cpu,
+        "tracked_mean": float(np.mean([len(f.mixtures) for f in res.fusers.values()])),
+        "delta": sent,
+    }
+
+
+def accuracy_study(sizes: list[int], seed: int, t_end: float, a2a_max: int) -> list[dict]:
+    """Errors inside the bounded neighbourhood, bounded beside all-to-all (up to a2a_max)."""
+    rows = []
+    for n in sizes:
+        b = accuracy_run(n, seed, t_end, "bounded")
+        a = accuracy_run(n, seed, t_end, "all-to-all") if n <= a2a_max else None
+        hood = b["hood"]  # the pairs compared: robot i inside robot l's bounded neighbourhood
+
+        def errors(run: dict[str, Any], hood: dict[int, set[int]] = hood) -> dict[str, float]:
+            pos, head = [], []
+            for s in run["samples"]:
+                if s.t >= 0.5 * t_end and s.i in hood[s.l]:
+                    pos.append(float(np.sum(s.err[:2] ** 2)))
+                    head.append(float(s.err[3] ** 2))
+            return {
+                "position_rmse_m": math.sqrt(float(np.mean(pos))) if pos else math.nan,
+                "heading_rmse_rad": math.sqrt(float(np.mean(head))) if head else math.nan,
+                "samples": len(pos),
+            }
+
+        row = {
+            "robots": n,
+            "bounded": {**errors(b), **{k: b[k] for k in ("cpu_fuser_s_per_s", "tracked_mean")}},
+            "neighbourhood_size_mean": float(np.mean([len(m) for m in hood.values()])),
+            "delta_tracks_fraction": b["delta"]["delta_tracks"]
+            / max(1, b["delta"]["complete_tracks"]),
+        }
+        if a is not None:
+            row["all_to_all"] = {
+                **errors(a),
+                **{k: a[k] for k in ("cpu_fuser_s_per_s", "tracked_mean")},
+            }
+        rows.append(row)
+        print(f"accuracy N={n}: {row}", flush=True)
+    return rows
+
+
+def _ratio(a: float, b: float) -> str:
+    return fmt(a / b, 2) if b and math.isfinite(b) else "–"
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument(
-        "--quick", action="store_true", help="1 cycle per size, N up to 20 (default 5 cycles)"
+        "--quick",
+        action="store_true",
+        help="1 cycle per size, N up to 20, accuracy N = 5, 10 over 10 s (default 3 cycles, "
+        "N up to 100, accuracy N = 5-40 over 16 s)",
     )
     ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--sizes", default="", help="default 5,10,20,50 (quick: 5,10,20)")
+    ap.add_argument("--sizes", default="", help="default 5,10,20,50,100 (quick: 5,10,20)")
+    ap.add_argument("--accuracy-sizes", default="", help="default 5,10,20,40 (quick: 5,10)")
     a = ap.parse_args(argv)
     t_start = time.monotonic()
-    sizes = [int(s) for s in (a.sizes or ("5,10,20" if a.quick else "5,10,20,50")).split(",")]
-    cycles = 1 if a.quick else 5
+    sizes = [int(x) for x in (a.sizes or ("5,10,20" if a.quick else "5,10,20,50,100")).split(",")]
+    acc_sizes = [
+        int(x) for x in (a.accuracy_sizes or ("5,10" if a.quick else "5,10,20,40")).split(",")
+    ]
+    cycles = 1 if a.quick else 3
     rows: list[dict[str, Any]] = []
     for n in sizes:
-        fr = fuser_cycles(n, a.seed, cycles)
-        cr = central_cost(n, fr.pop("g"), a.seed, 5 if a.quick else 20)
-        bw = bandwidth(n, fr.pop("own_list"))
-        rss = psutil.Process().memory_info().rss / 2**20
-        row = {**fr, "central": cr, "bandwidth": bw, "rss_mib": rss}
+        row: dict[str, Any] = {"robots": n}
+        for mode in MODES:
+            fr = fuser_cycles(n, a.seed, cycles, mode)
+            g = fr.pop("g")
+            fr["bandwidth"] = bandwidth(n, fr.pop("own_list"))
+            row[mode] = fr
+        row["central"] = central_cost(n, g, a.seed, 5 if a.quick else 20)
+        row["rss_mib"] = psutil.Process().memory_info().rss / 2**20
         rows.append(row)
+        b, c = row["bounded"], row["all-to-all"]
         print(
-            f"N={n}: fuser {fr['cpu_s_per_cycle_median'] * 1e3:.1f} ms/s, central "
-            f"{cr['cpu_s_per_second'] * 1e3:.1f} ms/s, list {bw['tracklist_bytes']} B",
+            f"N={n}: bounded {b['cpu_s_per_cycle_median'] * 1e3:.1f} ms/s, all-to-all "
+            f"{c['cpu_s_per_cycle_median'] * 1e3:.1f} ms/s, central "
+            f"{row['central']['cpu_s_per_second'] * 1e3:.1f} ms/s, list "
+            f"{b['bandwidth']['compact_bytes']} B",
             flush=True,
         )
+    acc = accuracy_study(acc_sizes, a.seed, 10.0 if a.quick else 16.0, a2a_max=20)
     ns = [r["robots"] for r in rows]
-    b_fuser = fit_exponent(ns, [r["cpu_s_per_cycle_median"] for r in rows])
-    b_team = fit_exponent(ns, [r["cpu_s_per_cycle_median"] * r["robots"] for r in rows])
-    b_central = fit_exponent(ns, [r["central"]["cpu_s_per_second"] for r in rows])
-    b_mem = fit_exponent(ns, [r["fuser_memory_kib"] for r in rows])
-    b_cmem = fit_exponent(ns, [r["central"]["memory_kib"] for r in rows])
-    b_bw = fit_exponent(ns, [r["bandwidth"]["distributed_bytes_per_s"] for r in rows])
-    b_cbw = fit_exponent(ns, [r["bandwidth"]["central_batched_bytes_per_s"] for r in rows])
+
+    def cpu(mode: str) -> list[float]:
+        return [r[mode]["cpu_s_per_cycle_median"] for r in rows]
+
+    ex = {
+        "bounded_fuser_cpu": fit_exponent(ns, cpu("bounded")),
+        "bounded_team_cpu": fit_exponent(ns, [c * n for c, n in zip(cpu("bounded"), ns)]),
+        "all_to_all_fuser_cpu": fit_exponent(ns, cpu("all-to-all")),
+        "all_to_all_team_cpu": fit_exponent(ns, [c * n for c, n in zip(cpu("all-to-all"), ns)]),
+        "central_cpu": fit_exponent(ns, [r["central"]["cpu_s_per_second"] for r in rows]),
+        "bounded_fuser_memory": fit_exponent(ns, [r["bounded"]["fuser_memory_kib"] for r in rows]),
+        "central_memory": fit_exponent(ns, [r["central"]["memory_kib"] for r in rows]),
+        "bounded_bytes": fit_exponent(
+            ns, [r["bounded"]["bandwidth"]["compact_bytes_per_s"] for r in rows]
+        ),
+        "all_to_all_bytes": fit_exponent(
+            ns, [r["all-to-all"]["bandwidth"]["distributed_bytes_per_s"] for r in rows]
+        ),
+        "central_bytes": fit_exponent(
+            ns, [r["bounded"]["bandwidth"]["central_batched_bytes_per_s"] for r in rows]
+        ),
+    }
     cpu_rows = []
     for r in rows:
-        c = r["central"]
-        p = r["parts_s_median"]
+        b, c, ce = r["bounded"], r["all-to-all"], r["central"]
+        p = b["parts_s_median"]
         cpu_rows.append(
             [
                 r["robots"],
-                fmt(r["cpu_s_per_cycle_median"] * 1e3, 1),
-                fmt(p["odometry"] * 1e3, 1),
-                fmt(p["correct"] * 1e3, 1),
-                fmt(p["fuse"] * 1e3, 1),
-                fmt(r["cpu_s_per_cycle_median"] * r["robots"] * 1e3, 0),
-                fmt(c["cpu_s_per_second"] * 1e3, 1),
-                fmt(c["cpu_s_per_second"] / r["cpu_s_per_cycle_median"], 2),
-                fmt(r["fuser_memory_kib"], 0),
-                fmt(c["memory_kib"], 0),
+                fmt(b["cpu_s_per_cycle_median"] * 1e3, 1),
+                f"{p['odometry'] * 1e3:.0f} / {p['correct'] * 1e3:.0f} / {p['fuse'] * 1e3:.0f}",
+                f"{b['lists_per_cycle_fused']:.0f} / {b['tracks_robot1']}",
+                fmt(c["cpu_s_per_cycle_median"] * 1e3, 1),
+                fmt(ce["cpu_s_per_second"] * 1e3, 1),
+                _ratio(b["cpu_s_per_cycle_median"], ce["cpu_s_per_second"]),
+                _ratio(c["cpu_s_per_cycle_median"], ce["cpu_s_per_second"]),
+                fmt(b["fuser_memory_kib"], 0),
+                fmt(ce["memory_kib"], 0),
             ]
         )
     bw_rows = []
     for r in rows:
-        b = r["bandwidth"]
+        bb, cb = r["bounded"]["bandwidth"], r["all-to-all"]["bandwidth"]
+        raw = bb["central_batched_bytes_per_s"]
         bw_rows.append(
             [
                 r["robots"],
-                f"{b['distributed_msgs_per_s']:.0f} / {b['distributed_bytes_per_s']:.0f}",
-                f"{b['central_batched_msgs_per_s']:.0f} / {b['central_batched_bytes_per_s']:.0f}",
-                f"{b['central_individual_msgs_per_s']:.0f} / "
-                f"{b['central_individual_bytes_per_s']:.0f}",
-                fmt(b["distributed_bytes_per_s"] / b["central_batched_bytes_per_s"], 2),
+                f"{raw:.0f}",
+                f"{cb['distributed_bytes_per_s']:.0f}",
+                f"{bb['distributed_bytes_per_s']:.0f}",
+                f"{bb['compact_bytes_per_s']:.0f} ({bb['tracks_in_list']} tracks)",
+                _ratio(raw, cb["distributed_bytes_per_s"]),
+                _ratio(raw, bb["compact_bytes_per_s"]),
             ]
+        )
+    acc_rows = []
+    for r in acc:
+        b, c = r["bounded"], r.get("all_to_all")
+        acc_rows.append(
+            [
+                r["robots"],
+                fmt(r["neighbourhood_size_mean"], 1),
+                f"{fmt(b['position_rmse_m'] * 1e3, 1)} / {fmt(b['heading_rmse_rad'] * 1e3, 1)}",
+                f"{fmt(c['position_rmse_m'] * 1e3, 1)} / {fmt(c['heading_rmse_rad'] * 1e3, 1)}"
+                if c
+                else "not run",
+                f"{_ratio(b['position_rmse_m'], c['position_rmse_m'])} / "
+                f"{_ratio(b['heading_rmse_rad'], c['heading_rmse_rad'])}"
+                if c
+                else "–",
+                f"{fmt(b['cpu_fuser_s_per_s'] * 1e3, 0)} / "
+                + (fmt(c["cpu_fuser_s_per_s"] * 1e3, 0) if c else "–"),
+                f"{fmt(b['tracked_mean'], 1)} / " + (fmt(c["tracked_mean"], 1) if c else "–"),
+                fmt(r["delta_tracks_fraction"], 2),
+            ]
+        )
+    at20 = next((r for r in rows if r["robots"] == 20), None)
+    verdict = []
+    verdict.append(
+        f"one bounded fuser's CPU ∝ N^{ex['bounded_fuser_cpu']:.2f} over N = {ns} "
+        f"(required ≤ 1.1; all-to-all N^{ex['all_to_all_fuser_cpu']:.2f})"
+    )
+    if at20 is not None:
+        cb = at20["bounded"]["cpu_s_per_cycle_median"] / at20["central"]["cpu_s_per_second"]
+        bw = at20["bounded"]["bandwidth"]
+        rb = bw["central_batched_bytes_per_s"] / bw["compact_bytes_per_s"]
+        verdict.append(f"at N = 20 bounded / centralized CPU {cb:.3f} (required ≤ 0.1)")
+        verdict.append(f"raw-measurement relay / bounded compact bytes {rb:.1f} (required ≥ 10)")
+    worst = [
+        max(
+            r["bounded"]["position_rmse_m"] / r["all_to_all"]["position_rmse_m"],
+            r["bounded"]["heading_rmse_rad"] / r["all_to_all"]["heading_rmse_rad"],
+        )
+        for r in acc
+        if "all_to_all" in r
+    ]
+    if worst:
+        verdict.append(
+            f"inside the neighbourhood the worst bounded / all-to-all RMSE ratio is "
+            f"{max(worst):.2f} (required ≤ 1.10)"
         )
     md = "\n".join(
         [
-            "# Scale: fuser vs centralized EKF, 5-50 robots; bandwidth on /relloc/tracks",
+            "# Scale: bounded neighbourhood vs all-to-all vs centralized EKF, "
+            f"N = {ns[0]}-{ns[-1]}; bytes on /relloc/tracks; accuracy inside the neighbourhood",
             "",
             "One fuser cycle = 1 s of robot 1's fuser: 20 odometry predictions, 10 scans of "
-            f"all N − 1 neighbours, N − 1 peer lists fused (timed on {MAX_FUSED} per cycle, "
-            f"scaled to N − 1), own list built; CPU (process time) median of {cycles} cycles. "
-            "Centralized = 20 predictions + "
-            "10·N·(N − 1) corrections per second of the §5.2 EKF (timed per call, scaled). "
-            "Memory: tracemalloc of one fuser after one cycle; of the centralized EKF after "
-            "construction and its timed calls.",
+            "all N − 1 neighbours (everyone sees everyone: the worst case for a bound), the "
+            "1 Hz lists of all N − 1 peers, own list built; CPU (process time) median of "
+            f"{cycles} cycles. **bounded** = the shipped defaults (neighbourhood k = "
+            f"{MODES['bounded'].neighbourhood_k} + slack {MODES['bounded'].neighbourhood_slack}, "
+            f"list budget {MODES['bounded'].list_budget:g}/s): every list goes through the "
+            "sender check and the fair schedule, every admitted list is fused and timed; peers "
+            "are bounded too. **all-to-all** = neighbourhood off (the thesis): "
+            f"{MAX_FUSED} lists fused and timed per cycle, scaled to N − 1. Centralized = 20 "
+            "predictions + 10·N·(N − 1) corrections per second of the §5.2 EKF (timed per "
+            "call, scaled). Memory: tracemalloc of one fuser after one cycle.",
             "",
             table(
                 [
                     "robots",
-                    "fuser CPU ms/s",
-                    "odometry",
-                    "correct",
-                    "fuse lists",
-                    "team total (N fusers) ms/s",
+                    "bounded CPU ms/s",
+                    "odometry / correct / fuse",
+                    "lists fused / tracks",
+                    "all-to-all CPU ms/s",
                     "centralized CPU ms/s",
-                    "centralized / one fuser",
-                    "fuser memory KiB",
+                    "bounded / centralized",
+                    "all-to-all / centralized",
+                    "bounded memory KiB",
                     "centralized memory KiB",
                 ],
                 cpu_rows,
             ),
             "",
-            f"Growth exponents b (CPU or memory ∝ N^b, least squares over N = {ns}): "
-            f"one fuser CPU {b_fuser:.2f}, whole team of fusers {b_team:.2f}, centralized EKF "
-            f"{b_central:.2f}; fuser memory {b_mem:.2f}, centralized memory {b_cmem:.2f}. "
-            "Fusing a list includes the RANSAC global registration (Algorithm 1) whenever the "
-            "fuser runs it: "
-            + ", ".join(
-                f"N={r['robots']}: {r['lists_with_global_registration']} of "
-                f"{r['lists_fused_timed']} timed lists"
-                for r in rows
-            )
-            + ".",
+            "Growth exponents b (∝ N^b, least squares over N = "
+            f"{ns}): bounded fuser CPU {ex['bounded_fuser_cpu']:.2f}, bounded team (N fusers) "
+            f"{ex['bounded_team_cpu']:.2f}; all-to-all fuser {ex['all_to_all_fuser_cpu']:.2f}, "
+            f"team {ex['all_to_all_team_cpu']:.2f}; centralized EKF {ex['central_cpu']:.2f}; "
+            f"bounded fuser memory {ex['bounded_fuser_memory']:.2f}, centralized memory "
+            f"{ex['central_memory']:.2f}.",
             "",
-            "Network load per robot, messages/s / payload bytes/s (CDR by "
-            "rclpy.serialization of real messages): distributed = 1 Hz relloc_msgs/TrackList "
-            "(N tracks: own navigation track + N − 1 neighbours); centralized = the robot's "
-            "10 Hz scans and 20 Hz nav_msgs/Odometry sent to a central node.",
+            "Bytes/s per robot (payload CDR by rclpy.serialization of real messages, no RTPS/"
+            "UDP/IP headers): raw relay = the robot's 10 Hz scans of all N − 1 neighbours as "
+            "RangeBearingArray + 20 Hz odometry shipped to a central node; the distributed "
+            "schemes send one TrackList a second: all-to-all in the original float64 Track "
+            "form, bounded in float64 and in the compact float32 CompactTrack form (σ + "
+            "correlations, relloc_fuser.core.encoding).",
             "",
             table(
                 [
                     "robots",
-                    "distributed TrackList 1 Hz",
-                    "centralized, scans as RangeBearingArray",
-                    "centralized, one RangeBearing per measurement",
-                    "distributed / centralized (batched) bytes",
+                    "raw relay",
+                    "all-to-all float64",
+                    "bounded float64",
+                    "bounded float32 (default)",
+                    "raw / all-to-all",
+                    "raw / bounded float32",
                 ],
                 bw_rows,
             ),
             "",
-            f"Bytes/s growth exponents: distributed {b_bw:.2f}, centralized {b_cbw:.2f}. "
-            "A TrackList carries full 8×8 covariances (≈ 600 B per track), so its size grows "
-            "linearly with N while a robot's raw measurements grow only with its scan size; "
-            f"at these rates the distributed / centralized ratio {crossover(rows)}. The central "
-            "node of the centralized scheme receives N times the per-robot figure.",
+            f"Bytes/s growth exponents: bounded float32 {ex['bounded_bytes']:.2f}, all-to-all "
+            f"{ex['all_to_all_bytes']:.2f}, raw relay {ex['central_bytes']:.2f}.",
+            "",
+            "Accuracy inside the neighbourhood (relloc_fuser.synthetic team runs, seed "
+            f"{a.seed}): N robots weaving at 0.2 m/s in a square of 20 m² per robot, each "
+            f"measuring the robots within {ACC_RANGE:g} m (σ 1 cm / 2 mrad, P_D 0.9) at 5 Hz, "
+            "odometry 10 Hz, lists 1 Hz, "
+            f"{10.0 if a.quick else 16.0:g} s; errors of robot l's estimate of robot i over the "
+            "second half, for the pairs with i inside l's bounded neighbourhood at the end "
+            "(the same pairs in both runs). Position / heading RMSE in mm / mrad; CPU of one "
+            "fuser in the team [ms/s]; the last column is the fraction of tracks a delta "
+            "encoder (0.5 σ, complete list every 5) would have sent (the runs use complete "
+            "lists).",
+            "",
+            table(
+                [
+                    "robots",
+                    "neighbourhood size",
+                    "bounded pos / heading",
+                    "all-to-all pos / heading",
+                    "bounded / all-to-all",
+                    "CPU per fuser bounded / all-to-all",
+                    "robots tracked bounded / all-to-all",
+                    "delta tracks / complete",
+                ],
+                acc_rows,
+            ),
+            "",
+            "Judged: " + "; ".join(verdict) + ".",
         ]
     )
     out = {
@@ -372,15 +606,9 @@ def main(argv: list[str] | None = None) -> int:
         "sizes": ns,
         "cycles": cycles,
         "rows": rows,
-        "exponents": {
-            "fuser_cpu": b_fuser,
-            "team_cpu": b_team,
-            "central_cpu": b_central,
-            "fuser_memory": b_mem,
-            "central_memory": b_cmem,
-            "distributed_bytes": b_bw,
-            "central_bytes": b_cbw,
-        },
+        "accuracy": acc,
+        "exponents": ex,
+        "verdict": verdict,
     }
     write_result("scale", out, md, seed=a.seed, quick=a.quick, t_start=t_start)
     print(md)

@@ -13,6 +13,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/RelativePose.msg"
   "msg/RelativePoseArray.msg"
   "msg/Track.msg"
+  "msg/CompactTrack.msg"
   "msg/TrackList.msg"
   DEPENDENCIES std_msgs geometry_msgs
 )

@@ -40,3 +40,11 @@
     consistency_warmup: 5.0      # [s] local tracks younger than this are not used by the check
     max_tracks: 512              # received lists with more tracks are rejected
     team_key_file: ""            # HMAC team key file (hex or raw, >= 16 bytes); "" = unsigned
+    neighbourhood_k: 8           # track and fuse only the k nearest robots (+ keep); 0 = all-to-all
+    neighbourhood_range: 0.0     # [m] only robots within this distance; 0 = any distance
+    neighbourhood_keep: [0]      # robot ids always tracked and fused; [0] = none
+    neighbourhood_slack: 0       # a member is dropped when it ranks beyond k + slack
+    list_budget: 16.0            # [lists/s] peer lists fused per second, fair over senders; 0 = all
+    list_encoding: float32       # float32 (CompactTrack, ~3.3x smaller) | float64 (Track)
+    delta_threshold: 0.0         # [sigma] delta lists: resend a robot's tracks that moved this far; 0 = off
+    full_list_every: 5           # with delta lists: a complete list every this many

@@ -14,7 +14,9 @@ uses here has it disabled.
 What is signed: the canonical byte string of :func:`canonical_bytes` —
 a version tag, key id, sender id, sequence number, stamp and every track
 field in a fixed order and fixed width (big-endian), so that the tag does not
-depend on any CDR padding or on the language that produced the list.
+depend on any CDR padding or on the language that produced the list; with
+the compact encoding (issue 19) also every compact track (float32 as sent)
+and the delta base sequence.
 
 Receivers (:class:`TrackListVerifier`) drop, and count by reason:
 
@@ -90,6 +92,40 @@ class TeamKey:
         return cls(secret)
 
 
+class CompactTrackLike(Protocol):
+    """What the signature reads of a compact track (relloc_msgs/CompactTrack or CompactData)."""
+
+    @property
+    def robot_id(self) -> int: ...
+    @property
+    def kind(self) -> int: ...
+    @property
+    def weight(self) -> float: ...
+    @property
+    def state(self) -> Sequence[float]: ...
+    @property
+    def sigma(self) -> Sequence[float]: ...
+    @property
+    def correlation(self) -> Sequence[float]: ...
+    @property
+    def heading_initialized(self) -> bool: ...
+
+
+def _compact_bytes(compact: Sequence[CompactTrackLike], base_sequence: int) -> bytes:
+    """The compact section (issue 19): base sequence, count, every compact track's fields
+    as the float32 they are sent in (big-endian, so the bytes equal what was sent)."""
+    parts = [b"C", struct.pack(">IH", base_sequence, len(compact))]
+    for t in compact:
+        state, sigma = [float(x) for x in t.state], [float(x) for x in t.sigma]
+        corr = [float(x) for x in t.correlation]
+        if len(state) != 8 or len(sigma) != 8 or len(corr) != 28:
+            raise ValueError("a compact track needs 8 state values, 8 sigmas, 28 correlations")
+        parts.append(struct.pack(">HBf", t.robot_id, t.kind, float(t.weight)))
+        parts.append(struct.pack(">8f8f28f", *state, *sigma, *corr))
+        parts.append(b"\x01" if t.heading_initialized else b"\x00")
+    return b"".join(parts)
+
+
 def canonical_bytes(
     key_id: int,
     sender_id: int,
@@ -97,8 +133,15 @@ def canonical_bytes(
     stamp_sec: int,
     stamp_nanosec: int,
     tracks: Sequence[TrackLike],
+    compact: Sequence[CompactTrackLike] = (),
+    base_sequence: int = 0,
 ) -> bytes:
-    """The byte string the tag is computed over (see the module docstring)."""
+    """The byte string the tag is computed over (see the module docstring).
+
+    A list with compact tracks or a delta base (relloc_msgs/TrackList's
+    ``compact_tracks``, ``base_sequence``, issue 19) appends a section ``b"C"`` with
+    them; without, the bytes are those of the original form (old tags stay valid).
+    """
     parts = [
         CANONICAL_VERSION,
         struct.pack(">IHIiIH", key_id, sender_id, sequence, stamp_sec, stamp_nanosec, len(tracks)),
@@ -112,6 +155,8 @@ def canonical_bytes(
         parts.append(struct.pack(">8d", *state))
         parts.append(struct.pack(">64d", *cov))
         parts.append(b"\x01" if t.heading_initialized else b"\x00")
+    if compact or base_sequence:
+        parts.append(_compact_bytes(compact, base_sequence))
     return b"".join(parts)
 
 
@@ -122,9 +167,13 @@ def sign(
     stamp_sec: int,
     stamp_nanosec: int,
     tracks: Sequence[TrackLike],
+    compact: Sequence[CompactTrackLike] = (),
+    base_sequence: int = 0,
 ) -> bytes:
     """HMAC-SHA256 tag (32 bytes) of a track list under the team key."""
-    data = canonical_bytes(key.key_id, sender_id, sequence, stamp_sec, stamp_nanosec, tracks)
+    data = canonical_bytes(
+        key.key_id, sender_id, sequence, stamp_sec, stamp_nanosec, tracks, compact, base_sequence
+    )
     return hmac.new(key.secret, data, hashlib.sha256).digest()
 
 
@@ -157,10 +206,21 @@ class TrackListVerifier:
         stamp_nanosec: int,
         tracks: Sequence[TrackLike],
         now: float,
+        compact: Sequence[CompactTrackLike] = (),
+        base_sequence: int = 0,
     ) -> str | None:
         """None when the list is accepted, else the reason it is dropped (also counted)."""
         reason = self._reason(
-            key_id, bytes(tag), sender_id, sequence, stamp_sec, stamp_nanosec, tracks, now
+            key_id,
+            bytes(tag),
+            sender_id,
+            sequence,
+            stamp_sec,
+            stamp_nanosec,
+            tracks,
+            now,
+            compact,
+            base_sequence,
         )
         if reason is not None:
             self.rejected[reason] += 1
@@ -184,6 +244,8 @@ class TrackListVerifier:
         stamp_nanosec: int,
         tracks: Sequence[TrackLike],
         now: float,
+        compact: Sequence[CompactTrackLike] = (),
+        base_sequence: int = 0,
     ) -> str | None:
         if self.key is not None:
             if not tag:
@@ -191,7 +253,16 @@ class TrackListVerifier:
             if key_id != self.key.key_id:
                 return "wrong_key"
             try:
-                expected = sign(self.key, sender_id, sequence, stamp_sec, stamp_nanosec, tracks)
+                expected = sign(
+                    self.key,
+                    sender_id,
+                    sequence,
+                    stamp_sec,
+                    stamp_nanosec,
+                    tracks,
+                    compact,
+                    base_sequence,
+                )
             except (ValueError, struct.error):
                 return "forged"
             if not hmac.compare_digest(expected, tag):

@@ -35,6 +35,7 @@ import math
 import time
 from collections import Counter
 from collections.abc import Callable
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -45,6 +46,7 @@ from rclpy.exceptions import InvalidHandle
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.serialization import serialize_message
 from rclpy.subscription import Subscription
 from sensor_msgs.msg import Imu
 from visualization_msgs.msg import Marker, MarkerArray
@@ -64,10 +66,12 @@ from relloc_filters.rosutil import (
 )
 from relloc_filters.validation import RateLimiter
 from relloc_fuser.auth import TeamKey
+from relloc_fuser.core.encoding import DeltaEncoder
 from relloc_fuser.core.fuser import Fuser, Measurement
 from relloc_fuser.core.guard import Plausibility, check_stamp
-from relloc_fuser.core.intake import TrackListIntake, seal
+from relloc_fuser.core.intake import ENCODINGS, SignedList, TrackListIntake, seal
 from relloc_fuser.core.params import FuserParams
+from relloc_fuser.core.schedule import ListScheduler
 from relloc_fuser.msg_conv import (
     estimates_to_msg,
     sec_to_stamp,
@@ -169,6 +173,34 @@ _PARAMETERS: list[tuple[str, object, str, object]] = [
         _POS,
     ),
     ("max_tracks", 512, "received lists with more tracks are rejected (too_many)", _COUNT),
+    (
+        "neighbourhood_k",
+        8,
+        "track and fuse only the k nearest robots (+ neighbourhood_keep); 0 = all",
+        IntegerRange(from_value=0, to_value=65535, step=1),
+    ),
+    ("neighbourhood_range", 0.0, "[m] only robots within this distance; 0 = any", _POS),
+    ("neighbourhood_keep", [0], "robot ids always tracked and fused ([0] = none)", None),
+    (
+        "neighbourhood_slack",
+        0,
+        "a member is dropped when it ranks beyond k + slack",
+        IntegerRange(from_value=0, to_value=65535, step=1),
+    ),
+    (
+        "list_budget",
+        16.0,
+        "[lists/s] peer lists fused per second, fair over senders; 0 = all",
+        _POS,
+    ),
+    ("list_encoding", "float32", "sent lists: 'float32' (CompactTrack) or 'float64' (Track)", None),
+    (
+        "delta_threshold",
+        0.0,
+        "[sigma] delta lists: resend a robot's tracks when they moved this far; 0 = off",
+        _POS,
+    ),
+    ("full_list_every", 5, "with delta lists: a complete list every this many", _COUNT),
     ("team_key_file", "", "file with the team's HMAC key (hex or raw); '' = unsigned lists", None),
 ]
 
@@ -203,6 +235,11 @@ class FuserNode(Node):
             release_after=int(g("release_after").value),
             blame_window=float(g("blame_window").value),
             consistency_warmup=float(g("consistency_warmup").value),
+            neighbourhood_k=int(g("neighbourhood_k").value),
+            neighbourhood_range=float(g("neighbourhood_range").value),
+            neighbourhood_keep=tuple(int(r) for r in g("neighbourhood_keep").value if r > 0),
+            neighbourhood_slack=int(g("neighbourhood_slack").value),
+            list_budget=float(g("list_budget").value),
         )
         self.fuser = Fuser(
             self.robot_id,
@@ -243,6 +280,18 @@ class FuserNode(Node):
             max_age=self.params.max_list_age,
             max_tracks=int(g("max_tracks").value),
         )
+        self.encoding = str(g("list_encoding").value)
+        if self.encoding not in ENCODINGS:
+            raise ValueError(f"list_encoding must be one of {ENCODINGS}")
+        #: delta lists (issue 19; threshold 0 = every list complete)
+        self.delta = DeltaEncoder(
+            float(g("delta_threshold").value),
+            full_every=int(g("full_list_every").value),
+            compact=self.encoding == "float32",
+        )
+        #: received lists waiting for the list budget (newest per sender, fair order)
+        self.schedule: ListScheduler[SignedList] = ListScheduler(self.params.list_budget)
+        self.lists_waiting_max_age = 0.0
 
         sensor = qos_profile_sensor_data
         tq = tracks_qos or QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -403,7 +452,23 @@ class FuserNode(Node):
         except (ValueError, TypeError, OverflowError):
             self.intake.rejected["malformed"] += 1
             return
-        self.intake.receive(env, self._now())  # counts its rejections by reason
+        f = self.fuser
+        # sender outside the neighbourhood: dropped before authentication and decoding
+        # (only asks; the neighbourhood changes only with authenticated lists)
+        if not f.hood.admit_sender(
+            env.sender_id, env.tracks or env.compact, f.mixtures, f.t or 0.0, commit=False
+        ):
+            return
+        now = self._now()
+        self.schedule.offer(env.sender_id, env, now)
+        self._fuse_due(now)
+
+    def _fuse_due(self, now: float | None = None) -> None:
+        """Fuse the queued lists the budget allows now (oldest-waiting sender first)."""
+        now = self._now() if now is None else now
+        self.lists_waiting_max_age = max(self.lists_waiting_max_age, self.schedule.waiting_age(now))
+        for _, env in self.schedule.due(now):
+            self.intake.receive(env, now)  # counts its rejections by reason
 
     # -- outputs --------------------------------------------------------------
     def _drain_inputs(self) -> int:
@@ -448,18 +513,23 @@ class FuserNode(Node):
     @guarded("broadcast")
     def _broadcast(self) -> None:
         self._drain_inputs()
+        self._fuse_due()
         if self.fuser.t is None:
             return
         lst = self.fuser.track_list()
-        msg = signed_list_to_msg(seal(lst, self.key), self.frame)
+        tracks, base = self.delta.encode(lst)
+        if tracks is not lst.tracks:
+            lst = replace(lst, tracks=tracks)
+        msg = signed_list_to_msg(seal(lst, self.key, self.encoding, base), self.frame)
         if not publish_finite(self, self.tracks_pub, msg, "tracks_out"):
             return
         self.lists_sent += 1
-        self.bytes_sent += lst.wire_bytes()
+        self.bytes_sent += len(serialize_message(msg))
 
     @guarded("publish")
     def _publish_estimates(self) -> None:
         self._drain_inputs()
+        self._fuse_due()
         if self.fuser.t is None:
             return
         est = self.fuser.estimates()
@@ -504,7 +574,18 @@ class FuserNode(Node):
             KeyValue(key="lists_sent", value=str(self.lists_sent)),
             KeyValue(key="bytes_sent", value=str(self.bytes_sent)),
             KeyValue(key="inputs_applied_at_tick", value=str(self.inputs_applied_at_tick)),
+            KeyValue(key="cpu_s", value=f"{time.process_time():.3f}"),
+            KeyValue(
+                key="neighbourhood", value=",".join(map(str, sorted(self.fuser.hood.members)))
+            ),
+            KeyValue(key="lists_waiting", value=str(len(self.schedule))),
+            KeyValue(key="lists_waiting_max_age_s", value=f"{self.lists_waiting_max_age:.3f}"),
+            KeyValue(key="lists_superseded", value=str(self.schedule.superseded)),
+            KeyValue(key="deltas_sent", value=str(self.delta.stats["delta"])),
+            KeyValue(key="pd_repaired", value=str(self.intake.decoding["pd_repaired"])),
         ]
+        for what, n in sorted(self.fuser.hood.skipped.items()):
+            kv.append(KeyValue(key=f"outside_neighbourhood_{what}", value=str(n)))
         for rid, mix in sorted(self.fuser.mixtures.items()):
             kv.append(KeyValue(key=f"tracks_robot{rid}", value=str(len(mix))))
         q = self.fuser.quarantined_peers()

@@ -14,9 +14,11 @@ import numpy as np
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point, Quaternion
 
+from relloc_fuser.core.encoding import CompactData
 from relloc_fuser.core.fuser import Estimate
-from relloc_fuser.core.intake import SignedList, split_stamp
+from relloc_fuser.core.intake import SignedList, seal, split_stamp
 from relloc_fuser.core.tracks import TrackData, TrackList
+from relloc_msgs.msg import CompactTrack as CompactTrackMsg
 from relloc_msgs.msg import RelativePose, RelativePoseArray
 from relloc_msgs.msg import Track as TrackMsg
 from relloc_msgs.msg import TrackList as TrackListMsg
@@ -33,32 +35,21 @@ def sec_to_stamp(t: float) -> Time:
     return Time(sec=sec, nanosec=nsec)
 
 
-def track_list_to_msg(lst: TrackList, frame_id: str) -> TrackListMsg:
-    """Library list → relloc_msgs/TrackList (unsigned: key_id 0, empty auth_tag)."""
-    msg = TrackListMsg()
-    msg.header.stamp = sec_to_stamp(lst.stamp)
-    msg.header.frame_id = frame_id
-    msg.sender_id = lst.sender_id
-    msg.sequence = lst.sequence % (1 << 32)
-    out = []
-    for t in lst.tracks:
-        m = TrackMsg()
-        m.robot_id = t.robot_id
-        m.kind = t.kind
-        m.weight = float(min(max(t.weight, 0.0), 1.0))
-        m.state = np.asarray(t.state, dtype=float)
-        m.covariance = np.asarray(t.covariance, dtype=float)
-        m.heading_initialized = bool(t.heading_initialized)
-        out.append(m)
-    msg.tracks = out
-    msg.key_id = 0
-    return msg
+def track_list_to_msg(lst: TrackList, frame_id: str, encoding: str = "float64") -> TrackListMsg:
+    """Library list → relloc_msgs/TrackList, unsigned (key_id 0, empty auth_tag).
+
+    ``encoding``: "float64" (Track[]) or "float32" (CompactTrack[], issue 19).
+    """
+    return signed_list_to_msg(seal(lst, None, encoding), frame_id)
 
 
 def track_list_from_msg(msg: TrackListMsg) -> TrackList:
-    """relloc_msgs/TrackList → library list (validate it with ``TrackList.validate``)."""
-    tracks = tuple(TrackData.from_fields(m) for m in msg.tracks)
-    return TrackList(int(msg.sender_id), int(msg.sequence), stamp_to_sec(msg.header.stamp), tracks)
+    """relloc_msgs/TrackList → library list (validate it with ``TrackList.validate``).
+
+    Compact tracks are decoded (:mod:`relloc_fuser.core.encoding`); a delta list
+    (``base_sequence`` > 0) gives only the tracks it carries.
+    """
+    return signed_list_from_msg(msg).to_track_list()
 
 
 def signed_list_to_msg(env: SignedList, frame_id: str) -> TrackListMsg:
@@ -79,6 +70,19 @@ def signed_list_to_msg(env: SignedList, frame_id: str) -> TrackListMsg:
         m.heading_initialized = bool(t.heading_initialized)
         out.append(m)
     msg.tracks = out
+    comp = []
+    for c in env.compact:
+        m = CompactTrackMsg()
+        m.robot_id = c.robot_id
+        m.kind = c.kind
+        m.weight = float(c.weight)
+        m.state = np.asarray(c.state, dtype=np.float32)
+        m.sigma = np.asarray(c.sigma, dtype=np.float32)
+        m.correlation = np.asarray(c.correlation, dtype=np.float32)
+        m.heading_initialized = bool(c.heading_initialized)
+        comp.append(m)
+    msg.compact_tracks = comp
+    msg.base_sequence = int(env.base_sequence)
     msg.key_id = env.key_id
     msg.auth_tag = list(env.tag)
     return msg
@@ -91,6 +95,7 @@ def signed_list_from_msg(msg: TrackListMsg) -> SignedList:
     array lengths; the intake rejects wrong lengths).
     """
     tracks = tuple(TrackData.from_fields(m) for m in msg.tracks)
+    compact = tuple(CompactData.from_fields(m) for m in msg.compact_tracks)
     return SignedList(
         int(msg.key_id),
         bytes(msg.auth_tag),
@@ -99,6 +104,8 @@ def signed_list_from_msg(msg: TrackListMsg) -> SignedList:
         int(msg.header.stamp.sec),
         int(msg.header.stamp.nanosec),
         tracks,
+        compact,
+        int(msg.base_sequence),
     )
 
 

@@ -13,3 +13,13 @@ Track[] tracks
 # runs without a key.
 uint32 key_id                   # identifies the team key used; 0 when unsigned
 uint8[] auth_tag                # 32-byte HMAC-SHA256 tag; empty when unsigned
+
+# Compact encoding (issue 19; appended, older fields unchanged). A sender uses either
+# tracks (float64, the original form) or compact_tracks (float32, covariance as
+# sigmas + correlations: about 3.3x smaller); a receiver accepts both. Covered by the HMAC tag.
+CompactTrack[] compact_tracks
+# Delta list: 0 = a complete list; otherwise the sequence number of the complete list
+# this one updates. A delta carries the navigation track and the mixtures of the robots
+# whose tracks changed beyond the sender's threshold since that complete list; every
+# other robot keeps its tracks of that list (the robot set is the same).
+uint32 base_sequence

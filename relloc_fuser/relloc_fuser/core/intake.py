@@ -28,7 +28,8 @@ from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
-from ..auth import TeamKey, TrackLike, TrackListVerifier, sign
+from ..auth import CompactTrackLike, TeamKey, TrackLike, TrackListVerifier, sign
+from .encoding import CompactData, DeltaDecoder, decode_tracks, encode_tracks
 from .fuser import Fuser, FuseReport
 from .tracks import TrackData, TrackList
 
@@ -56,30 +57,53 @@ class SignedList:
     stamp_sec: int
     stamp_nanosec: int
     tracks: tuple[TrackLike, ...]
+    #: compact tracks (relloc_msgs/CompactTrack, issue 19) and the delta base (0: complete)
+    compact: tuple[CompactTrackLike, ...] = ()
+    base_sequence: int = 0
 
     @property
     def stamp(self) -> float:
         """Time of validity [s]."""
         return float(self.stamp_sec) + 1e-9 * float(self.stamp_nanosec)
 
-    def to_track_list(self) -> TrackList:
-        """The library list (raises ValueError/TypeError on non-numeric fields)."""
+    def to_track_list(self, counters: Counter[str] | None = None) -> TrackList:
+        """The library list, compact tracks decoded (PD-repaired ones counted in
+        ``counters["pd_repaired"]``); a delta stays a delta (see :class:`DeltaDecoder`).
+        Raises ValueError/TypeError on non-numeric or malformed fields."""
         tracks = tuple(TrackData.from_fields(m) for m in self.tracks)
+        if self.compact:
+            comp = tuple(CompactData.from_fields(m) for m in self.compact)
+            tracks += decode_tracks(comp, counters)
         return TrackList(int(self.sender_id), int(self.sequence), self.stamp, tracks)
 
 
-def seal(lst: TrackList, key: TeamKey | None) -> SignedList:
+#: encodings of :func:`seal`: the original float64 Track[] or CompactTrack[] (float32)
+ENCODINGS = ("float64", "float32")
+
+
+def seal(
+    lst: TrackList, key: TeamKey | None, encoding: str = "float64", base_sequence: int = 0
+) -> SignedList:
     """The list as it goes on the wire: weights clamped to [0, 1], sequence mod 2³², signed.
 
-    Unsigned (key_id 0, empty tag) when ``key`` is None.
+    ``encoding`` "float32" sends the tracks as compact tracks
+    (:mod:`relloc_fuser.core.encoding`); ``base_sequence`` > 0 marks a delta list
+    (:class:`relloc_fuser.core.encoding.DeltaEncoder`). Unsigned (key_id 0, empty tag)
+    when ``key`` is None.
     """
+    if encoding not in ENCODINGS:
+        raise ValueError(f"encoding must be one of {ENCODINGS}")
     sec, nsec = split_stamp(lst.stamp)
     tracks = tuple(replace(t, weight=float(min(max(t.weight, 0.0), 1.0))) for t in lst.tracks)
+    compact: tuple[CompactData, ...] = ()
+    if encoding == "float32":
+        tracks, compact = (), encode_tracks(tracks)
     seq = lst.sequence % (1 << 32)
+    base = base_sequence % (1 << 32)
     if key is None:
-        return SignedList(0, b"", lst.sender_id, seq, sec, nsec, tracks)
-    tag = sign(key, lst.sender_id, seq, sec, nsec, tracks)
-    return SignedList(key.key_id, tag, lst.sender_id, seq, sec, nsec, tracks)
+        return SignedList(0, b"", lst.sender_id, seq, sec, nsec, tracks, compact, base)
+    tag = sign(key, lst.sender_id, seq, sec, nsec, tracks, compact, base)
+    return SignedList(key.key_id, tag, lst.sender_id, seq, sec, nsec, tracks, compact, base)
 
 
 @dataclass
@@ -118,6 +142,10 @@ class TrackListIntake:
         self.rejected: Counter[str] = Counter()
         #: accepted (fused) lists by sender id
         self.accepted: Counter[int] = Counter()
+        #: complete lists per sender, for expanding delta lists (issue 19)
+        self.deltas = DeltaDecoder()
+        #: decoded compact tracks whose covariance needed the eigenvalue floor
+        self.decoding: Counter[str] = Counter()
 
     def receive(self, env: SignedList, now: float) -> IntakeResult:
         """Check one received list and fuse it if it passes; ``now`` [s] is the receiver's clock."""
@@ -128,10 +156,16 @@ class TrackListIntake:
             self.rejected[reason] += 1
             return IntakeResult(False, reason)
         try:
-            lst = env.to_track_list()
+            lst = env.to_track_list(self.decoding)
         except (ValueError, TypeError, OverflowError):
             self.rejected["malformed"] += 1
             return IntakeResult(False, "malformed")
+        full = self.deltas.expand(lst.sender_id, lst.sequence, int(env.base_sequence), lst.tracks)
+        if full is None:
+            self.rejected["delta_without_base"] += 1
+            return IntakeResult(False, "delta_without_base")
+        if full is not lst.tracks:
+            lst = replace(lst, tracks=full)
         rep = self.fuser.fuse(lst)
         if not rep.accepted:
             self.rejected[rep.reason] += 1
@@ -145,6 +179,8 @@ class TrackListIntake:
         if not 1 <= int(env.sender_id) <= 65535:
             return "bad_sender"
         try:
+            if len(env.compact) > self.max_tracks:
+                return "too_many"
             return self.verifier.check(
                 env.key_id,
                 bytes(env.tag),
@@ -154,6 +190,8 @@ class TrackListIntake:
                 env.stamp_nanosec,
                 env.tracks,
                 now,
+                env.compact,
+                int(env.base_sequence),
             )
         except (ValueError, TypeError, OverflowError):
             return "malformed"
@@ -162,6 +200,15 @@ class TrackListIntake:
         """Drop the replay windows (after a local clock reset: every peer's time jumped too)."""
         self.verifier.last_stamp.clear()
         self.verifier.last_sequence.clear()
+        self.deltas.forget()
 
 
-__all__ = ["MAX_TRACKS", "IntakeResult", "SignedList", "TrackListIntake", "seal", "split_stamp"]
+__all__ = [
+    "ENCODINGS",
+    "MAX_TRACKS",
+    "IntakeResult",
+    "SignedList",
+    "TrackListIntake",
+    "seal",
+    "split_stamp",
+]

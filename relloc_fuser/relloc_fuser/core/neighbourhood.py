@@ -11,17 +11,21 @@ robot 40 m away behind three others. :class:`Neighbourhood` keeps the set
   count bound), of those within ``neighbourhood_range`` metres (0 = any
   distance), plus the ids it is told to keep (``neighbourhood_keep``,
   outside the count);
-* *entry*: a robot not yet in 𝒩^l enters when its distance ranks it among
-  the k nearest members (or fewer than k are members). Its distance comes,
+* *entry*: a robot not yet in 𝒩^l enters when it is nearer than
+  ``ENTRY_MARGIN`` (0.9) × the distance of the k-th nearest member (or fewer
+  than k are members). Its distance comes,
   without any linear algebra, from the cheapest source at hand: the local
   estimate (heaviest component) when tracked, the norm of a measurement,
   the sender's track of the receiver in its list (‖x^{i,l}‖: how far the
   sender sees us), or the composition of the means x^{l,i} ⊕ x^{i,j}
   (a 2-D rotation) for a robot j in the list of a member i;
-* *exit* with hysteresis: a member is dropped when it ranks beyond
-  k + ``neighbourhood_slack`` or lies beyond 1.1 × the range; its mixture
-  is deleted at once (pruning of tracks nobody needs), so a list the
-  fuser broadcasts carries at most k + slack robots.
+* *exit*: a member is dropped when it ranks beyond k +
+  ``neighbourhood_slack`` (default 0: the entry margin is the hysteresis)
+  or lies beyond 1.1 × the range; its mixture is deleted at once (pruning
+  of tracks nobody needs), so a list the fuser broadcasts carries at most
+  k + slack robots. Entry and exit margins together keep two robots at
+  about the same distance from swapping places (and re-creating tracks)
+  every second.
 
 What the fuser does with it (:meth:`relloc_fuser.core.fuser.Fuser.fuse`,
 ``correct``): a list from a sender outside 𝒩^l is refused (``outside``),
@@ -55,6 +59,9 @@ if TYPE_CHECKING:
 RANGE_HYSTERESIS = 1.1
 #: [s] how long a member without local track keeps the distance it entered with
 CANDIDATE_AGE = 3.0
+#: a robot enters a full neighbourhood only when nearer than this fraction of the k-th
+#: member's distance (entry hysteresis: two robots at about the same distance do not swap)
+ENTRY_MARGIN = 0.9
 #: [s] fuser time between two applications of the exit rule (:meth:`Neighbourhood.refresh`)
 REFRESH_PERIOD = 0.25
 
@@ -144,13 +151,7 @@ class Neighbourhood:
         """Is robot ``rid`` at distance d [m] (inf: unknown) a member after this offer?"""
         if self.contains(rid):
             return True
-        if rid == self.own_id:
-            return False
-        if self.range > 0.0 and not d <= self.range:
-            return False
-        dist = self._distances(mixtures, t)
-        kth = self._kth(dist)
-        if self.k > 0 and len(dist) >= self.k and not d < kth:
+        if rid == self.own_id or not self.would_enter(d, mixtures, t):
             return False
         self.members.add(rid)
         if rid not in mixtures:
@@ -192,12 +193,19 @@ class Neighbourhood:
 
     # -- filters --------------------------------------------------------------
     def admit_sender(
-        self, sender: int, tracks: Sequence[Any], mixtures: dict[int, list[Track]], t: float
+        self,
+        sender: int,
+        tracks: Sequence[Any],
+        mixtures: dict[int, list[Track]],
+        t: float,
+        commit: bool = True,
     ) -> bool:
         """Is a list of ``sender`` worth fusing? Members yes; others are offered at the
         distance of their track of us (‖x^{i,l}‖, means only), unknown if absent. Refusals
-        are counted (``lists``). Cheap: the node asks before queueing a list for the budget.
-        ``tracks``: anything with relloc_msgs/Track's robot_id, kind and state."""
+        are counted (``lists``). ``tracks``: anything with relloc_msgs/Track's robot_id,
+        kind and state. ``commit`` False only asks (membership unchanged): the node asks
+        before queueing a list for the budget, before the list is authenticated, so an
+        unauthenticated list must not change the neighbourhood."""
         if self.contains(sender):
             return True
         d = math.inf
@@ -205,10 +213,19 @@ class Neighbourhood:
             if tr.robot_id == self.own_id and tr.kind != KIND_NAVIGATION:
                 if len(tr.state) >= 3:
                     d = min(d, _norm3(tr.state))
-        if self.offer(sender, d, mixtures, t):
+        if self.would_enter(d, mixtures, t) and (not commit or self.offer(sender, d, mixtures, t)):
             return True
         self.skipped["lists"] += 1
         return False
+
+    def would_enter(self, d: float, mixtures: dict[int, list[Track]], t: float) -> bool:
+        """Would a robot at distance d [m] (inf: unknown) enter now? (No change.)"""
+        if self.range > 0.0 and not d <= self.range:
+            return False
+        if self.k <= 0 or len(self.members) < self.k:
+            return True
+        dist = self._distances(mixtures, t)
+        return len(dist) < self.k or d < ENTRY_MARGIN * self._kth(dist)
 
     def admit_list(
         self, lst: TrackList, mixtures: dict[int, list[Track]], t: float

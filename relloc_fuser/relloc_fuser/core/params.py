@@ -170,12 +170,18 @@ class FuserParams:
             estimate) are members; 0 = any distance.
         neighbourhood_keep: robot ids always in the neighbourhood (not counted in k).
         neighbourhood_slack: exit hysteresis in ranks: a member is dropped when it
-            ranks beyond k + slack (two robots swapping places at the boundary do
-            not delete and re-create tracks every second).
+            ranks beyond k + slack. Default 0: the entry margin (a robot enters a
+            full neighbourhood only 10 % nearer than the k-th member) already keeps
+            two robots at the boundary from swapping places every second, and the
+            fuser tracks exactly k robots.
         list_budget: [lists/s] most peer lists fused per second by the node's fair
             scheduler (:class:`relloc_fuser.core.schedule.ListScheduler`: newest list
             per sender, oldest-waiting sender first); 0 = no budget. Default 16 =
-            k + slack neighbours at 1.6 Hz.
+            k neighbours at 2 Hz: with lists at 1 Hz it never binds (a lower budget
+            costs accuracy: at 4 lists/s, 10 neighbours, the heading RMSE inside the
+            neighbourhood went from 0.04 to 0.85 rad in bench/scale.py's study,
+            because tracks re-register between lists); it bounds the work when
+            peers send faster or more robots crowd the neighbourhood.
     """
 
     p_d: float = 0.9
@@ -225,7 +231,7 @@ class FuserParams:
     neighbourhood_k: int = 8
     neighbourhood_range: float = 0.0
     neighbourhood_keep: tuple[int, ...] = ()
-    neighbourhood_slack: int = 2
+    neighbourhood_slack: int = 0
     list_budget: float = 16.0
 
     def __post_init__(self) -> None:
