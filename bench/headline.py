@@ -116,31 +116,53 @@ def _attitude(d: Path) -> list[str]:
 def _scale(d: Path) -> list[str]:
     out: list[str] = []
     s = _load(d, "scale")
-    if s:
+    if s and "bounded_fuser_cpu" in s.get("exponents", {}):
         e = s["exponents"]
         rows = s["rows"]
-        last = rows[-1]
-        cen_ratio = _ratio(last["central"]["cpu_s_per_second"], last["cpu_s_per_cycle_median"])
-        bw = ", ".join(
-            f"N={x['robots']}: {x['bandwidth']['distributed_bytes_per_s']:.0f} vs "
-            f"{x['bandwidth']['central_batched_bytes_per_s']:.0f}"
-            for x in rows
+        at = next((r for r in rows if r["robots"] == 20), rows[-1])
+        b, c, ce = at["bounded"], at["all-to-all"], at["central"]
+        bw = b["bandwidth"]
+        out.append(
+            f"* **Scale** (N = {s['sizes']}, everyone sees everyone): one fuser with the default "
+            f"bounded neighbourhood ∝ N^{e['bounded_fuser_cpu']:.2f} (all-to-all "
+            f"N^{e['all_to_all_fuser_cpu']:.2f}, centralized EKF N^{e['central_cpu']:.2f}); at "
+            f"N = {at['robots']}: bounded {fmt(b['cpu_s_per_cycle_median'] * 1e3, 0)} ms CPU per "
+            f"second, all-to-all {fmt(c['cpu_s_per_cycle_median'] * 1e3, 0)}, centralized "
+            f"{fmt(ce['cpu_s_per_second'] * 1e3, 0)} "
+            f"({fmt(_ratio(b['cpu_s_per_cycle_median'], ce['cpu_s_per_second']), 3)}×)."
         )
         out.append(
-            f"* **Scale** (N = {s['sizes']}): CPU per second of one fuser ∝ N^{e['fuser_cpu']:.2f} "
-            f"(whole team N^{e['team_cpu']:.2f}), centralized EKF ∝ N^{e['central_cpu']:.2f}; at "
-            f"N = {last['robots']} one fuser needs {fmt(last['cpu_s_per_cycle_median'], 2)} s CPU "
-            f"per second, the centralized EKF {fmt(last['central']['cpu_s_per_second'], 1)} s "
-            f"({fmt(cen_ratio, 1)}×). Memory: fuser ∝ N^{e['fuser_memory']:.2f}, "
-            f"centralized ∝ N^{e['central_memory']:.2f}."
+            f"* **Bandwidth per robot** at N = {at['robots']} (payload B/s): compact bounded "
+            f"TrackList {bw['compact_bytes_per_s']:.0f}, float64 all-to-all "
+            f"{c['bandwidth']['distributed_bytes_per_s']:.0f}, raw measurement relay "
+            f"{bw['central_batched_bytes_per_s']:.0f} "
+            f"({fmt(_ratio(bw['central_batched_bytes_per_s'], bw['compact_bytes_per_s']), 1)}× "
+            "the compact list)."
         )
-        out.append(
-            "* **Bandwidth per robot** (serialized relloc_msgs/TrackList at 1 Hz vs the robot's "
-            f"10 Hz scans + 20 Hz odometry sent to a central node, payload B/s): {bw}."
-        )
+        acc = [r for r in s.get("accuracy", []) if "all_to_all" in r]
+        if acc:
+            cells = []
+            for r in acc:
+                b, c = r["bounded"], r["all_to_all"]
+                pos = _ratio(b["position_rmse_m"], c["position_rmse_m"])
+                head = _ratio(b["heading_rmse_rad"], c["heading_rmse_rad"])
+                cells.append(f"N={r['robots']}: {fmt(pos, 2)} / {fmt(head, 2)}")
+            out.append(
+                "* **Accuracy inside the neighbourhood**, bounded / all-to-all position / heading "
+                f"RMSE: {', '.join(cells)}."
+            )
     else:
         out.append("* Scale: no result.")
-
+    t = _load(d, "team_dds")
+    if t:
+        out.append(
+            f"* **Team over DDS**: {t['robots']} fuser_node processes, "
+            f"{t['pairs_converged']} of {t['pairs']} pairs converged (position median "
+            f"{fmt(t['position_error_median_m'] * 1e3, 0)} mm), CPU per node median "
+            f"{fmt(t['cpu_per_node_median'], 3)} s/s (max {fmt(t['cpu_per_node_max'], 3)}), "
+            f"longest list wait {fmt(t['list_wait_max_s'], 2)} s, nodes alive "
+            f"{len(t['nodes_alive_at_end'])} of {t['robots']}."
+        )
     return out
 
 

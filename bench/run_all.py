@@ -97,9 +97,17 @@ def registry(seed: int) -> list[Bench]:
         ),
         Bench(
             "scale",
-            "fuser vs centralized EKF CPU/memory for 5-50 robots; bytes/s on /relloc/tracks",
+            "bounded fuser vs all-to-all vs centralized EKF CPU/memory for 5-100 robots; "
+            "bytes/s on /relloc/tracks (float64, compact); accuracy inside the neighbourhood",
             [py, f"{b}/scale.py", *s],
             ["--quick"],
+        ),
+        Bench(
+            "team_dds",
+            "12 fuser_node processes over DDS: convergence, list backlog, CPU per node",
+            [py, f"{b}/team_dds.py", "--domain-id", "193", *s],
+            ["--quick"],
+            lane=0,
         ),
         Bench(
             "latency_dds",
