@@ -69,9 +69,10 @@ from relloc_fuser.auth import TeamKey
 from relloc_fuser.core.encoding import DeltaEncoder
 from relloc_fuser.core.fuser import Fuser, Measurement
 from relloc_fuser.core.guard import Plausibility, check_stamp
-from relloc_fuser.core.intake import ENCODINGS, SignedList, TrackListIntake, seal
+from relloc_fuser.core.intake import ENCODINGS, TrackListIntake, seal
 from relloc_fuser.core.params import FuserParams
 from relloc_fuser.core.schedule import ListScheduler
+from relloc_fuser.core.tracks import TrackList
 from relloc_fuser.msg_conv import (
     estimates_to_msg,
     sec_to_stamp,
@@ -290,7 +291,7 @@ class FuserNode(Node):
             compact=self.encoding == "float32",
         )
         #: received lists waiting for the list budget (newest per sender, fair order)
-        self.schedule: ListScheduler[SignedList] = ListScheduler(self.params.list_budget)
+        self.schedule: ListScheduler[TrackList] = ListScheduler(self.params.list_budget)
         self.lists_waiting_max_age = 0.0
 
         sensor = qos_profile_sensor_data
@@ -460,15 +461,17 @@ class FuserNode(Node):
         ):
             return
         now = self._now()
-        self.schedule.offer(env.sender_id, env, now)
+        got = self.intake.admit(env, now)  # authenticated and decoded, or counted
+        if isinstance(got, TrackList):
+            self.schedule.offer(env.sender_id, got, now)
         self._fuse_due(now)
 
     def _fuse_due(self, now: float | None = None) -> None:
         """Fuse the queued lists the budget allows now (oldest-waiting sender first)."""
         now = self._now() if now is None else now
         self.lists_waiting_max_age = max(self.lists_waiting_max_age, self.schedule.waiting_age(now))
-        for _, env in self.schedule.due(now):
-            self.intake.receive(env, now)  # counts its rejections by reason
+        for _, lst in self.schedule.due(now):
+            self.intake.fuse(lst)  # counts the fuser's rejections by reason
 
     # -- outputs --------------------------------------------------------------
     def _drain_inputs(self) -> int:

@@ -181,3 +181,28 @@ def test_accuracy_inside_the_neighbourhood_close_to_all_to_all() -> None:
 
     eb, ea = rmse(rb), rmse(ra)
     assert eb <= 1.10 * ea + 0.005, (eb, ea)
+
+
+def test_forged_list_cannot_replace_a_genuine_one_in_the_budget_queue() -> None:
+    from dataclasses import replace
+
+    from relloc_fuser.auth import TeamKey
+    from relloc_fuser.core.intake import IntakeResult, TrackListIntake, seal
+
+    key = TeamKey(b"q" * 32)
+    g = {r: np.array([2.0 * r, 0.0, 0.0, 0.0]) for r in range(1, 4)}
+    f1 = _fuser(1, g, FuserParams())
+    intake = TrackListIntake(f1, key, max_age=50.0, max_future=50.0)
+    sch: ListScheduler = ListScheduler(budget=1.0, burst=1.0)
+    sch.due(0.0)  # spend the token: lists wait
+    peer = _fuser(2, g, FuserParams())
+    genuine = seal(peer.track_list(0.5), key)
+    forged = replace(seal(peer.track_list(0.6), None), key_id=key.key_id, tag=b"x" * 32)
+    for env in (genuine, forged):
+        got = intake.admit(env, 0.7)
+        if not isinstance(got, IntakeResult):
+            sch.offer(env.sender_id, got, 0.7)
+    assert intake.rejected["forged"] == 1 and sch.superseded == 0
+    ((sender, lst),) = sch.due(2.0)
+    assert sender == 2 and lst.sequence == genuine.sequence
+    assert intake.fuse(lst).accepted

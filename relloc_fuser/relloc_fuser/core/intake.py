@@ -149,6 +149,17 @@ class TrackListIntake:
 
     def receive(self, env: SignedList, now: float) -> IntakeResult:
         """Check one received list and fuse it if it passes; ``now`` [s] is the receiver's clock."""
+        got = self.admit(env, now)
+        if isinstance(got, IntakeResult):
+            return got
+        return self.fuse(got)
+
+    def admit(self, env: SignedList, now: float) -> TrackList | IntakeResult:
+        """Steps 1-4 up to the fuser: the authenticated, decoded (delta expanded) list, or
+        the rejection (counted). ``fuser_node`` admits every list on reception and queues
+        only admitted ones for the list budget (:class:`~relloc_fuser.core.schedule.
+        ListScheduler`), so a list replaced in the queue by a newer one of its sender was
+        authentic: forged lists cannot push genuine ones out, and a delta's base is kept."""
         if env.sender_id == self.fuser.id:
             return IntakeResult(False, "own")
         reason = self._check(env, now)
@@ -166,6 +177,10 @@ class TrackListIntake:
             return IntakeResult(False, "delta_without_base")
         if full is not lst.tracks:
             lst = replace(lst, tracks=full)
+        return lst
+
+    def fuse(self, lst: TrackList) -> IntakeResult:
+        """Step 5: hand an admitted list to :meth:`Fuser.fuse` (its rejections counted)."""
         rep = self.fuser.fuse(lst)
         if not rep.accepted:
             self.rejected[rep.reason] += 1

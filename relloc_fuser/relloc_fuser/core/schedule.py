@@ -20,9 +20,12 @@ how many are fused per second:
   rates this is round-robin; a sender that sends ten times faster gets no
   more than its share: its lists replace each other while it waits.
 
-The scheduler only orders and drops; it does not look into the lists (the
-neighbourhood's sender check, the intake's authentication and the fuser's
-own checks run when a list is taken).
+The scheduler only orders and drops; it does not look into the lists.
+``fuser_node`` queues only lists that passed the neighbourhood's sender
+check and the intake's authentication, freshness and decoding
+(:meth:`relloc_fuser.core.intake.TrackListIntake.admit`), so a forged list
+under a member's id cannot replace that member's genuine list in the queue;
+the fuser's own checks run when a list is taken.
 """
 
 from __future__ import annotations
