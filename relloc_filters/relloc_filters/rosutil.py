@@ -139,7 +139,7 @@ class CallbackGuard:
         except validation.Rejected as exc:
             self.reject(source, exc)
         except Exception as exc:  # the last-resort guard of a callback
-            if not self._context_ok():
+            if not self.context_ok():
                 self.counter.add(source, validation.Rejected("shutdown", type(exc).__name__))
                 return None
             where = traceback.extract_tb(exc.__traceback__)[-1:]
@@ -172,7 +172,7 @@ class CallbackGuard:
             more = self._suppressed.pop(key, 0)
         tail = f" (+{more} more since last report)" if more else ""
         clean = validation.sanitize_text(text) + tail
-        if not self._context_ok():
+        if not self.context_ok():
             return False
         if error:
             self.node.get_logger().error(clean)
@@ -180,7 +180,7 @@ class CallbackGuard:
             self.node.get_logger().warning(clean)
         return True
 
-    def _context_ok(self) -> bool:
+    def context_ok(self) -> bool:
         try:
             return bool(self.node.context.ok())
         except Exception:  # a destroyed context is "not ok"

@@ -25,19 +25,21 @@ from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 
+from relloc_filters import validation
 from relloc_filters.geometry import quat_wxyz_yaw
-from relloc_filters.rosutil import spin
+from relloc_filters.rosutil import callback_guard, guarded, spin
 from relloc_sensor_driver.core.calibration import NodeCalibration
 from relloc_sensor_driver.core.emulator import Faults, Noise, PtyLink, build_emulator, pump
 
 Pose = tuple[tuple[float, float, float], float]
+MAX_WORLD_COORDINATE = 1e6  # [m] a true position beyond this is rejected (implausible)
 
 
 class EmulatorBridge(Node):
     """Feeds the emulator's geometry callback from /truth topics; owns the pty."""
 
-    def __init__(self) -> None:
-        super().__init__("emulator_bridge")
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("emulator_bridge", **kwargs)
         ro = {"read_only": True}
         self.declare_parameter(
             "node_ids", [1, 2, 3], ParameterDescriptor(description="Robot ids emulated.", **ro)
@@ -80,11 +82,13 @@ class EmulatorBridge(Node):
     def _truth_callback(self, rid: int) -> Any:
         return lambda msg: self._on_truth(rid, msg)
 
+    @guarded("truth")
     def _on_truth(self, rid: int, msg: Odometry) -> None:
         p, q = msg.pose.pose.position, msg.pose.pose.orientation
         values = (p.x, p.y, p.z, q.w, q.x, q.y, q.z)
         if not all(math.isfinite(v) for v in values):
             return
+        validation.bounded_array(values[:3], "truth position", MAX_WORLD_COORDINATE)
         self.poses[rid] = ((p.x, p.y, p.z), quat_wxyz_yaw([q.w, q.x, q.y, q.z]))
 
     def _geometry(self, t: float) -> dict[int, Pose]:
@@ -96,7 +100,16 @@ class EmulatorBridge(Node):
             self._stop.wait(0.05)
         self.emu.t0 = time.monotonic()
         while not self._stop.is_set():
-            if not pump(self.emu, self.link, 0.01, time.monotonic):
+            try:
+                if not pump(self.emu, self.link, 0.01, time.monotonic):
+                    self._stop.wait(0.01)
+            except Exception as exc:  # the worker must not die silently
+                if not callback_guard(self).context_ok():
+                    return
+                callback_guard(self).reject(
+                    "emulator_worker",
+                    validation.Rejected(f"exception_{type(exc).__name__}", str(exc)),
+                )
                 self._stop.wait(0.01)
             self.emu.truth.clear()  # the emulator's own truth log is not needed here
 

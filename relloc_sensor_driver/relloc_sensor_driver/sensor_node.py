@@ -345,7 +345,7 @@ class SensorNode(Node):
         goes on. After shutdown (``RCLError: publisher's context is invalid``) it
         stops quietly."""
         guard = callback_guard(self)
-        if not guard._context_ok():
+        if not guard.context_ok():
             return False
         detail = f"{type(exc).__name__}: {exc}"
         guard.reject(

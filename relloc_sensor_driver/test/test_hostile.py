@@ -239,3 +239,37 @@ def test_publish_after_shutdown_is_silent(ctx):
         assert n._on_worker_exception(RuntimeError("RCLError")) is False
     finally:
         n.stop()
+
+
+def test_emulator_bridge_rejects_implausible_truth_and_its_worker_survives(ctx, tmp_path):
+    from nav_msgs.msg import Odometry
+
+    from relloc_sensor_driver.emulator_bridge import EmulatorBridge
+
+    br = EmulatorBridge(
+        context=ctx, cli_args=["--ros-args", "-p", f"link:={tmp_path / 'ttyRELLOC'}"]
+    )
+    try:
+        m = Odometry()
+        m.pose.pose.orientation.w = 1.0
+        m.pose.pose.position.x = 1e300
+        br._on_truth(1, m)
+        assert 1 not in br.poses
+        assert callback_guard(br).counter.counts[("truth", "implausible")] == 1
+        m.pose.pose.position.x = 2.0
+        for rid in (1, 2, 3):  # the worker starts once every pose is known
+            br._on_truth(rid, m)
+
+        real_link = br.link
+        br.link = object()  # every pump() now raises AttributeError
+        counts = callback_guard(br).counter.counts
+        key = ("emulator_worker", "exception_AttributeError")
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline and counts[key] < 3:
+            time.sleep(0.05)
+        alive = br._worker.is_alive()
+        br.link = real_link
+        assert counts[key] >= 3 and alive
+    finally:
+        br.close()
+        br.destroy_node()
