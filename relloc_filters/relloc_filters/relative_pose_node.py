@@ -493,6 +493,12 @@ class RelativePoseNode(Node):
         st.message = (
             f"{len(self.tracker.tracks)} targets, {rejected} inputs rejected; attitude: {attitude}"
         )
+        evicted = sum(
+            counters.get(f"accepted_{k}", 0) for k in ("pending_evicted", "targets_evicted")
+        ) + counters.get("rejected_range_bearing_too_many_targets", 0)
+        if evicted:
+            st.level = DiagnosticStatus.WARN
+            st.message += f"; id tables full: {evicted} evicted/refused (forged ids?)"
         values = {
             "filter_type": self.tracker.cfg.filter_type,
             "attitude_source": attitude,

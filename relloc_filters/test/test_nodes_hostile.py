@@ -337,3 +337,23 @@ def test_after_the_hypothesis_runs_good_data_still_flows(att, rel):
     _good_relpose(rel, _now(rel) - 1.0)
     rel._publish()
     assert rel.pub.msgs and rel.pub.msgs[-1].poses
+
+
+def test_id_flood_is_reported_in_diagnostics(ctx):
+    node = RelativePoseNode(
+        context=ctx, namespace="/robot7", cli_args=["--ros-args", "-p", "max_pending:=4"]
+    )
+    node.diag_pub = _Capture()
+    try:
+        t0 = _now(node) - 0.5
+        node._on_odom(_odom(t0))
+        for tid in range(10, 30):
+            node._on_rb(_rb(t0 + 0.001 * tid, tid=tid))
+        assert len(node.tracker._pending) == 4
+        node._diagnostics()
+        (st,) = node.diag_pub.msgs[-1].status
+        values = {kv.key: kv.value for kv in st.values}
+        assert st.level == st.WARN and "id tables full" in st.message
+        assert values["accepted_pending_evicted"] == "16"
+    finally:
+        node.destroy_node()
