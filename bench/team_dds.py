@@ -148,7 +148,7 @@ def run(n: int, duration: float, domain: int, seed: int) -> dict[str, Any]:
     from rclpy.executors import SingleThreadedExecutor
 
     from relloc_fuser.core.params import FuserParams
-    from relloc_msgs.msg import RelativePoseArray
+    from relloc_msgs.msg import RelativePose, RelativePoseArray
     from relloc_sim.procs import ProcessGroup, ros_context, wait_for
 
     k_nb = FuserParams().neighbourhood_k
@@ -226,10 +226,9 @@ def run(n: int, duration: float, domain: int, seed: int) -> dict[str, Any]:
             name="feeder",
         )
         ps = {r: psutil.Process(p.pid) for r, p in procs.items()}
-        wait_for(lambda: any(last_est.values()) and bool(first_ok), timeout=60.0, interval=0.2)
         t_fed = time.monotonic()
         # measured window: the second half of the feed (converged by then or not at all)
-        time.sleep(max(0.0, 0.5 * duration - (t_fed - t_up)))
+        time.sleep(max(0.0, t_fed + 0.5 * duration - time.monotonic()))
         cpu0 = {r: sum(p.cpu_times()[:2]) for r, p in ps.items()}
         with lock:
             d0 = {r: dict(v) for r, v in diag.items()}
@@ -267,6 +266,7 @@ def run(n: int, duration: float, domain: int, seed: int) -> dict[str, Any]:
 
         received = sum(num(b, k) - num(a, k) for k in b if k.startswith("lists_received_robot"))
         ok = 0
+        tracking = sum(e[1] == RelativePose.STATUS_TRACKING for e in est.values())
         for i, e in est.items():
             pairs += 1
             good = _converged(g, r, i, e)
@@ -279,6 +279,7 @@ def run(n: int, duration: float, domain: int, seed: int) -> dict[str, Any]:
             "cpu_s_per_s": (cpu1.get(r, math.nan) - cpu0[r]) / window,
             "tracked": len(est),
             "converged": ok,
+            "status_tracking": tracking,
             "neighbourhood": b.get("neighbourhood", ""),
             "lists_fused_per_s": received / window,
             "bytes_sent_per_s": (num(b, "bytes_sent") - num(a, "bytes_sent")) / window,
@@ -287,7 +288,7 @@ def run(n: int, duration: float, domain: int, seed: int) -> dict[str, Any]:
             "lists_superseded": num(b, "lists_superseded"),
             "rejected_peer_stale": num(b, "rejected_peer_stale"),
             "outside_neighbourhood_lists": num(b, "outside_neighbourhood_lists"),
-            "first_all_converged_s": first_ok[r] - t_up if r in first_ok else None,
+            "first_all_converged_s": first_ok[r] - t_fed if r in first_ok else None,
         }
     cpus = [v["cpu_s_per_s"] for v in per.values() if math.isfinite(v["cpu_s_per_s"])]
     waits = [v["lists_waiting_max_age_s"] for v in per.values()]
@@ -325,17 +326,17 @@ def _error(g: dict[int, np.ndarray], l: int, i: int, x: np.ndarray) -> tuple[flo
 
 
 def _converged(g: dict[int, np.ndarray], l: int, i: int, e: tuple[np.ndarray, int]) -> bool:
-    from relloc_msgs.msg import RelativePose
-
+    """Estimate of i by l within POS_OK and HEADING_OK of the truth (status not required:
+    it says TRACKING only below the thesis' 0.003 rad² heading variance; counted apart)."""
     if i not in g:
         return False
     p, h = _error(g, l, i, e[0])
-    return p < POS_OK and h < HEADING_OK and e[1] == RelativePose.STATUS_TRACKING
+    return p < POS_OK and h < HEADING_OK
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--quick", action="store_true", help="40 s feed (default 90 s)")
+    ap.add_argument("--quick", action="store_true", help="45 s feed (default 90 s)")
     ap.add_argument("--robots", type=int, default=12)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--domain-id", type=int, default=193)
@@ -345,14 +346,14 @@ def main(argv: list[str] | None = None) -> int:
     if a.feeder:
         return feeder(a.robots, a.duration, a.seed)
     t_start = time.monotonic()
-    duration = a.duration or (40.0 if a.quick else 90.0)
+    duration = a.duration or (45.0 if a.quick else 90.0)
     res = run(a.robots, duration, a.domain_id, a.seed)
     rows = []
     for r, v in res["per_robot"].items():
         rows.append(
             [
                 r,
-                f"{v['converged']} / {v['tracked']}",
+                f"{v['converged']} / {v['tracked']} ({v['status_tracking']} TRACKING)",
                 fmt(v["cpu_s_per_s"], 3),
                 fmt(v["lists_fused_per_s"], 1),
                 fmt(v["lists_waiting_max_age_s"], 2),
@@ -374,12 +375,13 @@ def main(argv: list[str] | None = None) -> int:
             f"Feed {res['duration_s']:.0f} s; measured over the last "
             f"{res['measured_window_s']:.0f} s; start-up of the processes "
             f"{res['startup_s']:.0f} s. Converged: position error < {POS_OK} m, heading error "
-            f"< {HEADING_OK} rad, status TRACKING.",
+            f"< {HEADING_OK} rad against the truth (the status column counts the estimates "
+            "reported TRACKING, i.e. heading variance below the thesis' 0.003 rad²).",
             "",
             table(
                 [
                     "robot",
-                    "converged / tracked at the end",
+                    "converged / tracked at the end (status)",
                     "CPU s/s",
                     "lists fused /s",
                     "longest list wait s",

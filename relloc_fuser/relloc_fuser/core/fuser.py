@@ -180,6 +180,7 @@ class Fuser:
             p.neighbourhood_range,
             p.neighbourhood_keep,
             p.neighbourhood_slack,
+            p.trust_heading_var,
         )
 
     def check_clock(self, t: float) -> bool:

@@ -92,10 +92,18 @@ class Neighbourhood:
         range_m: distance bound [m] (0 = none).
         keep: ids always members (not counted against k).
         slack: exit hysteresis in ranks (a member leaves beyond rank k + slack).
+        heading_var_limit: [rad²] composed distances through x^{l,i} are used only while
+            its heading variance is below this (the fuser's ``trust_heading_var``).
     """
 
     def __init__(
-        self, own_id: int, k: int, range_m: float, keep: Iterable[int] = (), slack: int = 2
+        self,
+        own_id: int,
+        k: int,
+        range_m: float,
+        keep: Iterable[int] = (),
+        slack: int = 0,
+        heading_var_limit: float = 0.05,
     ) -> None:
         if k < 0 or range_m < 0.0 or slack < 0:
             raise ValueError("neighbourhood k, range and slack must be >= 0")
@@ -104,6 +112,8 @@ class Neighbourhood:
         self.range = float(range_m)
         self.keep = frozenset(int(r) for r in keep) - {own_id}
         self.slack = int(slack)
+        #: [rad²] x^{l,i} ⊕ x^{i,j} gives a distance only while θ^{l,i} is this well known
+        self.heading_var_limit = float(heading_var_limit)
         #: current members (without ``keep``)
         self.members: set[int] = set()
         #: distance [m] and time [s] a member without a local track entered with
@@ -235,8 +245,9 @@ class Neighbourhood:
         Only means are read (no validation yet: a refused or dropped track is never
         used, so it need not be checked). The sender's distance: local estimate, else
         ‖x^{i,l}‖ of its track of us. Robots j of an admitted list that are not members
-        are offered at ‖x^{l,i} ⊕ x^{i,j}‖ (means) when i is tracked, else at an unknown
-        distance (admitted only while fewer than k robots are members).
+        are offered at ‖x^{l,i} ⊕ x^{i,j}‖ (means) when i is tracked with a known heading
+        (P_θθ below ``heading_var_limit``), else at an unknown distance (admitted only
+        while fewer than k robots are members).
         """
         if not self.bounded:
             return lst
@@ -244,7 +255,9 @@ class Neighbourhood:
         if not self.admit_sender(i, lst.tracks, mixtures, t):
             return None
         mix_i = mixtures.get(i)
-        x_li = self._best(mix_i).x if mix_i else None
+        best_i = self._best(mix_i) if mix_i else None
+        # composing through an unknown heading would place j anywhere on a circle
+        x_li = best_i.x if best_i and best_i.heading_var < self.heading_var_limit else None
         kept = []
         full = self.k > 0 and len(self.members) >= self.k
         kth = self._kth(self._distances(mixtures, t)) if full else math.inf
