@@ -8,9 +8,11 @@
     target_odom_ids: [0]            # ids M with velocities on relloc/target_odom/robot<M>; [0] = none
     # PSDs of (w_p x,y,z [m^2/s], w_theta [rad^2/s], w_v x,y,z [m^2/s^3], w_omega [rad^2/s^3])
     process_noise: [0.001, 0.001, 0.001, 0.0001, 0.02, 0.02, 0.002, 0.05]
-    default_range_variance: 0.0009      # [m^2] (3 cm, thesis §2.3.3) when a fix reports 0
-    default_azimuth_variance: 0.0003    # [rad^2] (1 deg) when a fix reports 0
-    default_elevation_variance: 0.0003  # [rad^2] (1 deg) when a fix reports 0
+    # variances used when a fix reports 0 (unknown): the sensor's measured figures, the same
+    # in fuser_node (relloc_filters/rangebearing.py says why)
+    default_range_variance: 0.0001      # [m^2] sigma_r 9.7 mm (eq. 2.1) -> 10 mm
+    default_azimuth_variance: 0.010247330001624878  # [rad^2] (5.8 deg)^2, ultrasonic AOA
+    default_elevation_variance: 0.19038588736669287  # [rad^2] (25 deg)^2, not observed by the array
     nonholonomic: true              # v_iy = 0 pseudo-measurement (differential-drive targets, Table 3.3)
     holonomic_target_ids: [0]       # ids M moving holonomically (MAVs): no v_iy = 0, no forward-motion
                                     #   init; heading observable only with their velocity, so list
@@ -45,3 +47,13 @@
     max_targets: 64                 # filters kept at most (a new id evicts a LOST target)
     max_pending: 64                 # initialisation windows kept at most
     max_prediction_gap: 30.0        # [s] a longer silence drops the target before predicting
+    # frames ({id} = robot_id, {target} = the neighbour's id); all read-only. A fix in
+    # sensor_frame is moved to base_frame with the mounting (from /tf_static when it has
+    # sensor_frame -> base_frame, else sensor_mount), a fix in base_frame is levelled, one in
+    # stabilized_frame is used as is; other frames are rejected (unknown_frame)
+    base_frame: robot{id}/base_link
+    stabilized_frame: robot{id}/base_stabilized
+    sensor_frame: robot{id}/relloc_sensor
+    sensor_mount: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]  # [m, rad] x y z roll pitch yaw (Z-Y-X) of the sensor
+    neighbour_frame: robot{id}/relloc_iekf/robot{target}  # child frame on /tf (fuser_node: robot{id}/relloc/robot{target})
+    publish_tf: false               # broadcast stabilized_frame -> neighbour_frame on /tf

@@ -65,18 +65,22 @@ from rcl_interfaces.msg import (
     IntegerRange,
     ParameterDescriptor,
     ParameterType,
+    SetParametersResult,
 )
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import Imu
 
 from relloc_filters import validation
 from relloc_filters.core.relpose.tracker import (
     FILTER_TYPES,
+    LIVE_FIELDS,
     RelPoseTracker,
     TrackerConfig,
 )
 from relloc_filters.geometry import quat_wxyz_to_xyzw, quat_xyzw_to_wxyz
+from relloc_filters.node_frames import RELPOSE_NEIGHBOUR_FRAME, declare_frame_parameters
 from relloc_filters.rosutil import (
     InputBudget,
     callback_guard,
@@ -97,7 +101,8 @@ _DA = ParameterType.PARAMETER_DOUBLE_ARRAY
 _IA = ParameterType.PARAMETER_INTEGER_ARRAY
 
 # name: (type, description, (lo, hi) or None, read_only); defaults come from TrackerConfig
-# and config/relative_pose_node.yaml.
+# (config/relative_pose_node.yaml repeats them, a test compares). The writable ones are
+# TrackerConfig's LIVE_FIELDS, applied by RelativePoseNode._on_set_parameters.
 _TRACKER_PARAMS: dict[str, tuple[int, str, tuple[float, float] | None, bool]] = {
     "filter_type": (
         _S,
@@ -332,9 +337,10 @@ class RelativePoseNode(Node):
         cfg["holonomic_target_ids"] = tuple(
             int(i) for i in self.get_parameter("holonomic_target_ids").value if int(i) > 0
         )
-        self.tracker = RelPoseTracker(TrackerConfig(**cfg))
         self.robot_id = int(self.get_parameter("robot_id").value)
-        self.frame_id = f"robot{self.robot_id}/base_stabilized"
+        self.frames = declare_frame_parameters(self, self.robot_id, RELPOSE_NEIGHBOUR_FRAME)
+        self.tracker = RelPoseTracker(TrackerConfig(**cfg), self.frames.converter())
+        self.frame_id = self.frames.names.stabilized
 
         qos = qos_profile_sensor_data
         self.create_subscription(RangeBearing, "relloc/range_bearing", self._on_rb, qos)
@@ -350,13 +356,44 @@ class RelativePoseNode(Node):
                 )
         self.pub = self.create_publisher(RelativePoseArray, "relloc/relative_poses", 10)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_timer(1.0 / float(self.get_parameter("publish_rate").value), self._publish)
+        self._publish_timer = self.create_timer(
+            1.0 / float(self.get_parameter("publish_rate").value), self._publish
+        )
         self.create_timer(1.0, self._diagnostics)
+        # every parameter is read-only except publish_rate and the tracker's LIVE_FIELDS
+        self.add_on_set_parameters_callback(self._on_set_parameters)
         holo = ",".join(str(i) for i in cfg["holonomic_target_ids"]) or "none"
         self.get_logger().info(
             f"relative_pose_node: filter {cfg['filter_type']}, frame {self.frame_id}, "
             f"holonomic targets {holo}"
         )
+
+    # ----------------------------------------------------------- parameters
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        """Validate and apply live parameters (rclpy already refused read-only ones).
+
+        Tracker fields go through :meth:`RelPoseTracker.reconfigure` (the whole new
+        configuration is validated; nothing changes on failure); ``publish_rate``
+        restarts the publishing timer.
+        """
+        changes: dict[str, Any] = {}
+        rate: float | None = None
+        for p in params:
+            if p.name in LIVE_FIELDS:
+                changes[p.name] = p.value
+            elif p.name == "publish_rate":
+                rate = float(p.value)
+        try:
+            self.tracker.reconfigure(**changes)
+        except ValueError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        if rate is not None:
+            self.destroy_timer(self._publish_timer)
+            self._publish_timer = self.create_timer(1.0 / rate, self._publish)
+        if changes or rate is not None:
+            text = ", ".join(f"{p.name}={p.value}" for p in params)
+            self.get_logger().info(f"parameters changed: {text}")
+        return SetParametersResult(successful=True)
 
     # ---------------------------------------------------------------- input
     def _admit(self, stream: str, msg: Any) -> tuple[float, float | None]:
@@ -384,6 +421,7 @@ class RelativePoseNode(Node):
             float(m.azimuth_variance),
             float(m.elevation_variance),
             now,
+            frame_id=m.header.frame_id,
         )
         self._log_reset()
 

@@ -19,7 +19,7 @@
                                  #   recommended when sightings are sparse (MRCLAM: heading kept
                                  #   between sightings); false = eq. 5.10 on the whole state
     nonholonomic_var: 0.0        # [m^2/s^2] v_y = v_z = 0 prior on all neighbours (UGV-only teams)
-    accel_psd: 0.05              # [m^2/s^3] neighbour acceleration noise
+    accel_psd: 0.01              # [m^2/s^3] neighbour acceleration noise (library default)
     turn_accel_psd: 0.01         # [rad^2/s^3] neighbour turn-rate noise
     nav_register: true           # navigation frame register (§6.2.1)
     max_list_age: 2.0            # [s]
@@ -28,8 +28,12 @@
     max_input_age: 60.0          # [s] own inputs stamped further behind the node clock: rejected
     max_input_rate: 500.0        # [Hz] most messages/s taken from each own input topic (imu: 2x)
     max_scan_size: 64            # anonymous scans with more measurements are rejected
-    default_range_variance: 0.0001   # [m^2]
-    default_angle_variance: 0.000004 # [rad^2]
+    # variances used when a fix reports 0 (unknown): the sensor's measured figures, the same
+    # in relative_pose_node (relloc_filters/rangebearing.py says why)
+    default_range_variance: 0.0001   # [m^2] sigma_r 9.7 mm (eq. 2.1) -> 10 mm
+    default_azimuth_variance: 0.010247330001624878  # [rad^2] (5.8 deg)^2, ultrasonic AOA
+    default_elevation_variance: 0.19038588736669287  # [rad^2] (25 deg)^2
+    attitude_timeout: 1.0        # [s] older imu/data does not level fixes (unlevelled_*, WARN)
     seed: 0
     consistency_check: true      # quarantine peers whose lists keep failing the χ² check
     consistency_p: 0.9999        # χ² gate probability of that check
@@ -48,3 +52,11 @@
     list_encoding: float32       # float32 (CompactTrack, ~3.3x smaller) | float64 (Track)
     delta_threshold: 0.0         # [sigma] delta lists: resend a robot's tracks that moved this far; 0 = off
     full_list_every: 5           # with delta lists: a complete list every this many
+    # frames ({id} = robot_id, {target} = the neighbour's id); all read-only, as in
+    # relative_pose_node (see its yaml)
+    base_frame: robot{id}/base_link
+    stabilized_frame: robot{id}/base_stabilized
+    sensor_frame: robot{id}/relloc_sensor
+    sensor_mount: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]  # [m, rad] x y z roll pitch yaw (Z-Y-X) of the sensor
+    neighbour_frame: robot{id}/relloc/robot{target}  # child frame on /tf (relative_pose_node: robot{id}/relloc_iekf/robot{target})
+    publish_tf: false            # broadcast stabilized_frame -> neighbour_frame on /tf

@@ -51,10 +51,17 @@ from rclpy.subscription import Subscription
 from sensor_msgs.msg import Imu
 from visualization_msgs.msg import Marker, MarkerArray
 
-from relloc_filters.geometry import (
-    leveling_rotation,
-    polar_to_cartesian_cov,
-    quat_wxyz_yaw,
+from relloc_filters import validation
+from relloc_filters.geometry import leveling_rotation, quat_wxyz_yaw
+from relloc_filters.node_frames import FUSER_NEIGHBOUR_FRAME, declare_frame_parameters
+from relloc_filters.rangebearing import (
+    ATTITUDE_IMU,
+    ATTITUDE_STALE,
+    DEFAULT_AZIMUTH_VARIANCE,
+    DEFAULT_ELEVATION_VARIANCE,
+    DEFAULT_RANGE_VARIANCE,
+    AttitudeLevel,
+    UnknownVariances,
 )
 from relloc_filters.rosutil import (
     callback_guard,
@@ -96,43 +103,65 @@ _RATE_IN = FloatingPointRange(from_value=1.0, to_value=1e5, step=0.0)
 #: messages keep arriving while it runs; the QoS depths are 5 and 10)
 _DRAIN_MAX = 64
 
+#: library defaults: the single source of the estimator parameters' defaults
+_LIB = FuserParams()
+
 #: (name, default, description, range) of every parameter; all read-only
 #: (changing them while tracks exist would make the mixtures inconsistent).
+#: Estimator defaults come from FuserParams (the figures behind every published
+#: result), with one deliberate exception: ``consistency_check`` is on in the node
+#: (a robot in a team must quarantine a peer that sends bad lists) and off in the
+#: library (studies of the fusion itself).
 _PARAMETERS: list[tuple[str, object, str, object]] = [
     ("robot_id", 1, "id l of this robot (1..65535)", _ID),
-    ("p_d", 0.9, "detection probability P_D (eq. 5.6/5.7)", _PROB),
-    ("p_g", 0.9, "gate probability P_G", _PROB),
-    ("p_b", 0.9, "track birth probability P_B (§5.3.1)", _PROB),
-    ("p_k", 0.001, "track kill probability P_K (§5.3.4)", _PROB),
-    ("clutter_density", 1e-3, "clutter density λ [1/m^3] (eq. 5.7)", _POS),
+    ("p_d", _LIB.p_d, "detection probability P_D (eq. 5.6/5.7)", _PROB),
+    ("p_g", _LIB.p_g, "gate probability P_G", _PROB),
+    ("p_b", _LIB.p_b, "track birth probability P_B (§5.3.1)", _PROB),
+    ("p_k", _LIB.p_k, "track kill probability P_K (§5.3.4)", _PROB),
+    ("clutter_density", _LIB.clutter_density, "clutter density λ [1/m^3] (eq. 5.7)", _POS),
     ("broadcast_rate", 1.0, "rate [Hz] of the track list on /relloc/tracks", _RATE),
     ("publish_rate", 10.0, "rate [Hz] of relloc/estimates and relloc/markers", _RATE),
-    ("fusion", "ci", "fusion of peer tracks: 'ci' (eq. 5.10) or 'sd' (eq. 5.9)", None),
-    ("local_update", "ekf", "local correction: 'ekf' (eq. 5.4) or 'iekf' (thesis §4.3.2)", None),
+    ("fusion", _LIB.fusion, "fusion of peer tracks: 'ci' (eq. 5.10) or 'sd' (eq. 5.9)", None),
+    (
+        "local_update",
+        _LIB.local_update,
+        "local correction: 'ekf' (eq. 5.4) or 'iekf' (thesis §4.3.2)",
+        None,
+    ),
     (
         "heading_init_var",
-        0.003,
+        _LIB.heading_init_var,
         "heading variance [rad^2] under which a track is "
         "initialized; above it global registration runs (§5.3.5)",
         _POS,
     ),
     (
         "consider_heading",
-        True,
+        _LIB.consider_heading,
         "local fixes leave heading/velocity alone until the neighbour tells its velocity",
         None,
     ),
     (
         "ci_partial",
-        False,
+        _LIB.ci_partial,
         "CI of velocity-only lists on the velocity rows only (sparse sightings: on)",
         None,
     ),
-    ("nonholonomic_var", 0.0, "[m^2/s^2] v_y = v_z = 0 prior on neighbours; 0 = off", _POS),
-    ("accel_psd", 0.05, "neighbour acceleration noise PSD [m^2/s^3] (eq. 5.5)", _POS),
-    ("turn_accel_psd", 0.01, "neighbour turn-rate noise PSD [rad^2/s^3] (eq. 5.5)", _POS),
+    (
+        "nonholonomic_var",
+        _LIB.nonholonomic_var,
+        "[m^2/s^2] v_y = v_z = 0 prior on neighbours; 0 = off",
+        _POS,
+    ),
+    ("accel_psd", _LIB.accel_psd, "neighbour acceleration noise PSD [m^2/s^3] (eq. 5.5)", _POS),
+    (
+        "turn_accel_psd",
+        _LIB.turn_accel_psd,
+        "neighbour turn-rate noise PSD [rad^2/s^3] (eq. 5.5)",
+        _POS,
+    ),
     ("nav_register", True, "use the navigation frame register (§6.2.1)", None),
-    ("max_list_age", 2.0, "reject peer lists older than this [s]", _POS),
+    ("max_list_age", _LIB.max_list_age, "reject peer lists older than this [s]", _POS),
     ("reorder_tolerance", 0.2, "inputs up to this late [s] are applied at the fuser time", _POS),
     (
         "max_input_future",
@@ -153,23 +182,65 @@ _PARAMETERS: list[tuple[str, object, str, object]] = [
         _RATE_IN,
     ),
     ("max_scan_size", 64, "anonymous scans with more measurements are rejected", _COUNT),
-    ("default_range_variance", 1e-4, "[m^2] used when a measurement says 0 (unknown)", _POS),
-    ("default_angle_variance", 4e-6, "[rad^2] used when a measurement says 0 (unknown)", _POS),
+    (
+        "default_range_variance",
+        DEFAULT_RANGE_VARIANCE,
+        "[m^2] used when a fix says 0 (unknown); relloc_filters.rangebearing",
+        _POS,
+    ),
+    (
+        "default_azimuth_variance",
+        DEFAULT_AZIMUTH_VARIANCE,
+        "[rad^2] used when a fix says 0 (unknown)",
+        _POS,
+    ),
+    (
+        "default_elevation_variance",
+        DEFAULT_ELEVATION_VARIANCE,
+        "[rad^2] used when a fix says 0 (unknown)",
+        _POS,
+    ),
+    (
+        "attitude_timeout",
+        1.0,
+        "[s] imu/data older than this does not level fixes (counted, WARN)",
+        _POS,
+    ),
     ("seed", 0, "seed of the random birth headings and RANSAC sampling", None),
     ("consistency_check", True, "quarantine peers whose lists keep failing the χ² check", None),
-    ("consistency_p", 0.9999, "probability of the χ² gate of the peer consistency check", _PROB),
-    ("quarantine_after", 3, "consecutive failing lists that quarantine a peer", _COUNT),
+    (
+        "consistency_p",
+        _LIB.consistency_p,
+        "probability of the χ² gate of the peer consistency check",
+        _PROB,
+    ),
+    (
+        "quarantine_after",
+        _LIB.quarantine_after,
+        "consecutive failing lists that quarantine a peer",
+        _COUNT,
+    ),
     (
         "quarantine_time",
-        30.0,
+        _LIB.quarantine_time,
         "quarantine length [s]; also ended by release_after good lists",
         _POS,
     ),
-    ("release_after", 3, "consecutive agreeing lists that end a quarantine", _COUNT),
-    ("blame_window", 5.0, "[s] two peers failing within it: blame the local estimate", _POS),
+    (
+        "release_after",
+        _LIB.release_after,
+        "consecutive agreeing lists that end a quarantine",
+        _COUNT,
+    ),
+    (
+        "blame_window",
+        _LIB.blame_window,
+        "[s] two peers failing within it: blame the local estimate",
+        _POS,
+    ),
     (
         "consistency_warmup",
-        5.0,
+        _LIB.consistency_warmup,
         "[s] local tracks younger than this are not used by the check",
         _POS,
     ),
@@ -209,8 +280,8 @@ _PARAMETERS: list[tuple[str, object, str, object]] = [
 class FuserNode(Node):
     """One fuser F^l on robot ``robot_id``; all estimation happens in the core Fuser."""
 
-    def __init__(self, tracks_qos: QoSProfile | None = None) -> None:
-        super().__init__("fuser_node")
+    def __init__(self, tracks_qos: QoSProfile | None = None, **kwargs: Any) -> None:
+        super().__init__("fuser_node", **kwargs)
         declare_read_only(self, _PARAMETERS)
         g = self.get_parameter
         self.robot_id = int(g("robot_id").value)
@@ -266,11 +337,20 @@ class FuserNode(Node):
             )
         }
         self.max_scan_size = int(g("max_scan_size").value)
-        self.var_r0 = float(g("default_range_variance").value)
-        self.var_a0 = float(g("default_angle_variance").value)
-        self.frame = f"robot{self.robot_id}/base_stabilized"
-        self.q_level: np.ndarray | None = None
+        self.unknown_variances = UnknownVariances(
+            float(g("default_range_variance").value),
+            float(g("default_azimuth_variance").value),
+            float(g("default_elevation_variance").value),
+        )
+        self.attitude_timeout = float(g("attitude_timeout").value)
+        self.frames = declare_frame_parameters(self, self.robot_id, FUSER_NEIGHBOUR_FRAME)
+        self.converter = self.frames.converter()
+        self.frame = self.frames.names.stabilized
+        self.attitude = AttitudeLevel()
         self.rejected: Counter = Counter()
+        #: fixes used without levelling, by reason (``attitude_none``, ``attitude_stale``)
+        self.unlevelled: Counter = Counter()
+        self._stale_logged = False
         self.lists_sent = 0
         self.bytes_sent = 0
         key_file = str(g("team_key_file").value)
@@ -352,7 +432,15 @@ class FuserNode(Node):
         self._limits[topic].check(time.monotonic())
 
     # -- inputs ---------------------------------------------------------------
-    def _measurement(self, m: RangeBearing) -> Measurement | None:
+    def _measurement(self, m: RangeBearing, t: float) -> Measurement | None:
+        """A fix at fuser time ``t`` in {L*} with the conversion relative_pose_node uses
+        (:class:`~relloc_filters.rangebearing.RangeBearingConverter`); None if rejected.
+
+        A fix in the base or sensor frame is levelled with the last ``imu/data`` while
+        it is at most ``attitude_timeout`` old; otherwise it is used as if the body were
+        level (exact for a UGV on flat ground) and counted in ``unlevelled_<reason>``
+        (diagnostics WARN while the attitude is stale).
+        """
         reason = self.plausible.measurement(
             m.range, m.azimuth, m.elevation, m.range_variance, m.azimuth_variance,
             m.elevation_variance,
@@ -361,13 +449,31 @@ class FuserNode(Node):
             self.rejected["measurement_invalid"] += 1
             self.rejected[f"measurement_{reason}"] += 1
             return None
-        vr = m.range_variance or self.var_r0
-        va = m.azimuth_variance or self.var_a0
-        ve = m.elevation_variance or self.var_a0
-        z, R = polar_to_cartesian_cov(m.range, m.azimuth, m.elevation, vr, va, ve)
-        if self.q_level is not None and not m.header.frame_id.endswith("base_stabilized"):
-            L = leveling_rotation(self.q_level)  # thesis §3.3.4
-            z, R = L @ z, L @ R @ L.T
+        try:
+            if self.converter.needs_attitude(m.header.frame_id):
+                state = self.attitude.state(t, self.attitude_timeout)
+                if state != ATTITUDE_IMU:
+                    self.unlevelled[f"attitude_{state}"] += 1
+                if state == ATTITUDE_STALE and not self._stale_logged:
+                    self.get_logger().warning(
+                        f"imu/data older than attitude_timeout {self.attitude_timeout:g} s: "
+                        "fixes used as if the body were level"
+                    )
+                self._stale_logged = state == ATTITUDE_STALE
+            z, R = self.converter.to_stabilized(
+                m.header.frame_id,
+                m.range,
+                m.azimuth,
+                m.elevation,
+                m.range_variance,
+                m.azimuth_variance,
+                m.elevation_variance,
+                self.unknown_variances,
+                self.attitude.rotation(t, self.attitude_timeout),
+            )
+        except validation.Rejected as exc:
+            self.rejected[f"measurement_{exc.reason}"] += 1
+            return None
         return Measurement(int(m.target_id), z, R)
 
     @guarded("range_bearing")
@@ -376,9 +482,11 @@ class FuserNode(Node):
         if m.observer_id not in (0, self.robot_id):
             self.rejected["measurement_foreign"] += 1
             return
-        meas = self._measurement(m)
         t = self._time(m.header.stamp, "measurement")
-        if meas is not None and t is not None:
+        if t is None:
+            return
+        meas = self._measurement(m, t)
+        if meas is not None:
             self.fuser.correct(t, [meas])
 
     @guarded("detections")
@@ -390,7 +498,9 @@ class FuserNode(Node):
         t = self._time(msg.header.stamp, "measurement")
         if t is None:
             return
-        ms = [x for x in (self._measurement(m) for m in msg.measurements) if x is not None]
+        for m in msg.measurements:  # a detection without a frame is in the scan's frame
+            m.header.frame_id = m.header.frame_id or msg.header.frame_id
+        ms = [x for x in (self._measurement(m, t) for m in msg.measurements) if x is not None]
         for m in ms:
             m.target_id = 0
         self.fuser.correct_anonymous(t, ms)
@@ -442,7 +552,11 @@ class FuserNode(Node):
         if self.plausible.quaternion(qv) is not None:
             self.rejected["imu_bad_quaternion"] += 1
             return
-        self.q_level = qv / np.linalg.norm(qv)
+        t = stamp_to_sec(msg.header.stamp)
+        if not math.isfinite(t):
+            self.rejected["imu_bad_stamp"] += 1
+            return
+        self.attitude.update(t, leveling_rotation(qv / np.linalg.norm(qv)))  # thesis §3.3.4
 
     @guarded("tracks")
     def _on_tracks(self, msg: TrackListMsg) -> None:
@@ -607,9 +721,18 @@ class FuserNode(Node):
             kv.append(KeyValue(key=f"rejected_peer_{reason}", value=str(n)))
         for key, value in callback_guard(self).diagnostic_values().items():
             kv.append(KeyValue(key=key, value=value))
+        attitude = self.attitude.state(now, self.attitude_timeout) if now is not None else "none"
+        kv.append(KeyValue(key="attitude_source", value=attitude))
+        kv.append(KeyValue(key="sensor_mount_source", value=self.converter.mount.source))
+        for reason, n in sorted(self.unlevelled.items()):
+            kv.append(KeyValue(key=f"unlevelled_{reason}", value=str(n)))
         st.values = kv
-        st.level = DiagnosticStatus.OK if self.fuser.mixtures else DiagnosticStatus.WARN
-        st.message = f"{len(self.fuser.mixtures)} robots tracked"
+        stale = attitude != ATTITUDE_IMU and bool(self.unlevelled)
+        ok = bool(self.fuser.mixtures) and not stale
+        st.level = DiagnosticStatus.OK if ok else DiagnosticStatus.WARN
+        st.message = f"{len(self.fuser.mixtures)} robots tracked" + (
+            f"; fixes not levelled (attitude {attitude})" if stale else ""
+        )
         publish_diagnostics(self, self.diag_pub, st)
 
 

@@ -96,8 +96,8 @@ _PARAMETERS: list[tuple[str, Any, str, Any]] = [
 class SelfLocNode(Node):
     """Self-localization of one robot; all estimation happens in relloc_fuser.selfloc."""
 
-    def __init__(self) -> None:
-        super().__init__("selfloc_node")
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("selfloc_node", **kwargs)
         declare_read_only(self, _PARAMETERS)
         g = self.get_parameter
         self.robot_id = int(g("robot_id").value)

@@ -335,9 +335,11 @@ class SensorNode(Node):
     # -- worker thread events ------------------------------------------------------
     def _on_link_text(self, text: str) -> None:
         """Link events and node ERROR frames (already sanitised by the core): logged,
-        at most once per period per kind (a flood of ERROR frames is not a log flood)."""
+        at most once per period per kind (a flood of ERROR frames is not a log flood);
+        "link lost" and node ERROR frames at ERROR, "link up" at WARN."""
         kind = "link" if text.startswith("link ") else "node_error"
-        callback_guard(self).log_limited(("sensor_link", kind), text)
+        error = not text.startswith("link up")
+        callback_guard(self).log_limited(("sensor_link", kind), text, error=error)
 
     def _on_worker_exception(self, exc: Exception) -> bool:
         """An exception escaped one serial loop iteration: counted (diagnostics

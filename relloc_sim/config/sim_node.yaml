@@ -12,3 +12,5 @@
     exit_when_done: true          # shut down linger_s after the last event
     linger_s: 1.0                 # [s] wall time to stay up after the last event
     start_delay_s: 0.0            # [s] wall time to wait before sim time starts
+    start_wall_time: 0.0          # [s] system-clock epoch of sim time 0 shared by several instances; 0 = off
+    # robots: unset = every robot of the scenario (a list of ids publishes only those)

@@ -77,8 +77,8 @@ def _robot_of(ev: Event) -> int:
 class SimNode(Node):
     """Paces a :class:`Simulator` against the wall clock and publishes its events."""
 
-    def __init__(self) -> None:
-        super().__init__("sim_node")
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("sim_node", **kwargs)
         ro = {"read_only": True}
         self.declare_parameter(
             "scenario",

@@ -17,8 +17,11 @@ detection and dropped after ``drop_after`` seconds without a fix. It
   y* = R_{l*,l} y, R* = R_{l*,l} R R_{l*,l}ᵀ, v_l* = R_{l*,l} v_l,
   ω_l* = (R_{l*,l} ω_l)_z; with no attitude received it assumes the body is
   level and says so (:attr:`RelPoseTracker.attitude_source`);
-* converts polar fixes with :func:`relloc_filters.geometry.polar_to_cartesian_cov`
-  (eq. 3.11 → 3.12), variance 0 meaning "use the configured default";
+* converts polar fixes with the conversion shared with fuser_node,
+  :class:`relloc_filters.rangebearing.RangeBearingConverter` (eq. 3.11 → 3.12; the
+  fix's frame decides: sensor frame → mounting then levelling, base frame →
+  levelling, stabilized frame → as is; variance 0 meaning "use the configured
+  default", whose defaults are the sensor's measured figures);
 * applies the non-holonomic pseudo-measurement v_iy = 0 with every fix when
   configured (Table 3.3 note 1) and communicated target velocities when they
   arrive;
@@ -47,6 +50,7 @@ are rejected and counted.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import Counter, deque
 from dataclasses import dataclass
@@ -61,9 +65,18 @@ from relloc_filters.core.relpose.buffer import TimeOrderedFilter
 from relloc_filters.core.relpose.model import E3, gamma_matrix
 from relloc_filters.geometry import (
     leveling_rotation,
-    polar_to_cartesian_cov,
     rot_z,
     wrap_angle,
+)
+from relloc_filters.rangebearing import (
+    ATTITUDE_IMU,
+    ATTITUDE_NONE,
+    DEFAULT_AZIMUTH_VARIANCE,
+    DEFAULT_ELEVATION_VARIANCE,
+    DEFAULT_RANGE_VARIANCE,
+    AttitudeLevel,
+    RangeBearingConverter,
+    UnknownVariances,
 )
 
 FloatArray = NDArray[np.float64]
@@ -73,6 +86,28 @@ STATUS_TRACKING = 1
 STATUS_UNOBSERVABLE = 2
 STATUS_LOST = 3
 FILTER_TYPES = ("iekf", "ekf", "ssiekf", "se3")
+#: TrackerConfig fields that :meth:`RelPoseTracker.reconfigure` may change while tracking
+#: (read at every input/output, or pushed to the filters); the others shape state that
+#: exists (filter type, process noise, buffers, windows) and are fixed at start-up.
+LIVE_FIELDS = (
+    "default_range_variance",
+    "default_azimuth_variance",
+    "default_elevation_variance",
+    "nonholonomic",
+    "nonholonomic_variance",
+    "initial_speed",
+    "initial_speed_variance",
+    "init_min_speed",
+    "lost_after",
+    "drop_after",
+    "gate_chi2",
+    "reinit_after_gated",
+    "converged_heading_std",
+    "converged_position_std",
+    "odom_timeout",
+    "attitude_timeout",
+    "target_velocity_timeout",
+)
 
 
 @dataclass
@@ -81,9 +116,10 @@ class TrackerConfig:
 
     filter_type: str = "iekf"
     process_noise: tuple[float, ...] = (1e-3, 1e-3, 1e-3, 1e-4, 0.02, 0.02, 2e-3, 0.05)
-    default_range_variance: float = 0.03**2
-    default_azimuth_variance: float = math.radians(1.0) ** 2
-    default_elevation_variance: float = math.radians(1.0) ** 2
+    # variance 0 in a fix = unknown: the sensor's measured figures (relloc_filters.rangebearing)
+    default_range_variance: float = DEFAULT_RANGE_VARIANCE
+    default_azimuth_variance: float = DEFAULT_AZIMUTH_VARIANCE
+    default_elevation_variance: float = DEFAULT_ELEVATION_VARIANCE
     nonholonomic: bool = True
     nonholonomic_variance: float = 1e-4
     # Targets that move holonomically (MAVs): v_iy = 0 is not applied to them and
@@ -231,8 +267,12 @@ def make_filter(cfg: TrackerConfig, t: float, x0: FloatArray, P0: FloatArray) ->
 class RelPoseTracker:
     """One filter per target id; see the module docstring."""
 
-    def __init__(self, config: TrackerConfig | None = None) -> None:
+    def __init__(
+        self, config: TrackerConfig | None = None, converter: RangeBearingConverter | None = None
+    ) -> None:
         self.cfg = config or TrackerConfig()
+        #: frames and sensor mounting of the fixes (default: every fix in the base frame)
+        self.converter = converter or RangeBearingConverter()
         self.rejected: Counter[str] = Counter()
         self.accepted: Counter[str] = Counter()
         self.resets = 0
@@ -253,8 +293,7 @@ class RelPoseTracker:
     def _start(self) -> None:
         """(Re)initialise all estimation state; counters survive."""
         self.tracks: dict[int, _Track] = {}
-        self.R_level = np.eye(3)
-        self._last_attitude_t = -math.inf
+        self.attitude = AttitudeLevel()
         self._last_odom_t = -math.inf
         self.u = np.zeros(4)
         self.w_l3 = np.zeros(3)
@@ -264,6 +303,27 @@ class RelPoseTracker:
         # communicated velocities (t, v (3) in {I*}, ω, var of v along x, y) of
         # holonomic targets, kept for their initialisation (also before their first fix)
         self._v_hist: dict[int, deque[tuple[float, FloatArray, float, float]]] = {}
+
+    def reconfigure(self, **changes: object) -> TrackerConfig:
+        """Change :data:`LIVE_FIELDS` of the configuration while tracking.
+
+        The new configuration is validated as a whole (``TrackerConfig.__post_init__``,
+        ValueError on a bad value, nothing changed); a new ``gate_chi2`` also applies to
+        the filters of existing targets (and to their replay snapshots). The other live
+        fields are read at every input or output. Returns the new configuration.
+        """
+        fixed = sorted(set(changes) - set(LIVE_FIELDS))
+        if fixed:
+            raise ValueError(f"not changeable while tracking: {', '.join(fixed)}")
+        new = dataclasses.replace(self.cfg, **changes)  # type: ignore[arg-type]
+        if "gate_chi2" in changes:
+            gate = new.gate_chi2 if new.gate_chi2 > 0.0 else None
+            for tr in self.tracks.values():
+                tr.buf.filter.gate = gate
+                for entry in tr.buf._entries:
+                    entry.snapshot.gate = gate
+        self.cfg = new
+        return new
 
     def reset(self, stream: str | None = None) -> None:
         """Drop every target and own-motion input (time jumped back on ``stream``)."""
@@ -317,8 +377,7 @@ class RelPoseTracker:
             return self._reject(f"attitude_{e.reason}")
         if not self._stamp("attitude", t, now):
             return False
-        self.R_level = leveling_rotation(q)
-        self._last_attitude_t = max(self._last_attitude_t, float(t))
+        self.attitude.update(float(t), leveling_rotation(q))
         self.accepted["attitude"] += 1
         return True
 
@@ -326,17 +385,16 @@ class RelPoseTracker:
         """R_{l*,l} to use at data time ``t``: the last attitude while it is younger than
         ``attitude_timeout``, else identity (IMU silent: assumed level, thesis §3.3.4 with
         roll = pitch = 0, which is exact for a UGV on flat ground)."""
-        if t - self._last_attitude_t <= self.cfg.attitude_timeout:
-            return self.R_level
-        return np.eye(3)
+        return self.attitude.rotation(t, self.cfg.attitude_timeout)
 
     @property
     def attitude_source(self) -> str:
         """What levels the fixes at the newest data time (reported in diagnostics)."""
-        if not math.isfinite(self._last_attitude_t):
+        state = self.attitude.state(self.latest_t, self.cfg.attitude_timeout)
+        if state == ATTITUDE_NONE:
             return "assumed level (no imu/data received)"
-        age = self.latest_t - self._last_attitude_t
-        if age > self.cfg.attitude_timeout:
+        if state != ATTITUDE_IMU:
+            age = self.latest_t - self.attitude.t
             return f"stale imu/data (last {age:.1f} s ago): assumed level"
         return "imu/data"
 
@@ -437,10 +495,13 @@ class RelPoseTracker:
         var_az: float,
         var_el: float,
         now: float | None = None,
+        frame_id: str = "",
     ) -> bool:
-        """A polar fix of ``target_id`` in the observer's body frame.
+        """A polar fix of ``target_id`` in the observer's frame ``frame_id``.
 
         Range [m] > 0, angles [rad], variances ≥ 0 (0 = configured default).
+        ``frame_id`` is one of :attr:`converter`'s frames ("" = the base frame);
+        another frame is rejected (``range_bearing_unknown_frame``).
         """
         try:
             validation.bounded_scalar(r, "range", -validation.MAX_RANGE, validation.MAX_RANGE)
@@ -469,15 +530,16 @@ class RelPoseTracker:
         if not self._stamp("range_bearing", t, now):
             return False
         t = float(t)
-        var_r = var_r or self.cfg.default_range_variance
-        var_az = var_az or self.cfg.default_azimuth_variance
-        var_el = var_el or self.cfg.default_elevation_variance
-        y, R = polar_to_cartesian_cov(r, azimuth, elevation, var_r, var_az, var_el)
-        if not (np.all(np.isfinite(y)) and np.all(np.isfinite(R))):
-            return self._reject("range_bearing_non_finite")  # huge values overflow
-        L = self._leveling(t)
-        y = L @ y
-        R = L @ R @ L.T
+        c = self.cfg
+        unknown = UnknownVariances(
+            c.default_range_variance, c.default_azimuth_variance, c.default_elevation_variance
+        )
+        try:
+            y, R = self.converter.to_stabilized(
+                frame_id, r, azimuth, elevation, var_r, var_az, var_el, unknown, self._leveling(t)
+            )
+        except validation.Rejected as e:  # unknown frame, huge values overflowing
+            return self._reject(f"range_bearing_{e.reason}")
         self.latest_t = max(self.latest_t, t)
         self._expire(t)
         tr = self.tracks.get(target_id)

@@ -1,0 +1,253 @@
+"""One conversion of ``relloc_msgs/RangeBearing`` fixes to the levelled frame (no rclpy).
+
+relative_pose_node (through :class:`~relloc_filters.core.relpose.tracker.RelPoseTracker`)
+and fuser_node both turn a polar fix into a Cartesian position with covariance in the
+observer's zero-roll-pitch frame {L*} with :class:`RangeBearingConverter`, so that the
+same message means the same thing to both estimators.
+
+Frames (REP 103 axes, REP 105 naming; every name is a node parameter with ``{id}``
+replaced by the robot id, see :func:`frame_name`):
+
+========================  =====  ==========================================================
+``sensor_frame``          {S}    the ultrasonic array (relloc_sensor_driver docs/calibration.md),
+                                 default ``robot{id}/relloc_sensor``
+``base_frame``            {L}    the body, default ``robot{id}/base_link``
+``stabilized_frame``      {L*}   {L} with roll and pitch removed (thesis §3.3.4), same origin,
+                                 default ``robot{id}/base_stabilized``
+========================  =====  ==========================================================
+
+A fix in ``sensor_frame`` is first moved to {L} with the sensor mounting
+(:class:`SensorMount`, from ``/tf_static`` or from parameters), a fix in
+``base_frame`` (or with an empty ``frame_id``: the message's "observer body frame")
+is levelled with the attitude, y* = R_{l*,l} y, R* = R_{l*,l} R R_{l*,l}ᵀ (thesis
+§3.3.4), and a fix already in ``stabilized_frame`` is used as it is. Any other frame
+is rejected (reason ``unknown_frame``): a fix in a frame we cannot place must not be
+used as if it were in the body.
+
+Variance 0 means "unknown" in the message; :class:`UnknownVariances` then gives the
+value. Default figures (the sensor's measured figures, relloc_sensor_driver
+docs/calibration.md and config/calibration_default.yaml, thesis §2.3.3):
+
+* range: σ_r = 9.7 mm (eq. 2.1) → 1e-4 m² (10 mm);
+* azimuth: σ_AOA = 5.8° → (5.8°)² = 1.02e-2 rad². An unknown variance does not say
+  which bearing source produced the fix; the IR bearing (σ_α = 0.3°) would make an
+  ultrasonic fix 370× over-confident and gate out good fixes, while assuming the
+  ultrasonic figure for an IR fix only wastes information;
+* elevation: 25° → 0.19 rad², the driver's figure for a bearing without elevation
+  (the planar array does not observe it), for the same reason.
+
+Before this module relative_pose_node used 9e-4 m² / 3e-4 rad² and fuser_node
+1e-4 m² / 4e-6 rad² for the same message (issue 17).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from relloc_filters import validation
+from relloc_filters.geometry import polar_to_cartesian_cov, quat_wxyz_from_rpy, quat_wxyz_to_rotmat
+
+FloatArray = NDArray[np.float64]
+
+#: [m²] range variance used when a fix reports 0 (σ_r = 9.7 mm, eq. 2.1, rounded to 10 mm)
+DEFAULT_RANGE_VARIANCE = 1e-4
+#: [rad²] azimuth variance used when a fix reports 0 (ultrasonic AOA σ = 5.8°, eq. 2.3)
+DEFAULT_AZIMUTH_VARIANCE = math.radians(5.8) ** 2
+#: [rad²] elevation variance used when a fix reports 0 (25°, not observed by the array)
+DEFAULT_ELEVATION_VARIANCE = math.radians(25.0) ** 2
+
+#: default frame names; ``{id}`` is the robot id (:func:`frame_name`)
+DEFAULT_BASE_FRAME = "robot{id}/base_link"
+DEFAULT_STABILIZED_FRAME = "robot{id}/base_stabilized"
+DEFAULT_SENSOR_FRAME = "robot{id}/relloc_sensor"
+
+FRAME_SENSOR = "sensor"
+FRAME_BASE = "base"
+FRAME_STABILIZED = "stabilized"
+
+ATTITUDE_IMU = "imu/data"
+ATTITUDE_NONE = "none"
+ATTITUDE_STALE = "stale"
+
+
+def frame_name(pattern: str, robot_id: int) -> str:
+    """``pattern`` with ``{id}`` replaced by ``robot_id`` (``robot{id}/base_link``)."""
+    return pattern.replace("{id}", str(int(robot_id)))
+
+
+@dataclass(frozen=True)
+class UnknownVariances:
+    """Variances [m², rad², rad²] used for a fix whose message says 0 (unknown)."""
+
+    range_variance: float = DEFAULT_RANGE_VARIANCE
+    azimuth_variance: float = DEFAULT_AZIMUTH_VARIANCE
+    elevation_variance: float = DEFAULT_ELEVATION_VARIANCE
+
+    def __post_init__(self) -> None:
+        for name in ("range_variance", "azimuth_variance", "elevation_variance"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0.0):
+                raise ValueError(f"default {name} must be positive and finite, got {v}")
+
+
+@dataclass(frozen=True)
+class FrameNames:
+    """The three frames a fix may come in (full names, e.g. ``robot1/base_link``)."""
+
+    base: str = "base_link"
+    stabilized: str = "base_stabilized"
+    sensor: str = "relloc_sensor"
+
+    @classmethod
+    def for_robot(
+        cls,
+        robot_id: int,
+        base: str = DEFAULT_BASE_FRAME,
+        stabilized: str = DEFAULT_STABILIZED_FRAME,
+        sensor: str = DEFAULT_SENSOR_FRAME,
+    ) -> FrameNames:
+        """Names of robot ``robot_id`` from ``{id}`` patterns."""
+        return cls(
+            frame_name(base, robot_id),
+            frame_name(stabilized, robot_id),
+            frame_name(sensor, robot_id),
+        )
+
+    def kind(self, frame_id: str) -> str:
+        """FRAME_SENSOR, FRAME_BASE or FRAME_STABILIZED; raises ``Rejected("unknown_frame")``.
+
+        An empty ``frame_id`` is the base frame (the message's "observer body frame").
+        """
+        f = frame_id.lstrip("/")
+        if f in ("", self.base):
+            return FRAME_BASE
+        if f == self.stabilized:
+            return FRAME_STABILIZED
+        if f == self.sensor:
+            return FRAME_SENSOR
+        raise validation.Rejected(
+            "unknown_frame",
+            f"fix in frame {frame_id!r}; expected {self.sensor!r}, {self.base!r} or "
+            f"{self.stabilized!r}",
+        )
+
+
+@dataclass(frozen=True)
+class SensorMount:
+    """Pose of the sensor frame {S} in the base frame {L}: p_L = R p_S + t.
+
+    ``source`` says where it came from (``"tf"`` or ``"parameters"``), for diagnostics:
+    a mounting is never silently assumed.
+    """
+
+    rotation: FloatArray = field(default_factory=lambda: np.eye(3))
+    translation: FloatArray = field(default_factory=lambda: np.zeros(3))
+    source: str = "parameters"
+
+    @classmethod
+    def from_xyz_rpy(
+        cls,
+        x: float,
+        y: float,
+        z: float,
+        roll: float,
+        pitch: float,
+        yaw: float,
+        source: str = "parameters",
+    ) -> SensorMount:
+        """Mount from a translation [m] and Z-Y-X Euler angles [rad] (R = Rz Ry Rx)."""
+        R = quat_wxyz_to_rotmat(quat_wxyz_from_rpy(roll, pitch, yaw))
+        return cls(R, np.array([x, y, z], dtype=float), source)
+
+    @classmethod
+    def from_quaternion(
+        cls, translation: ArrayLike, q_wxyz: ArrayLike, source: str = "tf"
+    ) -> SensorMount:
+        """Mount from a translation [m] and a unit quaternion (w, x, y, z)."""
+        q = validation.quaternion_wxyz(q_wxyz, "sensor mount rotation", tol=1e-3)
+        t = validation.finite_array(translation, "sensor mount translation", (3,))
+        return cls(quat_wxyz_to_rotmat(q), t, source)
+
+    def apply(self, y: FloatArray, R: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Position (3,) and covariance (3x3) in {S} → in {L}."""
+        return self.rotation @ y + self.translation, self.rotation @ R @ self.rotation.T
+
+
+class AttitudeLevel:
+    """The last attitude and its levelling rotation R_{l*,l}, with an age limit.
+
+    :meth:`rotation` gives the rotation to use for data at time ``t``: the last
+    attitude's while it is at most ``timeout`` older than ``t``, else identity
+    (assumed level: exact for a UGV on flat ground) together with the reason.
+    """
+
+    def __init__(self) -> None:
+        self.R_level: FloatArray = np.eye(3)
+        self.t = -math.inf
+
+    def update(self, t: float, R_level: FloatArray) -> None:
+        """A new attitude's levelling rotation at time ``t`` (the newest one wins)."""
+        if t >= self.t:
+            self.R_level = R_level
+            self.t = float(t)
+
+    def state(self, t: float, timeout: float) -> str:
+        """ATTITUDE_IMU, ATTITUDE_NONE (never received) or ATTITUDE_STALE at time ``t``."""
+        if not math.isfinite(self.t):
+            return ATTITUDE_NONE
+        return ATTITUDE_IMU if t - self.t <= timeout else ATTITUDE_STALE
+
+    def rotation(self, t: float, timeout: float) -> FloatArray:
+        """R_{l*,l} for data at ``t`` (identity unless :meth:`state` is ATTITUDE_IMU)."""
+        return self.R_level if self.state(t, timeout) == ATTITUDE_IMU else np.eye(3)
+
+
+@dataclass
+class RangeBearingConverter:
+    """Polar fix in one of :class:`FrameNames` → position and covariance in {L*}."""
+
+    frames: FrameNames = field(default_factory=FrameNames)
+    mount: SensorMount = field(default_factory=SensorMount)
+
+    def to_stabilized(
+        self,
+        frame_id: str,
+        r: float,
+        azimuth: float,
+        elevation: float,
+        var_r: float,
+        var_az: float,
+        var_el: float,
+        unknown: UnknownVariances,
+        R_level: FloatArray,
+    ) -> tuple[FloatArray, FloatArray]:
+        """(y (3,) [m], R (3x3) [m²]) in {L*} of a fix (eq. 3.11 → 3.12, §3.3.4).
+
+        Variances 0 are replaced by ``unknown``; ``R_level`` is R_{l*,l} (identity
+        when the body is taken as level). Raises ``Rejected`` (``unknown_frame``,
+        ``non_finite``) for a fix that cannot be placed.
+        """
+        kind = self.frames.kind(frame_id)
+        y, R = polar_to_cartesian_cov(
+            r,
+            azimuth,
+            elevation,
+            var_r or unknown.range_variance,
+            var_az or unknown.azimuth_variance,
+            var_el or unknown.elevation_variance,
+        )
+        if kind == FRAME_SENSOR:
+            y, R = self.mount.apply(y, R)
+        if kind != FRAME_STABILIZED:
+            y, R = R_level @ y, R_level @ R @ R_level.T
+        if not (np.all(np.isfinite(y)) and np.all(np.isfinite(R))):
+            raise validation.Rejected("non_finite", "fix overflows in Cartesian form")
+        return y, R
+
+    def needs_attitude(self, frame_id: str) -> bool:
+        """True when a fix in ``frame_id`` is levelled with the attitude."""
+        return self.frames.kind(frame_id) != FRAME_STABILIZED
