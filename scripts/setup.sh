@@ -104,13 +104,22 @@ fi
 # ---- 4. colcon build (skipped when no build input changed) -----------------
 # shellcheck disable=SC1091
 RELLOC_ENV_NO_WORKSPACE=1 source "$ROOT/scripts/env.sh"
-BUILD_HASH="$(cd "$ROOT" && find relloc_* colcon.meta -type f \( -name package.xml -o -name setup.py -o -name setup.cfg -o -name CMakeLists.txt -o -name '*.msg' -o -path '*/config/*' -o -path '*/resource/*' -o -name colcon.meta \) -print0 | sort -z | xargs -0 sha256sum | sha256sum | cut -c1-16)"
+# Interface stand-ins (compat/, COLCON_IGNOREd): built only when the ROS installation
+# lacks the package (the PyPI wheels have no tf2_msgs; /opt/ros/jazzy has it).
+EXTRA_BASES=()
+for pkg in tf2_msgs; do
+  # the system's copy only: this workspace's install/ (an earlier stand-in) does not count
+  if ! "$VENV/bin/python" -c "import sys; sys.path = [p for p in sys.path if not p.startswith('$ROOT/install')]; import $pkg.msg" >/dev/null 2>&1; then
+    EXTRA_BASES+=("$ROOT/compat/$pkg")
+  fi
+done
+BUILD_HASH="$(cd "$ROOT" && { echo "${EXTRA_BASES[*]:-}"; find relloc_* compat colcon.meta -type f \( -name package.xml -o -name setup.py -o -name setup.cfg -o -name CMakeLists.txt -o -name '*.msg' -o -path '*/config/*' -o -path '*/resource/*' -o -name colcon.meta \) -print0 | sort -z | xargs -0 sha256sum; } | sha256sum | cut -c1-16)"
 BUILD_STAMP="$ROOT/install/.relloc-build-$BUILD_HASH"
 if [ "$FORCE" = 1 ] || [ ! -f "$BUILD_STAMP" ]; then
-  say "colcon build (symlink install)"
+  say "colcon build (symlink install)${EXTRA_BASES[*]:+; stand-ins: ${EXTRA_BASES[*]#"$ROOT/"}}"
   mkdir -p "$ROOT/log"
   cd "$ROOT"
-  if ! colcon --log-base "$ROOT/log" build --base-paths "$ROOT" --build-base "$ROOT/build" --install-base "$ROOT/install" \
+  if ! colcon --log-base "$ROOT/log" build --base-paths "$ROOT" ${EXTRA_BASES[@]+"${EXTRA_BASES[@]}"} --build-base "$ROOT/build" --install-base "$ROOT/install" \
       --symlink-install --event-handlers console_direct- console_cohesion- summary+ \
       --cmake-args -DPython3_EXECUTABLE="$VENV/bin/python" -DBUILD_TESTING=OFF > "$ROOT/log/setup-build.log" 2>&1; then
     tail -n 60 "$ROOT/log/setup-build.log" >&2

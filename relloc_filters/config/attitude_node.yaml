@@ -30,3 +30,7 @@
     max_stamp_age: 5.0              # [s]
     reset_backwards: 2.0            # [s] stamps jumping back this far reset the filter (bag loop)
     max_input_rate: 2000.0          # [Hz] per input topic; beyond it messages are rejected (flood)
+    robot_id: 1                     # id N of this robot: {id} in the frame names below
+    base_frame: robot{id}/base_link # body frame = IMU frame (parent of the /tf transform)
+    stabilized_frame: robot{id}/base_stabilized  # zero-roll-pitch frame (thesis §3.3.4)
+    publish_tf: false               # /tf base_frame -> stabilized_frame once per estimate

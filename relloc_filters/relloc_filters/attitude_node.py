@@ -18,6 +18,11 @@ Publishes
     (x east, y magnetic north, z up); ``orientation_covariance`` row-major 3x3 [rad²] of
     the rotation-vector error about the earth x, y, z axes (all 0 = unknown, for the
     NCF); ``angular_velocity`` = gyro − estimated bias; ``linear_acceleration`` = raw.
+    With ``publish_tf``: ``/tf`` (tf2_msgs/TFMessage) once per estimate, ``base_frame →
+    stabilized_frame`` (``robot{id}/base_link → robot{id}/base_stabilized``, REP 105
+    naming; ``{id}`` = ``robot_id``): zero translation and the rotation that removes
+    roll and pitch, R_{l,l*} = R_{l*,l}ᵀ of thesis §3.3.4 (the IMU frame is taken as
+    base_frame, as for odometry above).
     ``/diagnostics`` at 1 Hz: rate, bias estimate, magnetic disturbance flag, rejection
     counters by reason (``rejected_<imu|mag|odom>_<reason>``, reasons of
     :mod:`relloc_filters.validation`), odometry compensation state, time-jump resets.
@@ -62,7 +67,14 @@ from relloc_filters.core.attitude.service import (
     AttitudeService,
     AttitudeServiceConfig,
 )
-from relloc_filters.geometry import quat_wxyz_to_xyzw
+from relloc_filters.geometry import (
+    quat_wxyz_conjugate,
+    quat_wxyz_multiply,
+    quat_wxyz_to_xyzw,
+    quat_wxyz_yaw,
+)
+from relloc_filters.node_frames import TfBroadcaster, transform_stamped
+from relloc_filters.rangebearing import DEFAULT_BASE_FRAME, DEFAULT_STABILIZED_FRAME, frame_name
 from relloc_filters.rosutil import (
     InputBudget,
     callback_guard,
@@ -77,6 +89,7 @@ from relloc_filters.rosutil import (
 _D = ParameterType.PARAMETER_DOUBLE
 _B = ParameterType.PARAMETER_BOOL
 _S = ParameterType.PARAMETER_STRING
+_I = ParameterType.PARAMETER_INTEGER
 TESLA_TO_MICROTESLA = 1e6
 
 _DEF = AttitudeNoise(
@@ -137,6 +150,15 @@ PARAMS: dict[str, tuple[int, Any, str, tuple[float, float] | None]] = {
         "[Hz] per input topic; messages beyond it are rejected (flood protection)",
         (1.0, 1e6),
     ),
+    "robot_id": (_I, 1, "id N of this robot ({id} in the frame names)", None),
+    "base_frame": (_S, DEFAULT_BASE_FRAME, "body frame (parent of the /tf transform)", None),
+    "stabilized_frame": (
+        _S,
+        DEFAULT_STABILIZED_FRAME,
+        "zero-roll-pitch frame (child of the /tf transform, thesis §3.3.4)",
+        None,
+    ),
+    "publish_tf": (_B, False, "broadcast base_frame -> stabilized_frame on /tf", None),
 }
 
 
@@ -185,6 +207,10 @@ class AttitudeNode(Node):
         self._gyro_var = noise.gyro_noise_density**2 * fs
         self._acc_var = noise.acc_noise_density**2 * fs
         self.pub = self.create_publisher(Imu, "imu/data", 10)
+        rid = int(p["robot_id"])
+        self.base_frame = frame_name(str(p["base_frame"]), rid)
+        self.stabilized_frame = frame_name(str(p["stabilized_frame"]), rid)
+        self.tf = TfBroadcaster(self) if p["publish_tf"] else None
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         qos = qos_profile_sensor_data
         self.create_subscription(Imu, "imu/data_raw", self._on_imu, qos)
@@ -262,6 +288,16 @@ class AttitudeNode(Node):
             self.service.reset()
             self._resets_logged = self.service.resets
             raise validation.Rejected("non_finite_state", "filter state reset")
+        if self.tf is not None:
+            self.tf.send([self._stabilized_transform(stamp_of(msg.header.stamp), est.q_wxyz)])
+
+    def _stabilized_transform(self, t: float, q_wxyz: Any) -> Any:
+        """TransformStamped base_frame → stabilized_frame: the pose of {L*} in {L},
+        rotation R_{l,l*} = R_{l*,l}ᵀ = (R_z(ψ)ᵀ R(q))ᵀ, i.e. q̄ ⊗ q_z(ψ) (§3.3.4)."""
+        half = 0.5 * quat_wxyz_yaw(q_wxyz)
+        q_yaw = np.array([np.cos(half), 0.0, 0.0, np.sin(half)])
+        q_tf = quat_wxyz_multiply(quat_wxyz_conjugate(q_wxyz), q_yaw)
+        return transform_stamped(t, self.base_frame, self.stabilized_frame, np.zeros(3), q_tf)
 
     @guarded("diagnostics")
     def _diagnostics(self) -> None:

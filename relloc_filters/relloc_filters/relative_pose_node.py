@@ -12,7 +12,9 @@ Subscribes (best-effort, sensor-data QoS, REP 2003)
     body frame (twist.linear [m/s], twist.angular [rad/s], covariance 0 =
     default), levelled with pose.orientation when that is a unit quaternion
     (an odometry pose in a gravity-aligned frame, REP 105; all zeros = the
-    body is level). A neighbour's ``/robotM/odom`` is not reachable in
+    body is level); ``/tf_static`` — the sensor mounting ``robotN/relloc_sensor →
+    robotN/base_link`` for fixes in the sensor frame (else the ``sensor_mount``
+    parameter; fixes in other frames than sensor/base/stabilized are rejected). A neighbour's ``/robotM/odom`` is not reachable in
     general, so communicated velocities come in on this relay topic (a
     simulated team may remap it to ``/robotM/odom``); [0] = none. (A name
     token may not start with a digit, hence ``robot<id>``, not ``<id>``.)
@@ -26,7 +28,10 @@ Publishes
     ``relloc/relative_poses`` (relloc_msgs/RelativePoseArray) at
     ``publish_rate`` in ``robotN/base_stabilized``, stamped with the newest
     data time, one RelativePose per target (status from the observability
-    monitor); ``/diagnostics`` at 1 Hz with the input/rejection counters
+    monitor); beside it ``relloc/relative_poses/robot<M>/odom`` (nav_msgs/Odometry per
+    target, child frame ``robotN/relloc_iekf/robotM``) and, with ``publish_tf``, ``/tf``
+    ``robotN/base_stabilized → robotN/relloc_iekf/robotM``
+    (:mod:`relloc_filters.node_frames`; names are parameters); ``/diagnostics`` at 1 Hz with the input/rejection counters
     (``rejected_<stream>_<reason>``, reasons of :mod:`relloc_filters.validation`),
     the attitude source (``imu/data``, or "assumed level" when none was received or
     the last is older than ``attitude_timeout``: WARN) and ``resets_time_jump``.
@@ -80,7 +85,14 @@ from relloc_filters.core.relpose.tracker import (
     TrackerConfig,
 )
 from relloc_filters.geometry import quat_wxyz_to_xyzw, quat_xyzw_to_wxyz
-from relloc_filters.node_frames import RELPOSE_NEIGHBOUR_FRAME, declare_frame_parameters
+from relloc_filters.node_frames import (
+    RELPOSE_NEIGHBOUR_FRAME,
+    RELPOSE_NEIGHBOUR_ODOM,
+    NeighbourOutputs,
+    SensorMountFromTf,
+    declare_frame_parameters,
+)
+from relloc_filters.rangebearing import SensorMount
 from relloc_filters.rosutil import (
     InputBudget,
     callback_guard,
@@ -338,7 +350,9 @@ class RelativePoseNode(Node):
             int(i) for i in self.get_parameter("holonomic_target_ids").value if int(i) > 0
         )
         self.robot_id = int(self.get_parameter("robot_id").value)
-        self.frames = declare_frame_parameters(self, self.robot_id, RELPOSE_NEIGHBOUR_FRAME)
+        self.frames = declare_frame_parameters(
+            self, self.robot_id, RELPOSE_NEIGHBOUR_FRAME, RELPOSE_NEIGHBOUR_ODOM
+        )
         self.tracker = RelPoseTracker(TrackerConfig(**cfg), self.frames.converter())
         self.frame_id = self.frames.names.stabilized
 
@@ -355,6 +369,8 @@ class RelativePoseNode(Node):
                     qos,
                 )
         self.pub = self.create_publisher(RelativePoseArray, "relloc/relative_poses", 10)
+        self.outputs = NeighbourOutputs(self, self.frames, RelativePose.STATUS_LOST)
+        self.mount_tf = SensorMountFromTf(self, self.frames.names, self._set_mount)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self._publish_timer = self.create_timer(
             1.0 / float(self.get_parameter("publish_rate").value), self._publish
@@ -394,6 +410,10 @@ class RelativePoseNode(Node):
             text = ", ".join(f"{p.name}={p.value}" for p in params)
             self.get_logger().info(f"parameters changed: {text}")
         return SetParametersResult(successful=True)
+
+    def _set_mount(self, mount: SensorMount) -> None:
+        """Sensor mounting found on /tf_static: it replaces the parameter one."""
+        self.tracker.converter.mount = mount
 
     # ---------------------------------------------------------------- input
     def _admit(self, stream: str, msg: Any) -> tuple[float, float | None]:
@@ -504,7 +524,8 @@ class RelativePoseNode(Node):
             rp.status = e.status
             rp.weight = 1.0
             self._append_finite(msg, rp)
-        publish_finite(self, self.pub, msg, "relative_poses")
+        if publish_finite(self, self.pub, msg, "relative_poses"):
+            self.outputs.publish(msg)
 
     def _append_finite(self, msg: RelativePoseArray, rp: RelativePose) -> None:
         """Append ``rp`` if all its values are finite; else drop that target's filter
@@ -540,6 +561,7 @@ class RelativePoseNode(Node):
         values = {
             "filter_type": self.tracker.cfg.filter_type,
             "attitude_source": attitude,
+            "sensor_mount_source": self.tracker.converter.mount.source,
             "resets_time_jump": str(self.tracker.resets),
             "targets": ",".join(str(t) for t in sorted(self.tracker.tracks)),
             "holonomic_targets": ",".join(str(t) for t in self.tracker.cfg.holonomic_target_ids),

@@ -59,4 +59,5 @@
     sensor_frame: robot{id}/relloc_sensor
     sensor_mount: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]  # [m, rad] x y z roll pitch yaw (Z-Y-X) of the sensor
     neighbour_frame: robot{id}/relloc/robot{target}  # child frame on /tf (relative_pose_node: robot{id}/relloc_iekf/robot{target})
+    neighbour_odom_topic: relloc/neighbours/robot{target}/odom  # nav_msgs/Odometry per neighbour
     publish_tf: false            # broadcast stabilized_frame -> neighbour_frame on /tf

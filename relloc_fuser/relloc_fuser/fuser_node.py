@@ -8,11 +8,20 @@ Subscribes (namespace /robotN):
   odom                  nav_msgs/Odometry             own velocities (best effort)
   relloc/self_pose      nav_msgs/Odometry             optional SLAM pose in robotN/odom
   imu/data              sensor_msgs/Imu               attitude, to level body-frame measurements
+                                                      (older than ``attitude_timeout``: not used,
+                                                      counted ``unlevelled_attitude_*``, WARN)
+  /tf_static            tf2_msgs/TFMessage            sensor mounting robotN/relloc_sensor →
+                                                      robotN/base_link (else ``sensor_mount``)
   /relloc/tracks        relloc_msgs/TrackList         the team's lists (reliable, depth 10)
 Publishes:
   /relloc/tracks        its own list at ``broadcast_rate``
   relloc/estimates      relloc_msgs/RelativePoseArray the most likely track per robot
   relloc/markers        visualization_msgs/MarkerArray
+  relloc/neighbours/robotM/odom  nav_msgs/Odometry per neighbour M (``neighbour_odom_topic``):
+                        header robotN/base_stabilized, child robotN/relloc/robotM
+                        (``neighbour_frame``), pose and twist with covariance
+  /tf                   with ``publish_tf``: robotN/base_stabilized → robotN/relloc/robotM
+                        (:mod:`relloc_filters.node_frames`)
   /diagnostics          diagnostic_msgs/DiagnosticArray at 1 Hz
 
 Time: the fuser runs on message stamps. Inputs stamped up to ``reorder_tolerance``
@@ -53,7 +62,13 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from relloc_filters import validation
 from relloc_filters.geometry import leveling_rotation, quat_wxyz_yaw
-from relloc_filters.node_frames import FUSER_NEIGHBOUR_FRAME, declare_frame_parameters
+from relloc_filters.node_frames import (
+    FUSER_NEIGHBOUR_FRAME,
+    FUSER_NEIGHBOUR_ODOM,
+    NeighbourOutputs,
+    SensorMountFromTf,
+    declare_frame_parameters,
+)
 from relloc_filters.rangebearing import (
     ATTITUDE_IMU,
     ATTITUDE_STALE,
@@ -87,7 +102,7 @@ from relloc_fuser.msg_conv import (
     signed_list_to_msg,
     stamp_to_sec,
 )
-from relloc_msgs.msg import RangeBearing, RangeBearingArray, RelativePoseArray
+from relloc_msgs.msg import RangeBearing, RangeBearingArray, RelativePose, RelativePoseArray
 from relloc_msgs.msg import TrackList as TrackListMsg
 
 _PROB = FloatingPointRange(from_value=0.0, to_value=1.0, step=0.0)
@@ -343,7 +358,9 @@ class FuserNode(Node):
             float(g("default_elevation_variance").value),
         )
         self.attitude_timeout = float(g("attitude_timeout").value)
-        self.frames = declare_frame_parameters(self, self.robot_id, FUSER_NEIGHBOUR_FRAME)
+        self.frames = declare_frame_parameters(
+            self, self.robot_id, FUSER_NEIGHBOUR_FRAME, FUSER_NEIGHBOUR_ODOM
+        )
         self.converter = self.frames.converter()
         self.frame = self.frames.names.stabilized
         self.attitude = AttitudeLevel()
@@ -390,6 +407,11 @@ class FuserNode(Node):
         self._drain_ok = True
         self.tracks_pub = self.create_publisher(TrackListMsg, "/relloc/tracks", tq)
         self.est_pub = self.create_publisher(RelativePoseArray, "relloc/estimates", 10)
+        #: nav_msgs/Odometry per neighbour and (publish_tf) /tf, from relloc/estimates
+        self.outputs = NeighbourOutputs(self, self.frames, RelativePose.STATUS_LOST)
+        self.mount_tf = SensorMountFromTf(
+            self, self.frames.names, lambda m: setattr(self.converter, "mount", m)
+        )
         self.marker_pub = self.create_publisher(MarkerArray, "relloc/markers", 10)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_timer(1.0 / float(g("broadcast_rate").value), self._broadcast)
@@ -651,10 +673,10 @@ class FuserNode(Node):
             return
         est = self.fuser.estimates()
         t = self.fuser.t
-        if not publish_finite(
-            self, self.est_pub, estimates_to_msg(est, self.robot_id, self.frame, t), "estimates"
-        ):
+        est_msg = estimates_to_msg(est, self.robot_id, self.frame, t)
+        if not publish_finite(self, self.est_pub, est_msg, "estimates"):
             return
+        self.outputs.publish(est_msg)
         ma = MarkerArray()
         for rid, e in sorted(est.items()):
             for k, typ in enumerate((Marker.ARROW, Marker.SPHERE)):

@@ -216,8 +216,8 @@ def team_relpose_spec(scenario: str) -> str:
 
 def record_topics(robot_ids: Sequence[int]) -> list[str]:
     """Topics a run records (demo and scripts/team.sh): estimates, truth, the
-    track exchange and each robot's inputs."""
-    topics = ["/clock", "/relloc/tracks"]
+    track exchange, /tf and each robot's inputs."""
+    topics = ["/clock", "/relloc/tracks", "/tf", "/tf_static"]
     for rid in robot_ids:
         ns = f"/robot{rid}"
         topics += [
@@ -276,7 +276,8 @@ class Demo:
                 self._start("relloc_sim", "echo_node", namespace=ns, name=f"robot{rid}_echo")
                 continue
             for package, exe in ROBOT_NODES:
-                params: dict[str, Any] = {"use_sim_time": True, "robot_id": rid}
+                # publish_tf: base_link -> base_stabilized and the neighbours on /tf
+                params: dict[str, Any] = {"use_sim_time": True, "robot_id": rid, "publish_tf": True}
                 remaps: dict[str, str] = {}
                 if exe == "relative_pose_node":
                     extra, remaps = relative_pose_setup(rid, self.robot_types)

@@ -55,12 +55,25 @@ def starts_with_stamp(typestore: Any, msgtype: str) -> bool:
     return sub in ('std_msgs/msg/Header', 'builtin_interfaces/msg/Time')
 
 
-def cdr_stamp_ns(data: bytes) -> int | None:
-    """The leading Time (sec int32, nanosec uint32) of a CDR message, or None."""
-    if len(data) < 12:
+#: types that are a sequence of header-first messages (``/tf``): their log time with
+#: ``--timestamps header`` is the first element's stamp, behind the uint32 length
+SEQUENCES_OF_STAMPED = ('tf2_msgs/msg/TFMessage',)
+
+
+def stamp_offset(typestore: Any, msgtype: str) -> int | None:
+    """CDR byte offset of the message's leading stamp (4, or 8 for a sequence of stamped
+    messages such as tf2_msgs/TFMessage), or None when it has none."""
+    if msgtype in SEQUENCES_OF_STAMPED:
+        return 8
+    return 4 if starts_with_stamp(typestore, msgtype) else None
+
+
+def cdr_stamp_ns(data: bytes, offset: int = 4) -> int | None:
+    """The Time (sec int32, nanosec uint32) at CDR byte ``offset`` (4: leading), or None."""
+    if len(data) < offset + 8:
         return None
     little = data[1] & 1 == 1  # encapsulation: 0x0001 CDR_LE, 0x0000 CDR_BE
-    sec, nsec = struct.unpack_from('<iI' if little else '>iI', data, 4)
+    sec, nsec = struct.unpack_from('<iI' if little else '>iI', data, offset)
     if nsec >= 1_000_000_000:
         return None
     return sec * 1_000_000_000 + nsec
@@ -89,7 +102,7 @@ class RecorderNode(Node):
         self.depth = depth
         self.subs: dict[str, Any] = {}
         self.types: dict[str, str] = {}
-        self.header_stamped: dict[str, bool] = {}
+        self.header_stamped: dict[str, int | None] = {}
         self.count = 0
         self._discover()
         self.timer = self.create_timer(discovery_period, self._discover)
@@ -136,7 +149,7 @@ class RecorderNode(Node):
             qos, offered = self._qos(topic)
             self.writer.add_topic(topic, msgtype, [offered])
             self.types[topic] = msgtype
-            self.header_stamped[topic] = starts_with_stamp(self.writer.typestore, msgtype)
+            self.header_stamped[topic] = stamp_offset(self.writer.typestore, msgtype)
 
             # two parameters: rclpy passes (serialized bytes, MessageInfo)
             self.subs[topic] = self.create_subscription(
@@ -156,8 +169,9 @@ class RecorderNode(Node):
 
     def _on_message(self, topic: str, data: bytes, info: Any) -> None:
         t_ns = None
-        if self.timestamps == 'header' and self.header_stamped[topic]:
-            t_ns = cdr_stamp_ns(data)
+        offset = self.header_stamped[topic]
+        if self.timestamps == 'header' and offset is not None:
+            t_ns = cdr_stamp_ns(data, offset)
         if t_ns is None:
             t_ns = int(info['received_timestamp'])
         self.writer.write_raw(topic, self.types[topic], t_ns, data)

@@ -1,0 +1,144 @@
+"""The shared RangeBearing conversion (frames, mounting, levelling, unknown variances)
+and the static transform buffer behind the sensor-mount lookup (no ROS)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from relloc_filters import validation
+from relloc_filters.core.relpose.tracker import RelPoseTracker, TrackerConfig
+from relloc_filters.geometry import (
+    leveling_rotation,
+    polar_to_cartesian,
+    quat_wxyz_from_rpy,
+    quat_wxyz_to_rotmat,
+)
+from relloc_filters.rangebearing import (
+    DEFAULT_AZIMUTH_VARIANCE,
+    DEFAULT_ELEVATION_VARIANCE,
+    DEFAULT_RANGE_VARIANCE,
+    AttitudeLevel,
+    FrameNames,
+    RangeBearingConverter,
+    SensorMount,
+    UnknownVariances,
+)
+from relloc_filters.tfbuffer import StaticTfBuffer, Transform
+
+FRAMES = FrameNames.for_robot(3)
+Q_TILT = quat_wxyz_from_rpy(0.2, -0.1, 0.7)
+L_TILT = leveling_rotation(Q_TILT)
+UNK = UnknownVariances()
+
+
+def test_frame_names_from_patterns_and_unknown_frames_rejected():
+    assert FRAMES == FrameNames(
+        "robot3/base_link", "robot3/base_stabilized", "robot3/relloc_sensor"
+    )
+    conv = RangeBearingConverter(FRAMES)
+    with pytest.raises(validation.Rejected) as e:
+        conv.to_stabilized("robot4/base_link", 2.0, 0.0, 0.0, 0, 0, 0, UNK, np.eye(3))
+    assert e.value.reason == "unknown_frame"
+
+
+def test_base_frame_is_levelled_stabilized_is_not_sensor_gets_mounting_first():
+    mount = SensorMount.from_xyz_rpy(0.2, -0.05, 0.3, 0.0, 0.0, math.pi / 2)
+    conv = RangeBearingConverter(FRAMES, mount)
+    r, az, el = 3.0, 0.4, 0.1
+    p = polar_to_cartesian(r, az, el)
+    y_base, _ = conv.to_stabilized("robot3/base_link", r, az, el, 1e-4, 1e-4, 1e-4, UNK, L_TILT)
+    np.testing.assert_allclose(y_base, L_TILT @ p, atol=1e-12)
+    y_empty, _ = conv.to_stabilized("", r, az, el, 1e-4, 1e-4, 1e-4, UNK, L_TILT)
+    np.testing.assert_allclose(y_empty, y_base, atol=1e-12)  # no frame = the body frame
+    y_st, _ = conv.to_stabilized("robot3/base_stabilized", r, az, el, 1e-4, 1e-4, 1e-4, UNK, L_TILT)
+    np.testing.assert_allclose(y_st, p, atol=1e-12)
+    y_s, R_s = conv.to_stabilized("robot3/relloc_sensor", r, az, el, 1e-4, 1e-4, 1e-4, UNK, L_TILT)
+    Rm = quat_wxyz_to_rotmat(quat_wxyz_from_rpy(0.0, 0.0, math.pi / 2))
+    np.testing.assert_allclose(y_s, L_TILT @ (Rm @ p + [0.2, -0.05, 0.3]), atol=1e-12)
+    # a rotation changes the covariance's orientation, not its size
+    assert np.trace(R_s) == pytest.approx(
+        np.trace(conv.to_stabilized("", r, az, el, 1e-4, 1e-4, 1e-4, UNK, L_TILT)[1])
+    )
+
+
+def test_unknown_variances_are_the_sensors_measured_figures():
+    assert DEFAULT_RANGE_VARIANCE == pytest.approx(0.0097**2, rel=0.07)  # σ_r 9.7 mm → 10 mm
+    assert math.degrees(math.sqrt(DEFAULT_AZIMUTH_VARIANCE)) == pytest.approx(5.8)
+    assert math.degrees(math.sqrt(DEFAULT_ELEVATION_VARIANCE)) == pytest.approx(25.0)
+    conv = RangeBearingConverter(FRAMES)
+    r = 2.0
+    _, R0 = conv.to_stabilized("", r, 0.0, 0.0, 0.0, 0.0, 0.0, UNK, np.eye(3))
+    # at azimuth 0 the covariance is diag(var_r, r² var_az, r² var_el)
+    np.testing.assert_allclose(
+        np.diag(R0),
+        [
+            DEFAULT_RANGE_VARIANCE,
+            r**2 * DEFAULT_AZIMUTH_VARIANCE,
+            r**2 * DEFAULT_ELEVATION_VARIANCE,
+        ],
+        rtol=1e-12,
+    )
+    with pytest.raises(ValueError):
+        UnknownVariances(range_variance=0.0)
+
+
+def test_attitude_level_times_out():
+    a = AttitudeLevel()
+    assert a.state(0.0, 1.0) == "none"
+    a.update(10.0, L_TILT)
+    assert a.state(10.5, 1.0) == "imu/data"
+    np.testing.assert_array_equal(a.rotation(10.5, 1.0), L_TILT)
+    assert a.state(11.5, 1.0) == "stale"
+    np.testing.assert_array_equal(a.rotation(11.5, 1.0), np.eye(3))
+    a.update(9.0, np.eye(3))  # an older attitude never replaces a newer one
+    np.testing.assert_array_equal(a.rotation(10.5, 1.0), L_TILT)
+
+
+def test_tracker_uses_the_frame_of_each_fix():
+    conv = RangeBearingConverter(FRAMES, SensorMount.from_xyz_rpy(1.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+    cfg = TrackerConfig(init_window=0.0)
+    for frame, expect_x in (("robot3/relloc_sensor", 3.0), ("robot3/base_link", 2.0)):
+        tr = RelPoseTracker(cfg, conv)
+        assert tr.on_range_bearing(1.0, 5, 2.0, 0.0, 0.0, 1e-4, 1e-4, 1e-4, frame_id=frame)
+        (est,) = tr.estimates(1.0)
+        assert est.x[0] == pytest.approx(expect_x)
+    tr = RelPoseTracker(cfg, conv)
+    assert not tr.on_range_bearing(1.0, 5, 2.0, 0.0, 0.0, 0, 0, 0, frame_id="map")
+    assert tr.rejected["range_bearing_unknown_frame"] == 1
+
+
+def test_reconfigure_changes_live_fields_and_refuses_the_rest():
+    tr = RelPoseTracker(TrackerConfig(init_window=0.0))
+    assert tr.on_range_bearing(1.0, 2, 2.0, 0.0, 0.0, 1e-4, 1e-4, 1e-4)
+    tr.reconfigure(gate_chi2=1e-9, lost_after=0.5)
+    assert tr.cfg.gate_chi2 == 1e-9 and tr.tracks[2].buf.filter.gate == 1e-9
+    assert not tr.on_range_bearing(1.1, 2, 2.02, 0.01, 0.0, 1e-4, 1e-4, 1e-4)
+    assert tr.rejected["gate"] == 1
+    with pytest.raises(ValueError, match="filter_type"):
+        tr.reconfigure(filter_type="ekf")
+    with pytest.raises(ValueError):
+        tr.reconfigure(default_range_variance=-1.0)
+    assert tr.cfg.default_range_variance > 0.0 and tr.cfg.gate_chi2 == 1e-9
+
+
+def test_static_buffer_chains_and_inverts():
+    buf = StaticTfBuffer()
+    q_mast = quat_wxyz_from_rpy(0.0, 0.0, math.pi / 2)
+    buf.set("robot1/base_link", "robot1/mast", Transform.of([0.1, 0.0, 0.5], q_mast))
+    buf.set("robot1/mast", "robot1/relloc_sensor", Transform.of([0.2, 0.0, 0.0], [1, 0, 0, 0]))
+    buf.set("robot2/base_link", "robot2/relloc_sensor", Transform())
+    tf = buf.lookup("robot1/base_link", "robot1/relloc_sensor")
+    assert tf is not None
+    # the sensor origin is 0.2 m along the mast's x, which points along base_link's y
+    np.testing.assert_allclose(tf.translation, [0.1, 0.2, 0.5], atol=1e-12)
+    back = buf.lookup("robot1/relloc_sensor", "robot1/base_link")
+    assert back is not None
+    both = tf.compose(back)
+    np.testing.assert_allclose(both.translation, 0.0, atol=1e-12)
+    assert abs(both.q_wxyz[0]) == pytest.approx(1.0)
+    assert buf.lookup("robot1/base_link", "robot2/relloc_sensor") is None  # other tree
+    with pytest.raises(ValueError):
+        buf.set("a", "a", Transform())
