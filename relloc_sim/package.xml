@@ -27,6 +27,7 @@
   <!-- rosbags (bag reading/writing without the ROS runtime) has no rosdep key:
        it is pip-only, pinned in requirements.txt (scripts/setup.sh installs it). -->
 
+  <test_depend>tf2_msgs</test_depend>
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
   <test_depend>python3-psutil</test_depend>

@@ -14,8 +14,9 @@ Subscribes (best-effort, sensor-data QoS, REP 2003)
     (an odometry pose in a gravity-aligned frame, REP 105; all zeros = the
     body is level); ``/tf_static`` — the sensor mounting ``robotN/relloc_sensor →
     robotN/base_link`` for fixes in the sensor frame (else the ``sensor_mount``
-    parameter; fixes in other frames than sensor/base/stabilized are rejected). A neighbour's ``/robotM/odom`` is not reachable in
-    general, so communicated velocities come in on this relay topic (a
+    parameter; fixes in other frames than sensor/base/stabilized are rejected).
+    A neighbour's ``/robotM/odom`` is not reachable in general, so communicated
+    velocities come in on this relay topic (a
     simulated team may remap it to ``/robotM/odom``); [0] = none. (A name
     token may not start with a digit, hence ``robot<id>``, not ``<id>``.)
 
@@ -31,7 +32,8 @@ Publishes
     monitor); beside it ``relloc/relative_poses/robot<M>/odom`` (nav_msgs/Odometry per
     target, child frame ``robotN/relloc_iekf/robotM``) and, with ``publish_tf``, ``/tf``
     ``robotN/base_stabilized → robotN/relloc_iekf/robotM``
-    (:mod:`relloc_filters.node_frames`; names are parameters); ``/diagnostics`` at 1 Hz with the input/rejection counters
+    (:mod:`relloc_filters.node_frames`; names are parameters); ``/diagnostics`` at 1 Hz
+    with the input/rejection counters
     (``rejected_<stream>_<reason>``, reasons of :mod:`relloc_filters.validation`),
     the attitude source (``imu/data``, or "assumed level" when none was received or
     the last is older than ``attitude_timeout``: WARN) and ``resets_time_jump``.
