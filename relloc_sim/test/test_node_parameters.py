@@ -196,7 +196,8 @@ def test_live_parameter_over_ros_changes_the_tracker_and_read_only_ones_are_refu
             nonlocal k
             for _ in range(count):
                 seen = node.tracker.accepted["range_bearing"] + node.tracker.rejected["gate"]
-                pub.publish(_fix(10.0 + 0.1 * k, k))
+                # stamped now: the node checks stamps against its clock
+                pub.publish(_fix(client.get_clock().now().nanoseconds * 1e-9, k))
                 k += 1
                 spin_until(
                     client,

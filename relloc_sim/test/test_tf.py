@@ -132,7 +132,7 @@ def test_relpose_mount_from_tf_static_and_neighbour_tf_and_odometry():
             ), mount
             for k in range(200):
                 m = RangeBearing()
-                m.header.stamp.sec, m.header.stamp.nanosec = 5 + k // 10, (k % 10) * 100_000_000
+                m.header.stamp = peer.get_clock().now().to_msg()  # checked against the clock
                 m.header.frame_id = "robot1/relloc_sensor"
                 m.observer_id, m.target_id = 1, 2
                 m.range, m.azimuth = 2.0, 0.0  # straight ahead of the sensor
