@@ -227,6 +227,10 @@ class SensorMountFromTf:
         self._on_mount = on_mount
         self._node = node
         self._last: Transform | None = None
+        node.get_logger().info(
+            f"sensor mounting {names.sensor} in {names.base}: parameter sensor_mount until "
+            "/tf_static has it (diagnostics: sensor_mount_source)"
+        )
         try:
             msg_type = tf_message_type()
         except RuntimeError as exc:
