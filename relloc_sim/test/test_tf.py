@@ -130,7 +130,7 @@ def test_relpose_mount_from_tf_static_and_neighbour_tf_and_odometry():
             assert spin_until(
                 peer, lambda: node.tracker.converter.mount.source == "tf", 10.0, executor=ex
             ), mount
-            for k in range(200):
+            for _ in range(200):
                 m = RangeBearing()
                 m.header.stamp = peer.get_clock().now().to_msg()  # checked against the clock
                 m.header.frame_id = "robot1/relloc_sensor"
