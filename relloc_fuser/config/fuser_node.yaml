@@ -43,7 +43,6 @@
     blame_window: 5.0            # [s] two peers failing within it: blame the local estimate
     consistency_warmup: 5.0      # [s] local tracks younger than this are not used by the check
     max_tracks: 512              # received lists with more tracks are rejected
-    team_key_file: ""            # HMAC team key file (hex or raw, >= 16 bytes); "" = unsigned
     neighbourhood_k: 8           # track and fuse only the k nearest robots (+ keep); 0 = all-to-all
     neighbourhood_range: 0.0     # [m] only robots within this distance; 0 = any distance
     neighbourhood_keep: [0]      # robot ids always tracked and fused; [0] = none
@@ -61,3 +60,7 @@
     neighbour_frame: robot{id}/relloc/robot{target}  # child frame on /tf (relative_pose_node: robot{id}/relloc_iekf/robot{target})
     neighbour_odom_topic: relloc/neighbours/robot{target}/odom  # nav_msgs/Odometry per neighbour
     publish_tf: false            # broadcast stabilized_frame -> neighbour_frame on /tf
+    session_echo: true           # a peer's new session needs a list echoing ours (anti-replay)
+    peer_rate: 10.0              # [Hz] authentic lists fused per sender at most
+    max_list_rate: 200.0         # [Hz] lists taken from /relloc/tracks at most
+    team_key_file: ""            # HMAC team key file: >= 64 hex digits, mode 600; "" = unsigned

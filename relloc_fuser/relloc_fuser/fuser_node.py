@@ -55,7 +55,7 @@ from rclpy.exceptions import InvalidHandle
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
-from rclpy.serialization import serialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 from rclpy.subscription import Subscription
 from sensor_msgs.msg import Imu
 from visualization_msgs.msg import Marker, MarkerArray
@@ -86,13 +86,14 @@ from relloc_filters.rosutil import (
     publish_finite,
     spin,
 )
-from relloc_filters.validation import RateLimiter
+from relloc_filters.validation import RateLimiter, Rejected
 from relloc_fuser.auth import TeamKey
 from relloc_fuser.core.encoding import DeltaEncoder
 from relloc_fuser.core.fuser import Fuser, Measurement
 from relloc_fuser.core.guard import Plausibility, check_stamp
 from relloc_fuser.core.intake import ENCODINGS, TrackListIntake, seal
 from relloc_fuser.core.params import FuserParams
+from relloc_fuser.core.peek import peek_track_list
 from relloc_fuser.core.schedule import ListScheduler
 from relloc_fuser.core.tracks import TrackList
 from relloc_fuser.msg_conv import (
@@ -288,7 +289,15 @@ _PARAMETERS: list[tuple[str, object, str, object]] = [
         _POS,
     ),
     ("full_list_every", 5, "with delta lists: a complete list every this many", _COUNT),
-    ("team_key_file", "", "file with the team's HMAC key (hex or raw); '' = unsigned lists", None),
+    (
+        "session_echo",
+        True,
+        "confirm a peer's new session only by a list echoing ours (replays across restarts)",
+        None,
+    ),
+    ("peer_rate", 10.0, "[Hz] authentic lists fused per sender at most (burst 5)", _RATE_IN),
+    ("max_list_rate", 200.0, "[Hz] lists deserialized from /relloc/tracks at most", _RATE_IN),
+    ("team_key_file", "", "team HMAC key file: >= 64 hex digits, mode 600; '' = unsigned", None),
 ]
 
 
@@ -351,6 +360,8 @@ class FuserNode(Node):
                 ("imu", 2.0 * rate),
             )
         }
+        list_rate = float(g("max_list_rate").value)
+        self._limits["tracks"] = RateLimiter(list_rate, burst=max(5.0, 0.25 * list_rate))
         self.max_scan_size = int(g("max_scan_size").value)
         self.unknown_variances = UnknownVariances(
             float(g("default_range_variance").value),
@@ -377,6 +388,8 @@ class FuserNode(Node):
             self.key,
             max_age=self.params.max_list_age,
             max_tracks=int(g("max_tracks").value),
+            require_echo=bool(g("session_echo").value),
+            peer_rate=float(g("peer_rate").value),
         )
         self.encoding = str(g("list_encoding").value)
         if self.encoding not in ENCODINGS:
@@ -401,7 +414,8 @@ class FuserNode(Node):
             sub(Odometry, "odom", self._on_odom, sensor),
             sub(Odometry, "relloc/self_pose", self._on_self_pose, sensor),
             sub(Imu, "imu/data", self._on_imu, sensor),
-            sub(TrackListMsg, "/relloc/tracks", self._on_tracks, tq),
+            # raw: the cheap checks run on the serialized list (core/peek.py)
+            sub(TrackListMsg, "/relloc/tracks", self._on_tracks, tq, raw=True),
         ]
         self.inputs_applied_at_tick = 0
         self._drain_ok = True
@@ -581,13 +595,50 @@ class FuserNode(Node):
         self.attitude.update(t, leveling_rotation(qv / np.linalg.norm(qv)))  # thesis §3.3.4
 
     @guarded("tracks")
-    def _on_tracks(self, msg: TrackListMsg) -> None:
+    def _on_tracks(self, data: bytes | TrackListMsg) -> None:
+        """A received list, serialized (the subscription is raw) or as a message.
+
+        Serialized: the leading fields are read without deserializing
+        (:func:`~relloc_fuser.core.peek.peek_track_list`) and the intake's cheap
+        checks run on them; only a list that passes is deserialized, admitted
+        (authenticated, decoded) and queued for the list budget. A flood of large
+        forged lists thus costs a few microseconds a list instead of ~60 µs a track.
+        """
+        now = self._now()
+        prechecked = False
+        if isinstance(data, TrackListMsg) and data.sender_id == self.robot_id:
+            return  # own list, echoed by DDS
+        if isinstance(data, bytes | bytearray | memoryview):
+            head = peek_track_list(bytes(data))
+            if head is not None:
+                reason = self.intake.precheck(
+                    head.sender_id, head.sequence, head.stamp_sec, head.stamp_nanosec,
+                    head.n_tracks, now, len(data),
+                )  # fmt: skip
+                if reason is not None:
+                    self.intake.count(reason)  # "own" (DDS echo) is not counted
+                    return
+                prechecked = True
+        # what passed the cheap checks costs deserialization and an HMAC: topic budget
+        try:
+            self._budget("tracks")
+        except Rejected:
+            self.intake.count("rate_exceeded_topic")
+            return
+        if not isinstance(data, TrackListMsg):
+            try:
+                msg = deserialize_message(bytes(data), TrackListMsg)
+            except Exception:  # rclpy raises several types for bad CDR
+                self.intake.count("malformed")
+                return
+        else:
+            msg = data
         if msg.sender_id == self.robot_id:
             return  # own list, echoed by DDS
         try:
             env = signed_list_from_msg(msg)
         except (ValueError, TypeError, OverflowError):
-            self.intake.rejected["malformed"] += 1
+            self.intake.count("malformed")
             return
         f = self.fuser
         # sender outside the neighbourhood: dropped before authentication and decoding
@@ -596,8 +647,7 @@ class FuserNode(Node):
             env.sender_id, env.tracks or env.compact, f.mixtures, f.t or 0.0, commit=False
         ):
             return
-        now = self._now()
-        got = self.intake.admit(env, now)  # authenticated and decoded, or counted
+        got = self.intake.admit(env, now, prechecked)  # authenticated and decoded, or counted
         if isinstance(got, TrackList):
             self.schedule.offer(env.sender_id, got, now)
         self._fuse_due(now)
@@ -659,7 +709,9 @@ class FuserNode(Node):
         tracks, base = self.delta.encode(lst)
         if tracks is not lst.tracks:
             lst = replace(lst, tracks=tracks)
-        msg = signed_list_to_msg(seal(lst, self.key, self.encoding, base), self.frame)
+        heard = self.intake.heard(self._now())
+        env = seal(lst, self.key, self.encoding, base, self.intake.session, heard)
+        msg = signed_list_to_msg(env, self.frame)
         if not publish_finite(self, self.tracks_pub, msg, "tracks_out"):
             return
         self.lists_sent += 1
@@ -733,6 +785,10 @@ class FuserNode(Node):
             kv.append(KeyValue(key=f"quarantines_robot{rid}", value=str(n)))
         for rid, n in sorted(self.intake.accepted.items()):
             kv.append(KeyValue(key=f"lists_received_robot{rid}", value=str(n)))
+        for rid, lead in sorted(self.intake.offsets.items()):
+            if lead > 0.0:
+                kv.append(KeyValue(key=f"clock_lead_robot{rid}_s", value=f"{lead:.3f}"))
+        kv.append(KeyValue(key="peers_evicted", value=str(self.intake.verifier.evicted)))
         for rid, t in sorted(self.fuser.last_exchange.items()):
             age = (now - t) if now is not None else float("nan")
             kv.append(KeyValue(key=f"last_exchange_robot{rid}_age_s", value=f"{age:.2f}"))

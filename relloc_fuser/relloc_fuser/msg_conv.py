@@ -14,10 +14,9 @@ import numpy as np
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point, Quaternion
 
-from relloc_fuser.core.encoding import CompactData
 from relloc_fuser.core.fuser import Estimate
 from relloc_fuser.core.intake import SignedList, seal, split_stamp
-from relloc_fuser.core.tracks import TrackData, TrackList
+from relloc_fuser.core.tracks import TrackList
 from relloc_msgs.msg import CompactTrack as CompactTrackMsg
 from relloc_msgs.msg import RelativePose, RelativePoseArray
 from relloc_msgs.msg import Track as TrackMsg
@@ -85,17 +84,18 @@ def signed_list_to_msg(env: SignedList, frame_id: str) -> TrackListMsg:
     msg.base_sequence = int(env.base_sequence)
     msg.key_id = env.key_id
     msg.auth_tag = list(env.tag)
+    msg.session = int(env.session)
+    msg.heard_sessions = [int(h) for h in env.heard]
     return msg
 
 
 def signed_list_from_msg(msg: TrackListMsg) -> SignedList:
     """relloc_msgs/TrackList → :class:`SignedList` for :class:`TrackListIntake`.
 
-    Array fields are copied as they arrived (this rclpy does not check fixed
-    array lengths; the intake rejects wrong lengths).
+    The tracks and compact tracks stay the received messages (converted only once
+    the list has passed the checks, :meth:`SignedList.to_track_list`); this rclpy
+    does not check fixed array lengths, the intake rejects wrong ones.
     """
-    tracks = tuple(TrackData.from_fields(m) for m in msg.tracks)
-    compact = tuple(CompactData.from_fields(m) for m in msg.compact_tracks)
     return SignedList(
         int(msg.key_id),
         bytes(msg.auth_tag),
@@ -103,9 +103,11 @@ def signed_list_from_msg(msg: TrackListMsg) -> SignedList:
         int(msg.sequence),
         int(msg.header.stamp.sec),
         int(msg.header.stamp.nanosec),
-        tracks,
-        compact,
+        tuple(msg.tracks),
+        tuple(msg.compact_tracks),
         int(msg.base_sequence),
+        int(msg.session),
+        tuple(int(h) for h in msg.heard_sessions),
     )
 
 

@@ -167,8 +167,8 @@ def test_delta_without_its_complete_list_is_dropped_and_robot_set_change_forces_
 
 
 def test_compact_and_delta_fields_are_signed() -> None:
-    key = TeamKey(b"k" * 32)
-    lst = _lists(1, 5)[0]
+    key = TeamKey(bytes(range(100, 132)))
+    lst = replace(_lists(1, 5)[0], stamp=0.4)  # a zero stamp reads as unset (issue 20)
     env = seal(lst, key, "float32")
     assert not env.tracks and len(env.compact) == 4
     ver = TrackListVerifier(key)
@@ -190,12 +190,13 @@ def test_compact_and_delta_fields_are_signed() -> None:
 
 
 def test_intake_accepts_compact_and_delta_lists_end_to_end() -> None:
-    key = TeamKey(b"z" * 32)
+    key = TeamKey(bytes(range(150, 182)))
     f = Fuser(9, seed=0)
     f.advance(0.0)
-    intake = TrackListIntake(f, key, max_age=50.0, max_future=50.0)
+    intake = TrackListIntake(f, key, max_age=50.0, max_future=50.0, require_echo=False)
     enc = DeltaEncoder(0.5, full_every=4)
     for lst in _lists(8, 6):
+        lst = replace(lst, stamp=lst.stamp + 1.0)  # a zero stamp reads as unset (issue 20)
         f.advance(lst.stamp)
         tracks, base = enc.encode(lst)
         env = seal(replace(lst, tracks=tracks), key, "float32", base)

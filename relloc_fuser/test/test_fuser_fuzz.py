@@ -31,6 +31,8 @@ from relloc_fuser.msg_conv import signed_list_from_msg, signed_list_to_msg
 from relloc_fuser.synthetic import RobotSpec, Scenario, oscillating, run
 
 KEY = TeamKey(bytes(range(32)))
+#: the receiving intake's session; most fuzzed lists echo it (the others: unconfirmed_session)
+SESSION = 0x5EED
 T_NOW = 12.0
 SETTINGS = settings(
     max_examples=120,
@@ -95,15 +97,19 @@ def _list(draw) -> SignedList:
     sec = draw(st.one_of(st.integers(11, 13), st.integers(-(2**31), 2**31 - 1)))
     nsec = draw(st.integers(0, 2**32 - 1))
     seq = draw(st.integers(0, 2**32 - 1))
+    session = draw(st.sampled_from([1, 2**64 - 1, SESSION]))
+    heard = draw(st.sampled_from([(SESSION,), (SESSION, 3), (), (4,)]))
     tag = b""
     key_id = 0
     if draw(st.booleans()):
         try:
-            tag = sign(KEY, sender, seq, sec, nsec, tracks)
+            tag = sign(KEY, sender, seq, sec, nsec, tracks, session=session, heard=heard)
             key_id = KEY.key_id
         except ValueError:
             tag, key_id = bytes(32), KEY.key_id
-    return SignedList(key_id, tag, sender, seq, sec, nsec, tuple(tracks))
+    return SignedList(
+        key_id, tag, sender, seq, sec, nsec, tuple(tracks), session=session, heard=heard
+    )
 
 
 @pytest.fixture(scope="module")
@@ -125,6 +131,7 @@ OUTCOMES: defaultdict[str, Counter[str]] = defaultdict(Counter)
 def _check(base: Fuser, env: SignedList, key: TeamKey | None, outcomes: Counter[str]) -> None:
     f = copy.deepcopy(base)
     intake = TrackListIntake(f, key, max_age=2.0, max_tracks=64)
+    intake.verifier.session = SESSION
     msg = signed_list_to_msg(env, "robot2/base_stabilized")
     res = intake.receive(signed_list_from_msg(msg), T_NOW)
     outcomes[res.reason or "accepted"] += 1
@@ -174,7 +181,8 @@ def test_fuzz_plausible_lists_keep_estimates_finite(converged: Fuser, data) -> N
             )
         )
     sec = data.draw(st.integers(10, 12))
-    env = SignedList(0, b"", 2, data.draw(st.integers(0, 10**6)), sec, 0, tuple(tracks))
+    seq = data.draw(st.integers(0, 10**6))
+    env = SignedList(0, b"", 2, seq, sec, 0, tuple(tracks), session=1, heard=(SESSION,))
     _check(converged, env, None, OUTCOMES["plausible"])
 
 

@@ -4,7 +4,10 @@ A forged, replayed, unsigned, stale or malformed TrackList never changes any
 estimate: the same simulated team is run twice through the node's intake,
 once clean and once with attacker lists interleaved before every genuine
 delivery, and every fuser ends with bit-identical estimates, while every
-attack is counted by its reason.
+attack is counted by its reason. Lists carry the sender's session and the
+sessions it heard (the echo that confirms a session, relloc_fuser.auth): a
+sender's first lists, sent before it heard a receiver, are refused as
+``unconfirmed_session`` in both runs alike.
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ from relloc_fuser.core.tracks import KIND_ROBOT, TrackData, TrackList
 from relloc_fuser.synthetic import RobotSpec, Scenario, oscillating, run
 
 KEY = TeamKey(bytes(range(32)))
-WRONG = TeamKey(b"not-the-team-key-at-all!")
+WRONG = TeamKey(b"not-the-team-key-at-all, 32 bytes")
 FALSE_POS = (7.5, -6.0, 0.0)  # where the attacker claims robot 9 / the victims' peers are
 
 
@@ -58,13 +61,20 @@ class Team:
 
     def deliver(self, f: Fuser, lst: TrackList, t: float) -> None:
         intake = self.intake(f)
-        env = seal(lst, KEY)
+        sender = self.intakes.get(lst.sender_id)
+        session = sender.session if sender is not None else 0
+        heard = sender.heard(t) if sender is not None else ()
+        env = seal(lst, KEY, session=session, heard=heard)
         if self.attack:
             for bad in self._attacks(env, t, self.captured.setdefault(f.id, [])):
                 res = intake.receive(bad, t)
                 assert not res.accepted, res
                 self.results[res.reason] += 1
         res = intake.receive(env, t)
+        self.results["genuine_" + (res.reason or "accepted")] += 1
+        if res.reason == "unconfirmed_session":  # sent before the sender heard us
+            assert t < 2.6, res
+            return
         assert res.accepted, res
         self.captured.setdefault(f.id, []).append(env)
 
@@ -85,8 +95,8 @@ class Team:
             replace(env, tracks=fake),
             # the same list without a tag
             replace(env, key_id=0, tag=b""),
-            # a stamp pushed into the future (tag no longer matches)
-            replace(env, stamp_sec=sec + 30),
+            # a stamp moved by 0.5 s (tag no longer matches)
+            replace(env, stamp_nanosec=(nsec + 500_000_000) % 1_000_000_000),
             # a state of 7 values (the Track message does not check lengths)
             replace(env, tracks=(replace(env.tracks[0], state=env.tracks[0].state[:7]),)),
         ]
@@ -135,19 +145,27 @@ def test_attacks_never_change_any_estimate() -> None:
     rej = Counter()
     for r in attacked.intakes.values():
         rej.update(r.rejected)
-    assert rej == attacked.results
-    assert rej["wrong_key"] == n
-    assert rej["forged"] == 4 * n  # made-up tag, added track, moved stamp, 7-value state
-    assert rej["unsigned"] == n
-    assert rej["replayed"] == 2 * (n - 3)  # each receiver's first delivery has nothing to replay
+    unconfirmed = clean.results["genuine_unconfirmed_session"]
+    assert 0 < unconfirmed == attacked.results["genuine_unconfirmed_session"] <= 12
+    attacks = Counter({k: v for k, v in attacked.results.items() if not k.startswith("genuine")})
+    rej["unconfirmed_session"] -= unconfirmed
+    assert +rej == attacks
+    assert rej["wrong_key"] == n + unconfirmed
+    # made-up tag, added track, 7-value state; the moved stamp: forged, or replayed
+    # when moved back behind the last accepted list (checked first, no HMAC needed)
+    assert rej["forged"] + rej["replayed"] >= 4 * n
+    assert rej["unsigned"] == n + unconfirmed
+    # replays (each receiver's first delivery has nothing to replay): refused as replayed,
+    # or as stale first when older than the freshness window
+    assert rej["replayed"] + rej["stale"] >= 2 * (n - 3)
     assert rej["stale"] >= 1 and rej["future"] >= 1
-    assert sum(clean.intakes[r].rejected.total() for r in clean.intakes) == 0
+    assert sum(clean.intakes[r].rejected.total() for r in clean.intakes) == unconfirmed
 
 
 def test_intake_rejects_oversized_and_invalid_lists_before_the_fuser() -> None:
     f = Fuser(1)
     f.odometry(0.0, np.zeros(3), 0.0)
-    intake = TrackListIntake(f, None, max_tracks=4)
+    intake = TrackListIntake(f, None, max_tracks=4, require_echo=False)
     good = _fake_track(2)
     base = TrackList(5, 1, 0.5, (good,))
     assert intake.receive(seal(base, None), 0.5).accepted

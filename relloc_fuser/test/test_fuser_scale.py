@@ -189,10 +189,10 @@ def test_forged_list_cannot_replace_a_genuine_one_in_the_budget_queue() -> None:
     from relloc_fuser.auth import TeamKey
     from relloc_fuser.core.intake import IntakeResult, TrackListIntake, seal
 
-    key = TeamKey(b"q" * 32)
+    key = TeamKey(bytes(range(200, 232)))
     g = {r: np.array([2.0 * r, 0.0, 0.0, 0.0]) for r in range(1, 4)}
     f1 = _fuser(1, g, FuserParams())
-    intake = TrackListIntake(f1, key, max_age=50.0, max_future=50.0)
+    intake = TrackListIntake(f1, key, max_age=50.0, max_future=50.0, require_echo=False)
     sch: ListScheduler = ListScheduler(budget=1.0, burst=1.0)
     sch.due(0.0)  # spend the token: lists wait
     peer = _fuser(2, g, FuserParams())

@@ -23,3 +23,11 @@ CompactTrack[] compact_tracks
 # whose tracks changed beyond the sender's threshold since that complete list; every
 # other robot keeps its tracks of that list (the robot set is the same).
 uint32 base_sequence
+
+# Sessions (issue 20; both signed with the rest, see relloc_fuser/auth.py): a random
+# nonce the sender's fuser draws at every start (and after a clock reset), and the
+# sessions of the peers it heard in the last 10 s. A receiver confirms a sender's new
+# session only from a list that echoes the receiver's own current session, so lists
+# recorded before a restart or in an earlier run of a repeating clock are refused.
+uint64 session                  # sender's session nonce; 0 = none (unsessioned sender)
+uint64[] heard_sessions         # sessions of the peers heard recently (at most 256)

@@ -59,6 +59,7 @@ class AttackWatcher(Watcher):
 def test_forged_and_replayed_lists_never_reach_the_estimates(tmp_path: Path) -> None:
     key_file = tmp_path / "team.key"
     key_file.write_text("8899aabbccddeeff00112233445566778899aabbccddeeff0011223344556677\n")
+    key_file.chmod(0o600)  # a key file others can read is refused
     with procs.ProcessGroup(domain_id=DOMAIN) as group, procs.ros_context(DOMAIN) as ctx:
         import rclpy
 

@@ -118,6 +118,7 @@ def test_three_fusers_converge_survive_kill_and_rejoin(tmp_path: Path) -> None:
     """Signed exchange (team HMAC key, relloc_fuser.auth) end to end."""
     key_file = tmp_path / "team.key"
     key_file.write_text("00112233445566778899aabbccddeeff00112233445566778899aabbccddeeff\n")
+    key_file.chmod(0o600)  # a key file others can read is refused
     with procs.ProcessGroup(domain_id=DOMAIN) as group, procs.ros_context(DOMAIN) as ctx:
         import rclpy
 

@@ -30,7 +30,7 @@ from relloc_fuser.msg_conv import signed_list_to_msg
 from relloc_msgs.msg import TrackList as TrackListMsg
 
 FALSE_POS = (7.5, -6.0, 0.0)
-WRONG = TeamKey(b"the-attackers-own-key-0123")
+WRONG = TeamKey(b"the-attackers-own-key-0123456789")
 
 
 def _track(robot_id: int, kind: int = KIND_ROBOT) -> TrackData:
