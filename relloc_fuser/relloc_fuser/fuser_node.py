@@ -24,9 +24,21 @@ Publishes:
                         (:mod:`relloc_filters.node_frames`)
   /diagnostics          diagnostic_msgs/DiagnosticArray at 1 Hz
 
-Time: the fuser runs on message stamps. Inputs stamped up to ``reorder_tolerance``
-seconds before the fuser's time are applied at the fuser's time (counted as
-``late_clamped``); older ones are rejected and counted.
+Time: the fuser runs on message stamps. Every own input's stamp is first judged
+against the node clock (issue 20, :func:`relloc_fuser.core.guard.check_stamp`:
+unset, invalid, more than ``max_input_future`` ahead or ``max_input_age`` behind
+are rejected and counted), after its magnitudes (:class:`~relloc_fuser.core.guard.
+Plausibility`). Inputs stamped up to ``reorder_tolerance`` seconds before the
+fuser's time are applied at the fuser's time (counted as ``late_clamped``);
+older ones are rejected and counted. Peer lists never move the fuser's time.
+
+Robustness (issue 20): every callback and timer runs under
+:func:`relloc_filters.rosutil.guarded` (an exception no check foresaw rejects
+that message, is counted as ``rejected_<source>_exception_<Type>`` and the node
+carries on); each input topic has a rate limit (``max_input_rate``); outputs are
+published only when finite (:func:`relloc_filters.rosutil.publish_finite`).
+``/relloc/tracks`` is taken serialized and checked cheaply before it is
+deserialized (:mod:`relloc_fuser.core.intake`, :mod:`relloc_fuser.core.peek`).
 
 Latency: an estimate (or track list) published at a timer tick includes every input
 the node had received before the tick. rclpy's executor runs a ready timer before the
