@@ -381,6 +381,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--sizes", default="", help="default 5,10,20,50,100 (quick: 5,10,20)")
     ap.add_argument("--accuracy-sizes", default="", help="default 5,10,20,40 (quick: 5,10)")
+    ap.add_argument(
+        "--all-to-all-max",
+        type=int,
+        default=50,
+        help="largest N of the all-to-all cost runs (default 50: at 100 robots one all-to-all "
+        "cycle and the 400-state centralized EKF take minutes)",
+    )
+    ap.add_argument(
+        "--accuracy-seconds", type=float, default=0.0, help="team run length (default 12, quick 10)"
+    )
     a = ap.parse_args(argv)
     t_start = time.monotonic()
     sizes = [int(x) for x in (a.sizes or ("5,10,20" if a.quick else "5,10,20,50,100")).split(",")]
@@ -392,6 +402,8 @@ def main(argv: list[str] | None = None) -> int:
     for n in sizes:
         row: dict[str, Any] = {"robots": n}
         for mode in MODES:
+            if mode == "all-to-all" and n > a.all_to_all_max:
+                continue
             fr = fuser_cycles(n, a.seed, cycles, mode)
             g = fr.pop("g")
             fr["bandwidth"] = bandwidth(n, fr.pop("own_list"))
@@ -399,7 +411,7 @@ def main(argv: list[str] | None = None) -> int:
         row["central"] = central_cost(n, g, a.seed, 5 if a.quick else 20)
         row["rss_mib"] = psutil.Process().memory_info().rss / 2**20
         rows.append(row)
-        b, c = row["bounded"], row["all-to-all"]
+        b, c = row["bounded"], row.get("all-to-all", {"cpu_s_per_cycle_median": math.nan})
         print(
             f"N={n}: bounded {b['cpu_s_per_cycle_median'] * 1e3:.1f} ms/s, all-to-all "
             f"{c['cpu_s_per_cycle_median'] * 1e3:.1f} ms/s, central "
@@ -407,17 +419,19 @@ def main(argv: list[str] | None = None) -> int:
             f"{b['bandwidth']['compact_bytes']} B",
             flush=True,
         )
-    acc = accuracy_study(acc_sizes, a.seed, 10.0 if a.quick else 16.0, a2a_max=20)
+    acc_t = a.accuracy_seconds or (10.0 if a.quick else 12.0)
+    acc = accuracy_study(acc_sizes, a.seed, acc_t, a2a_max=20)
     ns = [r["robots"] for r in rows]
+    ns_a = [r["robots"] for r in rows if "all-to-all" in r]
 
     def cpu(mode: str) -> list[float]:
-        return [r[mode]["cpu_s_per_cycle_median"] for r in rows]
+        return [r[mode]["cpu_s_per_cycle_median"] for r in rows if mode in r]
 
     ex = {
         "bounded_fuser_cpu": fit_exponent(ns, cpu("bounded")),
         "bounded_team_cpu": fit_exponent(ns, [c * n for c, n in zip(cpu("bounded"), ns)]),
-        "all_to_all_fuser_cpu": fit_exponent(ns, cpu("all-to-all")),
-        "all_to_all_team_cpu": fit_exponent(ns, [c * n for c, n in zip(cpu("all-to-all"), ns)]),
+        "all_to_all_fuser_cpu": fit_exponent(ns_a, cpu("all-to-all")),
+        "all_to_all_team_cpu": fit_exponent(ns_a, [c * n for c, n in zip(cpu("all-to-all"), ns_a)]),
         "central_cpu": fit_exponent(ns, [r["central"]["cpu_s_per_second"] for r in rows]),
         "bounded_fuser_memory": fit_exponent(ns, [r["bounded"]["fuser_memory_kib"] for r in rows]),
         "central_memory": fit_exponent(ns, [r["central"]["memory_kib"] for r in rows]),
@@ -425,15 +439,24 @@ def main(argv: list[str] | None = None) -> int:
             ns, [r["bounded"]["bandwidth"]["compact_bytes_per_s"] for r in rows]
         ),
         "all_to_all_bytes": fit_exponent(
-            ns, [r["all-to-all"]["bandwidth"]["distributed_bytes_per_s"] for r in rows]
+            ns_a,
+            [
+                r["all-to-all"]["bandwidth"]["distributed_bytes_per_s"]
+                for r in rows
+                if r.get("all-to-all")
+            ],
         ),
         "central_bytes": fit_exponent(
             ns, [r["bounded"]["bandwidth"]["central_batched_bytes_per_s"] for r in rows]
         ),
     }
     cpu_rows = []
+    nan_a2a = {
+        "cpu_s_per_cycle_median": math.nan,
+        "bandwidth": {"distributed_bytes_per_s": math.nan},
+    }
     for r in rows:
-        b, c, ce = r["bounded"], r["all-to-all"], r["central"]
+        b, c, ce = r["bounded"], r.get("all-to-all", nan_a2a), r["central"]
         p = b["parts_s_median"]
         cpu_rows.append(
             [
@@ -451,7 +474,7 @@ def main(argv: list[str] | None = None) -> int:
         )
     bw_rows = []
     for r in rows:
-        bb, cb = r["bounded"]["bandwidth"], r["all-to-all"]["bandwidth"]
+        bb, cb = r["bounded"]["bandwidth"], r.get("all-to-all", nan_a2a)["bandwidth"]
         raw = bb["central_batched_bytes_per_s"]
         bw_rows.append(
             [
@@ -522,8 +545,9 @@ def main(argv: list[str] | None = None) -> int:
             f"{MODES['bounded'].neighbourhood_k} + slack {MODES['bounded'].neighbourhood_slack}, "
             f"list budget {MODES['bounded'].list_budget:g}/s): every list goes through the "
             "sender check and the fair schedule, every admitted list is fused and timed; peers "
-            "are bounded too. **all-to-all** = neighbourhood off (the thesis): "
-            f"{MAX_FUSED} lists fused and timed per cycle, scaled to N − 1. Centralized = 20 "
+            "are bounded too. **all-to-all** = neighbourhood off (the thesis), up to N = "
+            f"{a.all_to_all_max}: {MAX_FUSED} lists fused and timed per cycle, scaled to "
+            "N − 1. Centralized = 20 "
             "predictions + 10·N·(N − 1) corrections per second of the §5.2 EKF (timed per "
             "call, scaled). Memory: tracemalloc of one fuser after one cycle.",
             "",
@@ -577,7 +601,7 @@ def main(argv: list[str] | None = None) -> int:
             f"{a.seed}): N robots weaving at 0.2 m/s in a square of 20 m² per robot, each "
             f"measuring the robots within {ACC_RANGE:g} m (σ 1 cm / 2 mrad, P_D 0.9) at 5 Hz, "
             "odometry 10 Hz, lists 1 Hz, "
-            f"{10.0 if a.quick else 16.0:g} s; errors of robot l's estimate of robot i over the "
+            f"{acc_t:g} s; errors of robot l's estimate of robot i over the "
             "second half, for the pairs with i inside l's bounded neighbourhood at the end "
             "(the same pairs in both runs). Position / heading RMSE in mm / mrad; CPU of one "
             "fuser in the team [ms/s]; the last column is the fraction of tracks a delta "
