@@ -45,13 +45,14 @@ from relloc_sim.studies.simrun import Exchange, run_scenario
 T_FROM = 5.0
 
 
-def _job(a: tuple[str, int, float]) -> tuple[list[Sample], list[Sample], float, float]:
-    study, seed, t_end = a
+def _job(a: tuple[str, int, float, str]) -> tuple[list[Sample], list[Sample], float, float]:
+    study, seed, t_end, fusion = a
     if study == "5_4_3":
         res = run_scenario(
             "thesis_5_4_3_repeatability",
             seed,
             Exchange(default_rate=2.0, start=0.5),
+            FuserParams(fusion=fusion),
             t_end=t_end,
             reference=1,
             observers=(1,),
@@ -61,7 +62,7 @@ def _job(a: tuple[str, int, float]) -> tuple[list[Sample], list[Sample], float, 
             "thesis_5_4_2_consistency",
             seed,
             Exchange(rates={1: 0.5, 2: 1.0, 3: 0.3}, start=1.0),
-            FuserParams(fusion="ci"),
+            FuserParams(fusion=fusion),
             t_end=t_end,
             reference=1,
             observers=(1,),
@@ -107,8 +108,11 @@ def _pair_block(
     return {"distributed": d, "centralized": c, "ratio": ratio}
 
 
-def study(name: str, runs: int, t_end: float, seed: int, workers: int) -> dict[str, Any]:
-    jobs = [(name, seed * 100 + k, t_end) for k in range(runs)]
+def study(
+    name: str, runs: int, t_end: float, seed: int, workers: int, fusion: str = "ci"
+) -> dict[str, Any]:
+    """Seeded runs of one study (§5.4.3, §5.4.2: fuser with ``fusion``; §6.3.2: the default)."""
+    jobs = [(name, seed * 100 + k, t_end, fusion) for k in range(runs)]
     if workers > 1 and runs > 1:
         with ProcessPoolExecutor(max_workers=workers) as ex:
             res = list(ex.map(_job, jobs))
@@ -120,6 +124,7 @@ def study(name: str, runs: int, t_end: float, seed: int, workers: int) -> dict[s
     t_steady = t_end / 2.0
     return {
         "runs": runs,
+        "fusion": fusion,
         "t_end_s": t_end,
         "t_steady_s": t_steady,
         "seeds": [j[1] for j in jobs],

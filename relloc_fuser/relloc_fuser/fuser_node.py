@@ -149,7 +149,12 @@ _PARAMETERS: list[tuple[str, object, str, object]] = [
     ("clutter_density", _LIB.clutter_density, "clutter density λ [1/m^3] (eq. 5.7)", _POS),
     ("broadcast_rate", 1.0, "rate [Hz] of the track list on /relloc/tracks", _RATE),
     ("publish_rate", 10.0, "rate [Hz] of relloc/estimates and relloc/markers", _RATE),
-    ("fusion", _LIB.fusion, "fusion of peer tracks: 'ci' (eq. 5.10) or 'sd' (eq. 5.9)", None),
+    (
+        "fusion",
+        _LIB.fusion,
+        "fusion of peer tracks: 'ci' (eq. 5.10), 'sd' (eq. 5.9) or 'ici' (inverse CI)",
+        None,
+    ),
     (
         "local_update",
         _LIB.local_update,

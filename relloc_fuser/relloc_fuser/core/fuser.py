@@ -61,7 +61,14 @@ from .tracks import (
     is_valid_gaussian,
     prune,
 )
-from .update import ci_update, ci_update_partial, innovation, kalman_update, sd_decorrelate
+from .update import (
+    ci_update,
+    ci_update_partial,
+    ici_update,
+    innovation,
+    kalman_update,
+    sd_decorrelate,
+)
 
 FloatArray = NDArray[np.float64]
 
@@ -1170,7 +1177,7 @@ class Fuser:
         rep: FuseReport,
         birth: tuple[FloatArray, FloatArray] | None,
     ) -> None:
-        """Gate, fuse (CI or SD) and weight-update one equivalent measurement (§5.3.6).
+        """Gate, fuse (CI, ICI or SD) and weight-update one equivalent measurement (§5.3.6).
 
         The weight rules are those of the local correction with P_D = 1 (a
         communicated track is always "detected"): in-gate components get
@@ -1221,7 +1228,9 @@ class Fuser:
                 # rows are consider states, not scaled by 1/ω (FuserParams.ci_partial)
                 tr.x, tr.P, _ = ci_update_partial(tr.x, tr.P, em.z, em.R, em.H, em.angle_index)
             else:
-                tr.x, tr.P, _ = ci_update(tr.x, tr.P, em.z, em.R, em.H, em.angle_index)
+                # "ici": inverse covariance intersection; the partial branch above stays CI
+                upd = ici_update if p.fusion == "ici" else ci_update
+                tr.x, tr.P, _ = upd(tr.x, tr.P, em.z, em.R, em.H, em.angle_index)
             if em.kind != INDIRECT_VELOCITY:
                 tr.w *= (
                     em.source_weight * math.exp(min(inn.log_likelihood, 700.0)) / p.clutter_density

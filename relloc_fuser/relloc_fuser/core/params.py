@@ -55,8 +55,12 @@ class FuserParams:
         default_var_v: odometry velocity variance [m²/s²] when odometry gives 0 (unknown);
             thesis σ_v = 0.01 m/s.
         default_var_omega: odometry turn-rate variance [rad²/s²] when unknown; σ_ω = 0.001 rad/s.
-        fusion: "ci" (covariance intersection, eq. 5.10) or "sd" (state
-            de-correlation, eq. 5.9).
+        fusion: "ci" (covariance intersection, eq. 5.10), "sd" (state
+            de-correlation, eq. 5.9) or "ici" (inverse covariance
+            intersection, Noack et al. 2017, our addition:
+            :func:`relloc_fuser.core.update.ici_update`; velocity-only lists
+            that take the ``ci_partial`` path, and the navigation frame
+            register of Algorithm 2, stay CI).
         ci_partial: with ``fusion="ci"``, an equivalent measurement of velocity
             rows only (navigation fusion, eq. 5.8, and the indirect velocity)
             is CI-fused on those rows while the pose rows are consider
@@ -243,8 +247,8 @@ class FuserParams:
             raise ValueError("p_k must be in [0, 1)")
         if self.clutter_density <= 0.0:
             raise ValueError("clutter_density must be > 0")
-        if self.fusion not in ("ci", "sd"):
-            raise ValueError("fusion must be 'ci' or 'sd'")
+        if self.fusion not in ("ci", "sd", "ici"):
+            raise ValueError("fusion must be 'ci', 'sd' or 'ici'")
         if not 0.0 < self.consistency_p < 1.0:
             raise ValueError("consistency_p must be in (0, 1)")
         if self.quarantine_after < 1 or self.release_after < 1:

@@ -1,4 +1,4 @@
-"""Kalman, covariance-intersection and state-de-correlation updates (thesis §5.2-5.3).
+"""Kalman, covariance-intersection (CI, ICI) and state-de-correlation updates (thesis §5.2-5.3).
 
 All functions take a state x (n,), covariance P (n, n), a measurement z (m,)
 with covariance R (m, m) and a linear(ised) H (m, n). ``angle_index`` names
@@ -235,6 +235,147 @@ def ci_update(
     """
     w = ci_weight(P, R, H)
     x_new, P_new = kalman_update(x, P / w, z, R / (1.0 - w), H, angle_index, state_angle_index)
+    return x_new, P_new, w
+
+
+def _ici_terms(S: FloatArray, R: FloatArray) -> list[float]:
+    """Eigenvalues r_k of R in the coordinates where S = HPHᵀ is the identity (m numbers).
+
+    With S = L Lᵀ, the r_k are those of L⁻¹ R L⁻ᵀ. In that basis S, R and
+    Γ(ω) = ωS + (1−ω)R are all diagonal (S → I, R → diag r, Γ → diag(ω + (1−ω)r)).
+    Raises numpy.linalg.LinAlgError when S is not positive definite.
+    """
+    L = np.linalg.cholesky(0.5 * (S + S.T))
+    A = np.linalg.solve(L, R)
+    M = np.linalg.solve(L, A.T)
+    return np.linalg.eigvalsh(0.5 * (M + M.T)).tolist()
+
+
+def ici_weight(
+    P: FloatArray, R: FloatArray, H: FloatArray, eps: float = 1e-4, tol: float = 1e-9
+) -> float:
+    """ω = argmin_{0≤ω≤1} log|P_ICI(ω)| of :func:`ici_update` (determinant, as eq. 5.10's CI).
+
+    By the matrix determinant lemma, log|P_ICI| = log|P| − log|I + M S| with
+    S = HPHᵀ and M = R⁻¹ − Γ⁻¹; in the basis of :func:`_ici_terms` (r_k the
+    eigenvalues of R relative to S, D_k = ω + (1−ω) r_k)
+
+        log|P_ICI(ω)| = log|P| − Σ_k log q_k,   q_k = 1 + 1/r_k − 1/D_k > 0,
+        d/dω Σ log q_k = Σ_k (1 − r_k) / (D_k² q_k).
+
+    Each q_k is concave in ω (−1/D_k of a positive affine D_k) and positive,
+    so Σ log q_k is concave and its derivative decreasing: the optimum is an
+    end point where the derivative does not change sign, or its unique root,
+    found by bisection to ``tol``. End points excluded as in :func:`ci_weight`
+    (ω = 0 or 1 discards one of the two estimates, see :func:`ici_update`).
+    All r_k = 1 (equal covariances): the objective is constant, 0.5.
+    """
+    r = _ici_terms(H @ P @ H.T, R)
+    if not any(abs(v - 1.0) > 1e-12 for v in r):
+        return 0.5
+    r = [max(v, 1e-300) for v in r]
+
+    def d1(w: float) -> float:
+        out = 0.0
+        for rk in r:
+            D = w + (1.0 - w) * rk
+            q = 1.0 + 1.0 / rk - 1.0 / D
+            out += (1.0 - rk) / (D * D * q)
+        return out
+
+    lo, hi = eps, 1.0 - eps
+    if d1(lo) <= 0.0:
+        return lo
+    if d1(hi) >= 0.0:
+        return hi
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        if d1(mid) > 0.0:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+def ici_update(
+    x: FloatArray,
+    P: FloatArray,
+    z: FloatArray,
+    R: FloatArray,
+    H: FloatArray,
+    angle_index: int | None = None,
+    state_angle_index: int | None = 3,
+    w: float | None = None,
+) -> tuple[FloatArray, FloatArray, float]:
+    """Inverse covariance intersection (ICI) of a track and an equivalent measurement.
+
+    Noack, Sijs, Reinhardt, Hanebeck, "Decentralized data fusion with inverse
+    covariance intersection", Automatica 79 (2017): two estimates (x_a, P_a),
+    (x_b, P_b) whose correlation is unknown are fused as
+
+        P⁻¹ = P_a⁻¹ + P_b⁻¹ − Γ⁻¹,   Γ = ω P_a + (1−ω) P_b,
+        x = K x_a + L x_b,  K = P (P_a⁻¹ − ω Γ⁻¹),  L = P (P_b⁻¹ − (1−ω) Γ⁻¹).
+
+    Here in the measurement form of eq. (5.10) (our derivation): the track
+    (x, P) of n states and an equivalent measurement z = Hx + v, cov v = R
+    (m ≤ n rows), the unknown common information a matrix C (m×m) about Hx::
+
+        P_ICI⁻¹ = P⁻¹ + Hᵀ (R⁻¹ − Γ⁻¹) H,   Γ = ω HPHᵀ + (1−ω) R,
+        x_ICI = x + P_ICI Hᵀ (R⁻¹ − (1−ω) Γ⁻¹) ν,   ν = z − Hx,
+
+    which is the formula above for H = I, x_a = x, x_b = z. Computed in
+    covariance form without P⁻¹ (Woodbury, M = R⁻¹ − Γ⁻¹, S = HPHᵀ):
+    P_ICI = P − PHᵀ (I + M S)⁻¹ M HP.
+
+    When it is conservative (the assumption): the two informations share an
+    unknown common part and are otherwise independent, P⁻¹ = A + HᵀCH,
+    R⁻¹ = B + C with A, B, C ⪰ 0 and the common part's errors identical in
+    both (cross-covariance P Hᵀ C R). Then C ⪯ R⁻¹ and HᵀCH ⪯ P⁻¹, i.e.
+    C ⪯ (HPHᵀ)⁻¹, so C⁻¹ ⪰ Γ for every ω ∈ [0, 1] and P_ICI ⪰ the true
+    error covariance (the tests check it for random admissible C). Every
+    ω is conservative; it minimises log|P_ICI| (:func:`ici_weight`).
+    ICI is never less informative than CI: P_ICI(ω) ⪯ P_CI(1−ω)
+    (operator convexity, Γ⁻¹ ⪯ ω S⁻¹ + (1−ω) R⁻¹). At ω → 0, P_ICI → P
+    (the measurement is discarded); at ω → 1, the Hx-part of the track is
+    replaced by the measurement — CI's two end points, with ω ↔ 1−ω.
+
+    In the thesis' relative frames this structure holds for what the lists
+    carry over and over: the relative measurements a robot took that reach a
+    peer directly and again through relays, and a receiver's own earlier
+    list echoed back inside the sender's tracks (double counting of the same
+    information, the case CI exists for). It does not hold exactly for
+    errors that are common without being information: the process noise of
+    the tracked robot's motion, predicted independently by both fusers
+    (eq. 5.5), and the linearisation of the frame compositions (⊕, ⊖ of
+    eq. 5.8) that maps the common part through different Jacobians. There
+    ICI may be optimistic where CI is not; the Monte Carlo tests of the
+    thesis studies measure it (``test_fuser_ici.py``).
+
+    Falls back to :func:`ci_update` when R or HPHᵀ is not positive definite.
+
+    Returns:
+        (x, P, ω).
+    """
+    S = H @ P @ H.T
+    try:
+        np.linalg.cholesky(0.5 * (R + R.T))
+        if w is None:
+            w = ici_weight(P, R, H)
+        Ri = np.linalg.inv(R)
+        Gi = np.linalg.inv(w * S + (1.0 - w) * R)
+    except np.linalg.LinAlgError:
+        return ci_update(x, P, z, R, H, angle_index, state_angle_index)
+    M = Ri - Gi
+    HP = H @ P
+    m = len(z)
+    P_new = P - HP.T @ np.linalg.solve(_eye(m) + M @ S, M @ HP)
+    P_new = 0.5 * (P_new + P_new.T)
+    nu = z - H @ x
+    if angle_index is not None:
+        nu[angle_index] = _wrap(float(nu[angle_index]))
+    x_new = x + P_new @ (H.T @ ((Ri - (1.0 - w) * Gi) @ nu))
+    if state_angle_index is not None:
+        x_new[state_angle_index] = _wrap(float(x_new[state_angle_index]))
     return x_new, P_new, w
 
 
