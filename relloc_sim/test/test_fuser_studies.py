@@ -157,3 +157,43 @@ def test_navigation_frame_register_gap(register: bool) -> None:
         assert all(len(f.register) == 2 for f in res.fusers.values())
     else:
         assert len(alive) < n_expected and err > 0.05  # tracks drift and are lost without it
+
+
+def test_consistency_ici_multirate_and_two_hop_small() -> None:
+    """fusion="ici": §5.4.2 multi-rate and §5.4.1's two-hop chain stay under the χ² band's top.
+
+    Multi-rate (0.5/1/0.3 Hz, lists repeated through every peer): the same
+    criteria as the CI test above, for both of robot 1's neighbours. Two-hop:
+    in the §5.4.1 chain L01 measures only L02, so its tracks of L03-L05 come
+    from lists that passed through L02 (and echo L01's own lists).
+    """
+    runs = []
+    for seed in (0, 1):
+        res = run_scenario(
+            "thesis_5_4_2_consistency",
+            seed,
+            Exchange(rates={1: 0.5, 2: 1.0, 3: 0.3}, start=1.0),
+            FuserParams(fusion="ici"),
+            t_end=25.0,
+            observers=(1,),
+        )
+        runs.append(res.samples)
+    hi = chi2.ppf(0.975, 4 * len(runs)) / len(runs)
+    for i in (2, 3):
+        a = np.mean([[s.nees for s in r if s.i == i and s.t >= 8.0] for r in runs], axis=0)
+        assert np.mean(a) < 4.0, (i, np.mean(a))
+        assert np.mean(a > hi) < 0.1, (i, np.mean(a > hi))
+    res = run_scenario(
+        "thesis_5_4_1_global_init",
+        0,
+        Exchange(default_rate=1.0, start=1.5),
+        FuserParams(fusion="ici"),
+        t_end=8.0,
+        observers=(1,),
+    )
+    hi1 = chi2.ppf(0.975, 4)
+    for i in (3, 4, 5):
+        ss = [s for s in res.samples if s.i == i and s.t >= 5.0]
+        assert ss, i
+        assert np.mean([s.nees for s in ss]) < hi1, i
+        assert max(abs(s.err[3]) for s in ss) < 0.05, i

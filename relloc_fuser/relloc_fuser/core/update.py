@@ -252,7 +252,7 @@ def _ici_terms(S: FloatArray, R: FloatArray) -> list[float]:
 
 
 def ici_weight(
-    P: FloatArray, R: FloatArray, H: FloatArray, eps: float = 1e-4, tol: float = 1e-9
+    P: FloatArray, R: FloatArray, H: FloatArray, eps: float = 0.0, tol: float = 1e-9
 ) -> float:
     """ω = argmin_{0≤ω≤1} log|P_ICI(ω)| of :func:`ici_update` (determinant, as eq. 5.10's CI).
 
@@ -266,8 +266,11 @@ def ici_weight(
     Each q_k is concave in ω (−1/D_k of a positive affine D_k) and positive,
     so Σ log q_k is concave and its derivative decreasing: the optimum is an
     end point where the derivative does not change sign, or its unique root,
-    found by bisection to ``tol``. End points excluded as in :func:`ci_weight`
-    (ω = 0 or 1 discards one of the two estimates, see :func:`ici_update`).
+    found by bisection to ``tol``. Unlike CI's, the end points are admissible
+    (Γ stays positive definite): ω = 0 keeps the track unchanged, ω = 1 takes
+    the measurement's Hx-part (:func:`ici_update`); they are optimal whenever
+    one side is the more certain in every direction (every r_k ≥ 1 or ≤ 1),
+    where ICI, like CI, just keeps the better estimate.
     All r_k = 1 (equal covariances): the objective is constant, 0.5.
     """
     r = _ici_terms(H @ P @ H.T, R)
