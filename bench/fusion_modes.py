@@ -1,6 +1,7 @@
 """Fusion modes side by side: CI (eq. 5.10), SD (eq. 5.9), ICI against the centralized EKF.
 
     python bench/fusion_modes.py [--quick] [--seed K] [--workers 2] [--modes ci,sd,ici]
+    python bench/fusion_modes.py --omega   # only: where ICI's ω falls in one §5.4.3 run
 
 The §5.4.3 Monte Carlo and §5.4.2 multi-rate studies of ``accuracy.py`` (same
 scenarios, exchange rates, seeds ``seed·100 + k`` and statistics: robot 1's
@@ -16,8 +17,13 @@ import argparse
 import time
 from typing import Any
 
+import numpy as np
 from accuracy import HEADER, _rows, study
 from common import table, write_result
+
+import relloc_fuser.core.fuser as fuser_module
+from relloc_fuser.core.params import FuserParams
+from relloc_sim.studies.simrun import Exchange, run_scenario
 
 
 def in_band(st: dict[str, Any], key: str) -> bool:
@@ -35,13 +41,54 @@ def worst_ratio(st: dict[str, Any], key: str) -> float:
     return max(max(v["ratio"].values()) for v in st[key].values() if v["ratio"])
 
 
+def omega_shares(seed: int, t_end: float = 8.0) -> dict[str, float]:
+    """ICI's ω over one §5.4.3 run (all six fusers): share at the end points, quartiles.
+
+    At ω ∈ {0, 1} one side is the more certain in every direction and ICI (like
+    CI) keeps it: the fusion rule cannot gain there.
+    """
+    ws: list[float] = []
+    inner = fuser_module.ici_update
+
+    def recording(*a: Any, **kw: Any) -> Any:
+        out = inner(*a, **kw)
+        ws.append(out[2])
+        return out
+
+    fuser_module.ici_update = recording  # type: ignore[assignment]
+    try:
+        run_scenario(
+            "thesis_5_4_3_repeatability",
+            seed,
+            Exchange(default_rate=2.0, start=0.5),
+            FuserParams(fusion="ici"),
+            t_end=t_end,
+            reference=1,
+        )
+    finally:
+        fuser_module.ici_update = inner  # type: ignore[assignment]
+    w = np.array(ws)
+    q = np.quantile(w, [0.25, 0.5, 0.75])
+    return {
+        "fusions": float(len(w)),
+        "share_at_end_points": float(np.mean((w < 1e-6) | (w > 1.0 - 1e-6))),
+        "q25": float(q[0]),
+        "median": float(q[1]),
+        "q75": float(q[2]),
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--modes", default="ci,sd,ici")
+    ap.add_argument("--omega", action="store_true", help="only print omega_shares")
     a = ap.parse_args(argv)
+    if a.omega:
+        print(omega_shares(a.seed * 100))
+        return 0
     t_start = time.monotonic()
     q = a.quick
     modes = a.modes.split(",")
