@@ -7,7 +7,8 @@
 * attitude_node's base_link → base_stabilized rotation removes exactly roll and pitch;
 * relative_pose_node takes the sensor mounting from /tf_static (a fix in the sensor
   frame lands where the mounting puts it), broadcasts base_stabilized → its neighbour
-  frame on /tf and publishes nav_msgs/Odometry per neighbour.
+  frame on /tf and publishes nav_msgs/Odometry per neighbour;
+* fuser_node levels with a fresh attitude only (stale: counted, unlevelled) and by frame.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from ament_index_python.packages import get_package_share_directory  # noqa: E40
 from nav_msgs.msg import Odometry  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
+from sensor_msgs.msg import Imu  # noqa: E402
 
 from relloc_filters.attitude_node import AttitudeNode  # noqa: E402
 from relloc_filters.geometry import (  # noqa: E402
@@ -36,6 +38,8 @@ from relloc_filters.geometry import (  # noqa: E402
 )
 from relloc_filters.node_frames import TF_STATIC_QOS, transform_stamped  # noqa: E402
 from relloc_filters.relative_pose_node import RelativePoseNode  # noqa: E402
+from relloc_fuser.fuser_node import FuserNode  # noqa: E402
+from relloc_fuser.msg_conv import sec_to_stamp  # noqa: E402
 from relloc_msgs.msg import RangeBearing  # noqa: E402
 from relloc_sim.procs import ros_context, spin_until  # noqa: E402
 
@@ -165,3 +169,43 @@ def test_relpose_mount_from_tf_static_and_neighbour_tf_and_odometry():
                 ex.remove_node(n)
                 n.destroy_node()
             ex.shutdown()
+
+
+def test_fuser_levels_with_fresh_attitude_only_and_counts_stale():
+    """fuser_node levels a base_link fix with imu/data younger than attitude_timeout, uses a
+    stabilized-frame fix as is, and counts (diagnostics) fixes left unlevelled when stale."""
+    with ros_context(DOMAIN + 2) as ctx:
+        node = FuserNode(context=ctx, namespace="/robot1")
+        try:
+            now = node.get_clock().now().nanoseconds * 1e-9
+            q = quat_wxyz_from_rpy(0.0, 0.3, 0.0)  # pitched 0.3 rad
+
+            imu = Imu()
+            imu.header.stamp = sec_to_stamp(now - 0.5)
+            imu.orientation.w, imu.orientation.x = float(q[0]), float(q[1])
+            imu.orientation.y, imu.orientation.z = float(q[2]), float(q[3])
+            node._on_imu(imu)
+
+            def fix(frame: str) -> RangeBearing:
+                m = RangeBearing()
+                m.header.stamp = sec_to_stamp(now)
+                m.header.frame_id = frame
+                m.observer_id, m.target_id, m.range = 1, 2, 2.0
+                m.range_variance = m.azimuth_variance = m.elevation_variance = 1e-4
+                return m
+
+            meas = node._measurement(fix("robot1/base_link"), now)
+            # 2 m straight ahead of a body pitched nose-down by 0.3 rad: below the horizon
+            np.testing.assert_allclose(
+                meas.z, [2.0 * math.cos(0.3), 0.0, -2.0 * math.sin(0.3)], atol=1e-9
+            )
+            level = node._measurement(fix("robot1/base_stabilized"), now)
+            np.testing.assert_allclose(level.z, [2.0, 0.0, 0.0], atol=1e-12)
+            assert not node.unlevelled
+            stale = node._measurement(fix("robot1/base_link"), now + 1.0)  # imu 1.5 s old
+            np.testing.assert_allclose(stale.z, [2.0, 0.0, 0.0], atol=1e-12)
+            assert node.unlevelled["attitude_stale"] == 1
+            assert node._measurement(fix("robot2/base_link"), now) is None
+            assert node.rejected["measurement_unknown_frame"] == 1
+        finally:
+            node.destroy_node()
