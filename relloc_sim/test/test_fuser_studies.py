@@ -197,3 +197,22 @@ def test_consistency_ici_multirate_and_two_hop_small() -> None:
         assert ss, i
         assert np.mean([s.nees for s in ss]) < hi1, i
         assert max(abs(s.err[3]) for s in ss) < 0.05, i
+
+
+def test_consistency_ici_dropout_small() -> None:
+    """fusion="ici" with 30 % of list deliveries lost (§5.4.3 team, 2 Hz): under the χ² top."""
+    res = run_scenario(
+        "thesis_5_4_3_repeatability",
+        0,
+        Exchange(default_rate=2.0, start=0.5, loss=0.3),
+        FuserParams(fusion="ici"),
+        t_end=10.0,
+        reference=1,
+        observers=(1,),
+    )
+    hi = chi2.ppf(0.975, 4)
+    for i in (2, 3, 4, 5, 6):
+        ss = [s for s in res.samples if s.i == i and s.t >= 5.0]
+        assert ss, i
+        assert np.mean([s.nees for s in ss]) < hi, i
+        assert max(abs(s.err[3]) for s in ss) < 0.05, i
