@@ -58,6 +58,8 @@ from relloc_filters.core.attitude.model import AttitudeNoise
 from relloc_filters.core.attitude.ncf import Ncf, ncf_gains_matched
 from relloc_filters.core.attitude.rate_cases import RateCaseSensors, simulate_rate_case
 from relloc_filters.core.attitude.rincf import ROBUST_EXTENSIONS, Rincf
+from relloc_filters.core.attitude.rincf_fast import RincfFast
+from relloc_filters.core.attitude.service import load_node_config, make_filter
 
 ROOT = Path(__file__).resolve().parents[2]
 DESIGN_TRIALS = ("01", "06", "10", "28")
@@ -189,17 +191,37 @@ def run_rate_cases(duration: float, seed: int) -> dict[str, Any]:
 
 def measure_cost(n_samples: int, seed: int, repeats: int = 5) -> dict[str, float]:
     """µs per update on the §4.4.3 case-1 data, single process, best of ``repeats`` runs
-    (the minimum is the least disturbed by other load on the machine)."""
+    (the minimum is the least disturbed by other load on the machine).
+
+    ``node_default`` is attitude_node's filter (its shipped YAML, :func:`load_node_config`)
+    called once per sample as the node does (``update``); ``node_default_batch`` the same
+    filter over the whole recording (``RincfFast.run``); ``*_cpu`` the process CPU time
+    instead of the wall time (less sensitive to other processes on the machine)."""
     sensors = RateCaseSensors()
     noise = sensors.noise()
     data = simulate_rate_case(1, duration=n_samples / sensors.rate, sensors=sensors, seed=seed)
+    args = (data.t, data.gyro, data.acc, data.mag)
     cost = {}
     for n in FACTORIES:
         runs = []
         for _ in range(repeats):
             f = FACTORIES[n](noise)
-            runs.append(run_filter(f, data.t, data.gyro, data.acc, data.mag).seconds_per_update)
+            runs.append(run_filter(f, *args).seconds_per_update)
         cost[n] = float(np.min(runs) * 1e6)
+    node_cfg = load_node_config()
+    for label, batch in (("node_default", False), ("node_default_batch", True)):
+        wall, cpu = [], []
+        for _ in range(repeats):
+            f = make_filter(node_cfg)
+            c0 = time.process_time()
+            if batch:
+                assert isinstance(f, RincfFast)
+                wall.append(f.run(*args).seconds_per_update)
+            else:
+                wall.append(run_filter(f, *args).seconds_per_update)
+            cpu.append((time.process_time() - c0) / len(data.t))
+        cost[label] = float(np.min(wall) * 1e6)
+        cost[label + "_cpu"] = float(np.min(cpu) * 1e6)
     runs = []
     for _ in range(repeats):
         t0 = time.perf_counter()

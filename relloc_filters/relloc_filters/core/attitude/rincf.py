@@ -120,6 +120,20 @@ ROBUST_EXTENSIONS = RincfExtensions(
 )
 
 
+def gain_blocks(
+    design: RincfDesign, *, selective: bool, acc_heading_compensation: bool
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """(K_a, K_b, K_acc): the 6x3 accelerometer and magnetometer blocks of the 9D gain and
+    the 6x3 gain of the 6D (accelerometer-only) update. Under ``selective`` with
+    ``acc_heading_compensation`` the accelerometer columns of the heading rows (δμ_z, β_z)
+    are taken back from the full gain (see :class:`Rincf`)."""
+    K = design.K
+    if selective and acc_heading_compensation:
+        K = K.copy()
+        K[np.ix_([2, 5], [0, 1, 2])] = design.K_full[np.ix_([2, 5], [0, 1, 2])]
+    return K[:, :3].copy(), K[:, 3:].copy(), design.K_acc.copy()
+
+
 class Rincf(AttitudeFilter):
     """RINCF of thesis §4.3.5 with the §4.4.4 selective update and the p1/p2 extension.
 
@@ -177,14 +191,11 @@ class Rincf(AttitudeFilter):
         self.acc_compensated = False
 
     def _set_gain_blocks(self) -> None:
-        K = self.design.K
-        if self.selective and self.acc_heading_compensation:
-            K = K.copy()
-            K_full = self.design.K_full
-            K[np.ix_([2, 5], [0, 1, 2])] = K_full[np.ix_([2, 5], [0, 1, 2])]
-        self.K_a = K[:, :3].copy()
-        self.K_b = K[:, 3:].copy()
-        self.K_acc = self.design.K_acc.copy()
+        self.K_a, self.K_b, self.K_acc = gain_blocks(
+            self.design,
+            selective=self.selective,
+            acc_heading_compensation=self.acc_heading_compensation,
+        )
         self._cov_9d = 4.0 * self.design.P_post[:3, :3]
         cov_6d = 4.0 * self.design.P_post_acc[:3, :3]
         cov_6d[2, 2] = self._cov_9d[2, 2]

@@ -35,7 +35,10 @@ from __future__ import annotations
 
 import math
 from collections import Counter
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -47,6 +50,7 @@ from relloc_filters.core.attitude.ekf import EkfAhrs
 from relloc_filters.core.attitude.model import AttitudeEstimate, AttitudeNoise, FloatArray
 from relloc_filters.core.attitude.ncf import Ncf
 from relloc_filters.core.attitude.rincf import ROBUST_EXTENSIONS, Rincf, RincfExtensions
+from relloc_filters.core.attitude.rincf_fast import RincfFast
 
 FILTER_TYPES = ("rincf", "ncf", "ekf")
 # [rad²] published heading variance while the heading is unknown: a uniform heading
@@ -118,6 +122,59 @@ class AttitudeServiceConfig:
                 raise ValueError(f"{name} must be > 0")
 
 
+#: attitude_node parameters that are not :class:`AttitudeServiceConfig` fields: the noise
+#: figures (→ :class:`AttitudeNoise`) and the node-only clock check.
+_NOISE_PARAMS = (
+    "sample_rate",
+    "gyro_noise_density",
+    "gyro_bias_random_walk",
+    "acc_noise_density",
+    "mag_noise_density",
+    "mag_field_norm",
+)
+_NODE_ONLY_PARAMS = ("check_stamps_against_clock",)
+
+
+def config_from_params(params: Mapping[str, Any]) -> AttitudeServiceConfig:
+    """:class:`AttitudeServiceConfig` from attitude_node parameters (names of
+    config/attitude_node.yaml); missing ones take the defaults, unknown ones raise
+    ValueError (a typo must not fall back silently)."""
+    known = set(AttitudeServiceConfig.__dataclass_fields__) - {"noise"}
+    known |= set(_NOISE_PARAMS) | {"mag_dip_deg"} | set(_NODE_ONLY_PARAMS)
+    unknown = sorted(set(params) - known)
+    if unknown:
+        raise ValueError(f"unknown attitude_node parameters {unknown}")
+    noise_kw: dict[str, float] = {k: float(params[k]) for k in _NOISE_PARAMS if k in params}
+    if "mag_dip_deg" in params:
+        noise_kw["mag_dip"] = math.radians(float(params["mag_dip_deg"]))
+    noise = replace(AttitudeServiceConfig().noise, **noise_kw)
+    cfg_kw = {k: v for k, v in params.items() if k in AttitudeServiceConfig.__dataclass_fields__}
+    return AttitudeServiceConfig(noise=noise, **cfg_kw)
+
+
+def node_yaml_path() -> Path:
+    """config/attitude_node.yaml: the installed share copy, else the source tree's."""
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        p = Path(get_package_share_directory("relloc_filters")) / "config" / "attitude_node.yaml"
+        if p.is_file():
+            return p
+    except Exception:  # not installed / no ament index: use the source tree
+        pass
+    return Path(__file__).resolve().parents[3] / "config" / "attitude_node.yaml"
+
+
+def load_node_config(path: str | Path | None = None) -> AttitudeServiceConfig:
+    """The configuration of attitude_node started with ``--params-file path`` (default: its
+    shipped YAML, i.e. the node default that the benchmarks report)."""
+    import yaml
+
+    doc = yaml.safe_load(Path(path or node_yaml_path()).read_text())
+    params = next(iter(doc.values()))["ros__parameters"]
+    return config_from_params(params)
+
+
 def make_filter(cfg: AttitudeServiceConfig) -> AttitudeFilter:
     """The filter selected by ``cfg`` (gains computed here, from the noise figures)."""
     if cfg.filter_type == "ncf":
@@ -125,10 +182,18 @@ def make_filter(cfg: AttitudeServiceConfig) -> AttitudeFilter:
     if cfg.filter_type == "ekf":
         return EkfAhrs(cfg.noise)
     ext = ROBUST_EXTENSIONS if cfg.rincf_extensions == "robust" else RincfExtensions()
-    return Rincf(
+    if cfg.rincf_high_rate:  # p1/p2 terms: only the numpy reference implements them
+        return Rincf(
+            cfg.noise,
+            selective=cfg.rincf_selective,
+            high_rate=True,
+            acc_heading_compensation=cfg.rincf_acc_heading_compensation,
+            extensions=ext,
+        )
+    # the same filter on Python floats (equal to Rincf to 1e-9 rad, ~15x cheaper)
+    return RincfFast(
         cfg.noise,
         selective=cfg.rincf_selective,
-        high_rate=cfg.rincf_high_rate,
         acc_heading_compensation=cfg.rincf_acc_heading_compensation,
         extensions=ext,
     )
@@ -255,7 +320,7 @@ class AttitudeService:
                 a_c = a - a_platform
                 if float(a_c @ a_c) > 1e-6 * float(a @ a):
                     a, compensated = a_c, True
-        if isinstance(self.filter, Rincf):
+        if isinstance(self.filter, (Rincf, RincfFast)):
             self.filter.acc_compensated = compensated
         mag = self._degenerate_heading_guard(a, mag)
         try:

@@ -1,0 +1,646 @@
+"""The RINCF of :mod:`.rincf` on Python floats: the node's filter, ~10x cheaper per sample.
+
+Same equations, same gains (steady-state DARE, computed once by :func:`.gains.rincf_design`
+at construction and again at initialisation for the measured dip), same extensions; the
+numpy implementation :class:`.rincf.Rincf` is kept as the readable reference and the test
+suite checks that both give the same attitude to 1e-9 rad. What changes is only the
+arithmetic: quaternions, rotation matrices and the 6x5 gain product are written out on
+``float`` scalars with :mod:`math`, so one update is a few hundred float operations
+instead of ~60 small-array numpy calls (each ~1 µs of call overhead).
+
+Two ways in:
+
+* :meth:`RincfFast.update` — the :class:`.base.AttitudeFilter` interface (one sample,
+  returns an :class:`.model.AttitudeEstimate`), what ``attitude_node`` calls;
+* :meth:`RincfFast.run` — a whole recording (arrays), the batch path of the benchmarks.
+
+Supported: the constant-gain filter with or without the §4.4.4 selective update and the
+accelerometer heading compensation, every :class:`.rincf.RincfExtensions` field, and the
+adaptive magnetic-disturbance detector :class:`MagDisturbance` (an extension beyond the
+reference, see there). Not supported: the p1/p2 high-rate terms (use :class:`.rincf.Rincf`).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, replace
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from relloc_filters.core.attitude.base import AttitudeFilter, InvalidSample
+from relloc_filters.core.attitude.evaluate import FilterRun
+from relloc_filters.core.attitude.gains import RincfDesign, rincf_design
+from relloc_filters.core.attitude.model import (
+    AttitudeEstimate,
+    AttitudeNoise,
+    FloatArray,
+    initial_attitude,
+    mag_reference,
+)
+from relloc_filters.core.attitude.rincf import RincfExtensions, gain_blocks
+
+
+@dataclass(frozen=True)
+class MagDisturbance:
+    """Magnetic-disturbance detector against an adaptively estimated reference (extension).
+
+    A magnetometer sample is *disturbed* when its field norm ‖m‖ or its dip
+    δ = −asin(ẑ·R̂ m̂) (the angle of the field below the horizontal of the current attitude
+    estimate) departs from the reference (‖m‖_ref, δ_ref) by more than the tolerances. A
+    homogeneous earth field has one norm and one dip everywhere; a nearby magnet or iron
+    changes at least one of them, except for the rare distortion that keeps both (which
+    no magnetometer-only test can see). Disturbed samples are not fused: heading and its
+    bias run on the gyro alone.
+
+    * Reference: starts at the first sample (initialisation) and follows the *accepted*
+      samples with a first-order low-pass of time constant ``ref_tau`` (slow drift of
+      the sensor or of the local field is followed, a disturbance is not).
+    * New field: if the filter starts in, or moves into, a field that is homogeneous but
+      different from the reference (e.g. started next to a steel desk), every sample is
+      disturbed. A candidate (‖m‖_c, δ_c) follows the disturbed samples with time
+      constant ``candidate_tau``; once the samples have stayed within the tolerances of
+      the candidate for ``new_field_time`` seconds, *while the sensor rotates* (rotation
+      by more than ``new_field_rotation`` [rad] in total: a field that is constant under
+      rotation is homogeneous, a magnet fixed to the body is not), the candidate becomes
+      the reference.
+    * Bounded re-convergence: for ``recovery_time`` seconds after a disturbed stretch
+      the magnetometer's heading correction is multiplied by ``recovery_gain`` (the gyro
+      drift accumulated while disturbed is removed faster), and the heading correction
+      rate is capped at ``recovery_rate_max`` [rad/s] throughout, so that a bad sample
+      cannot jump the heading.
+
+    Attributes:
+        norm_tol: relative tolerance of ‖m‖ against ‖m‖_ref.
+        dip_tol: [rad] tolerance of δ against δ_ref.
+        ref_tau: [s] time constant of the reference low-pass.
+        candidate_tau: [s] time constant of the candidate low-pass.
+        new_field_time: [s] consistency time before a new field is adopted.
+        new_field_rotation: [rad] rotation needed during that time.
+        recovery_time: [s] duration of the raised heading gain after a disturbance.
+        recovery_gain: factor on the heading correction during recovery (≥ 1).
+        recovery_rate_max: [rad/s] cap on the heading correction rate.
+    """
+
+    norm_tol: float = 0.1
+    dip_tol: float = math.radians(5.0)
+    ref_tau: float = 60.0
+    candidate_tau: float = 2.0
+    new_field_time: float = 20.0
+    new_field_rotation: float = 1.0
+    recovery_time: float = 3.0
+    recovery_gain: float = 3.0
+    recovery_rate_max: float = math.radians(10.0)
+
+    def __post_init__(self) -> None:
+        for name in ("norm_tol", "dip_tol", "ref_tau", "candidate_tau", "new_field_time"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0.0):
+                raise ValueError(f"MagDisturbance.{name} must be finite and > 0, got {v}")
+        if not (self.recovery_gain >= 1.0 and self.recovery_rate_max > 0.0):
+            raise ValueError("recovery_gain must be >= 1 and recovery_rate_max > 0")
+
+
+class RincfFast(AttitudeFilter):
+    """RINCF (thesis §4.3.5, §4.4.4 selective update) with scalar state; see module doc.
+
+    Args:
+        noise: noise figures (the gain design's only input).
+        selective: §4.4.4 selective update.
+        acc_heading_compensation: see :class:`.rincf.Rincf`.
+        extensions: :class:`.rincf.RincfExtensions` (default: none, the thesis' filter).
+        mag_disturbance: adaptive detector; when given it replaces the fixed gates
+            ``extensions.mag_norm_tol``/``mag_dip_tol`` (which must then be None).
+        redesign_for_dip: recompute the gains at initialisation for the measured dip.
+        max_dt: longest prediction step [s].
+    """
+
+    name = "rincf"
+
+    def __init__(
+        self,
+        noise: AttitudeNoise,
+        *,
+        selective: bool = True,
+        acc_heading_compensation: bool = False,
+        extensions: RincfExtensions | None = None,
+        mag_disturbance: MagDisturbance | None = None,
+        redesign_for_dip: bool = True,
+        max_dt: float = 0.1,
+    ) -> None:
+        super().__init__(noise, max_dt=max_dt)
+        self.selective = selective
+        self.acc_heading_compensation = acc_heading_compensation
+        self.ext = extensions if extensions is not None else RincfExtensions()
+        self.mag_dist = mag_disturbance
+        if mag_disturbance is not None and (
+            self.ext.mag_norm_tol is not None or self.ext.mag_dip_tol is not None
+        ):
+            raise ValueError("mag_disturbance replaces the fixed gates: set them to None")
+        self.redesign_for_dip = redesign_for_dip
+        self.acc_compensated = False
+        e = self.ext
+        self._tau = e.acc_lowpass_tau
+        self._acc_gate = e.acc_gate
+        self._rest_gyro_max2 = e.rest_gyro_max**2
+        self._rest_gyro_tol2 = e.rest_gyro_tol**2
+        self._rest_acc_tol2 = e.rest_acc_tol**2
+        self._alpha_dt = math.nan
+        self._alpha = 0.0
+        #: number of times a new homogeneous field was adopted (MagDisturbance)
+        self.new_fields = 0
+        self._set_design(rincf_design(noise, selective=selective))
+        self._reset_state()
+
+    # -- gains -------------------------------------------------------------------
+    def _set_design(self, design: RincfDesign) -> None:
+        self.design = design
+        K_a, K_b, K_acc = gain_blocks(
+            design, selective=self.selective, acc_heading_compensation=self.acc_heading_compensation
+        )
+        # 𝓔_a = up × R̂ŷ_a has no z component: only the first two columns of K_a matter.
+        self._Ka = tuple(float(v) for v in K_a[:, :2].ravel())
+        self._Kb = tuple(float(v) for v in K_b.ravel())
+        self._Kacc = tuple(float(v) for v in K_acc[:, :2].ravel())
+        self._kb_heading_only = not np.any(K_b[[0, 1, 3, 4], :])
+        self._cov_9d = 4.0 * design.P_post[:3, :3]
+        cov_6d = 4.0 * design.P_post_acc[:3, :3]
+        cov_6d[2, 2] = self._cov_9d[2, 2]
+        self._cov_6d = cov_6d
+
+    def on_initialised(self) -> None:
+        if self.redesign_for_dip and self.dip_ref is not None:
+            self._set_design(
+                rincf_design(replace(self.noise, mag_dip=self.dip_ref), selective=self.selective)
+            )
+
+    # -- state as numpy views (the AttitudeFilter attributes) -------------------------
+    @property  # type: ignore[override]
+    def q_wxyz(self) -> FloatArray:
+        return np.array(self._q)
+
+    @q_wxyz.setter
+    def q_wxyz(self, q: ArrayLike) -> None:
+        self._q = [float(v) for v in np.asarray(q, dtype=float).reshape(4)]
+
+    @property  # type: ignore[override]
+    def gyro_bias(self) -> FloatArray:
+        return np.array(self._b)
+
+    @gyro_bias.setter
+    def gyro_bias(self, b: ArrayLike) -> None:
+        self._b = [float(v) for v in np.asarray(b, dtype=float).reshape(3)]
+
+    def _reset_state(self) -> None:
+        self._qi = [1.0, 0.0, 0.0, 0.0]  # q_I: gyro-only strapdown attitude
+        self._qd = [1.0, 0.0, 0.0, 0.0]  # q_δ: all corrections, q̂ = q_δ ⊗ q_I
+        self._ai = [0.0, 0.0, 0.0]  # low-passed specific force in {I}
+        self._wlp = [0.0, 0.0, 0.0]
+        self._alp = [0.0, 0.0, 0.0]
+        self.rest_duration = 0.0
+        self.at_rest = False
+        self.acc_norm_ref: float | None = None
+        self._be_c = 1.0  # b_e = (0, cos δ, −sin δ)
+        self._be_s = 0.0
+        # adaptive magnetic reference (MagDisturbance)
+        self._n_ref = 0.0
+        self._d_ref = 0.0
+        self._n_cand = 0.0
+        self._d_cand = 0.0
+        self._cand_time = 0.0
+        self._cand_rot = 0.0
+        self._disturbed_time = 0.0
+        self._recovery_left = 0.0
+
+    def initialise(self, acc: FloatArray, mag: FloatArray | None) -> None:
+        q, dip = initial_attitude(acc, mag)
+        self._reset_state()
+        self.q_wxyz = q
+        self.gyro_bias = np.zeros(3)
+        if mag is not None:
+            self.dip_ref = dip
+            self.mag_norm_ref = float(np.linalg.norm(mag))
+            self.b_e = mag_reference(dip)
+            self._n_ref = self._n_cand = self.mag_norm_ref
+            self._d_ref = self._d_cand = dip
+        self._be_c = float(self.b_e[1])
+        self._be_s = float(-self.b_e[2])
+        a = [float(v) for v in acc]
+        self.acc_norm_ref = math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
+        self._qi = list(self._q)
+        self._ai = _rotate(self._qi, a)
+        self._alp = list(a)
+        self.initialised = True
+        self.on_initialised()
+
+    # -- interface ---------------------------------------------------------------------
+    def predict(self, gyro: FloatArray, dt: float) -> None:  # pragma: no cover - see step
+        raise NotImplementedError("RincfFast runs prediction and correction in step()")
+
+    def correct(
+        self, t: float, gyro: FloatArray, acc: FloatArray, mag: FloatArray | None, dt: float
+    ) -> AttitudeEstimate:  # pragma: no cover - see step
+        raise NotImplementedError("RincfFast runs prediction and correction in step()")
+
+    def update(
+        self, t: float, gyro: ArrayLike, acc: ArrayLike, mag: ArrayLike | None = None
+    ) -> AttitudeEstimate:
+        """One sample (see :meth:`.base.AttitudeFilter.update`: same checks and reasons)."""
+        g = _floats3(gyro)
+        a = _floats3(acc)
+        m = None if mag is None else _floats3(mag)
+        t = float(t)
+        aa = a[0] * a[0] + a[1] * a[1] + a[2] * a[2]
+        if not math.isfinite(t + g[0] * g[0] + g[1] * g[1] + g[2] * g[2] + aa):
+            raise InvalidSample("nan_imu")
+        if aa < 1e-12:
+            raise InvalidSample("zero_acc")
+        if m is not None:
+            mm = m[0] * m[0] + m[1] * m[1] + m[2] * m[2]
+            if not (math.isfinite(mm) and mm >= 1e-18):
+                m = None
+        if self.t is not None and t <= self.t:
+            raise InvalidSample("out_of_order")
+        if not self.initialised:
+            self.initialise(np.array(a), None if m is None else np.array(m))
+            self.t = t
+            return self.estimate(t, mag_used=m is not None)
+        assert self.t is not None
+        dt = min(t - self.t, self.max_dt)
+        self.t = t
+        flags = self.step(dt, g, a, m)
+        return self.estimate(t, mag_used=flags == 1, mag_disturbed=flags == 2)
+
+    def run(
+        self, t: FloatArray, gyro: FloatArray, acc: FloatArray, mag: FloatArray | None
+    ) -> FilterRun:
+        """Batch path: the whole recording (t (N,), gyro/acc/mag (N, 3)) in one call, same
+        result as N calls of :meth:`update` (a rejected sample repeats the last estimate)."""
+        n = len(t)
+        q_out = np.empty((n, 4))
+        b_out = np.empty((n, 3))
+        dist = np.zeros(n, dtype=bool)
+        tl = np.asarray(t, dtype=float).tolist()
+        gl = np.asarray(gyro, dtype=float).tolist()
+        al = np.asarray(acc, dtype=float).tolist()
+        ml = None if mag is None else np.asarray(mag, dtype=float).tolist()
+        q_rows: list[list[float]] = [[1.0, 0.0, 0.0, 0.0]] * n
+        b_rows: list[list[float]] = [[0.0, 0.0, 0.0]] * n
+        rejected = 0
+        step = self.step
+        isfinite = math.isfinite
+        t0 = time.perf_counter()
+        for k in range(n):
+            tk = tl[k]
+            g = gl[k]
+            a = al[k]
+            m = None if ml is None else ml[k]
+            prev = self.t
+            aa = a[0] * a[0] + a[1] * a[1] + a[2] * a[2]
+            ok = isfinite(tk + g[0] * g[0] + g[1] * g[1] + g[2] * g[2] + aa) and aa >= 1e-12
+            ok = ok and (prev is None or tk > prev)
+            if not ok:
+                rejected += 1
+            else:
+                if m is not None:
+                    mm = m[0] * m[0] + m[1] * m[1] + m[2] * m[2]
+                    if not (isfinite(mm) and mm >= 1e-18):
+                        m = None
+                if prev is None:
+                    self.initialise(np.array(a), None if m is None else np.array(m))
+                else:
+                    dt = tk - prev
+                    if dt > self.max_dt:
+                        dt = self.max_dt
+                    dist[k] = step(dt, g, a, m) == 2
+                self.t = tk
+            q_rows[k] = self._q
+            b_rows[k] = self._b
+        elapsed = time.perf_counter() - t0
+        q_out[:] = q_rows
+        b_out[:] = b_rows
+        return FilterRun(q_out, b_out, dist, rejected, elapsed / max(n, 1))
+
+    def attitude_covariance(self) -> FloatArray:
+        """As :meth:`.rincf.Rincf.attitude_covariance`."""
+        return self._cov_9d if self.mag_norm_ref is not None else self._cov_6d
+
+    # -- the filter ----------------------------------------------------------------------
+    def step(self, dt: float, g: list[float], a: list[float], m: list[float] | None) -> int:
+        """Prediction over dt [s] with gyro g, correction with accelerometer a and
+        magnetometer m (body frame, floats; m None = 6D). Returns 0 (no magnetometer),
+        1 (magnetometer used) or 2 (magnetometer disturbed). Equations: see :mod:`.rincf`;
+        written out on floats (this is the hot path: no helper calls on the common path).
+
+        State lists are replaced, never mutated in place, so :meth:`run` may keep them.
+        """
+        sqrt = math.sqrt
+        bx, by, bz = self._b
+        gx, gy, gz = g
+        # -- prediction, eq. 4.15: q ⊗ exp((ω_m − ω̂_b) Δt) ------------------------------
+        ox = (gx - bx) * dt
+        oy = (gy - by) * dt
+        oz = (gz - bz) * dt
+        ang = sqrt(ox * ox + oy * oy + oz * oz)
+        if ang < 1e-12:
+            ew, ex, ey, ez = 1.0, 0.5 * ox, 0.5 * oy, 0.5 * oz
+            n_e = sqrt(ew * ew + ex * ex + ey * ey + ez * ez)
+            ew, ex, ey, ez = ew / n_e, ex / n_e, ey / n_e, ez / n_e
+        else:
+            ew = math.cos(0.5 * ang)
+            s = math.sin(0.5 * ang) / ang
+            ex, ey, ez = s * ox, s * oy, s * oz
+        lowpass = self._tau is not None
+        pw, px, py, pz = self._qi if lowpass else self._q
+        w = pw * ew - px * ex - py * ey - pz * ez
+        x = pw * ex + px * ew + py * ez - pz * ey
+        y = pw * ey - px * ez + py * ew + pz * ex
+        z = pw * ez + px * ey - py * ex + pz * ew
+        n_q = sqrt(w * w + x * x + y * y + z * z)
+        w, x, y, z = w / n_q, x / n_q, y / n_q, z / n_q
+        ax, ay, az = a
+        a_norm = sqrt(ax * ax + ay * ay + az * az)
+        if lowpass:
+            iw, ix, iy, iz = self._qi = [w, x, y, z]
+            dw, dx, dy, dz = self._qd
+            w = dw * iw - dx * ix - dy * iy - dz * iz
+            x = dw * ix + dx * iw + dy * iz - dz * iy
+            y = dw * iy - dx * iz + dy * iw + dz * ix
+            z = dw * iz + dx * iy - dy * ix + dz * iw
+            n_q = sqrt(w * w + x * x + y * y + z * z)
+            w, x, y, z = w / n_q, x / n_q, y / n_q, z / n_q
+            # specific force in {I}: R_{q_I} a
+            aix = (1.0 - 2.0 * (iy * iy + iz * iz)) * ax + 2.0 * (ix * iy - iw * iz) * ay
+            aix += 2.0 * (ix * iz + iw * iy) * az
+            aiy = 2.0 * (ix * iy + iw * iz) * ax + (1.0 - 2.0 * (ix * ix + iz * iz)) * ay
+            aiy += 2.0 * (iy * iz - iw * ix) * az
+            aiz = 2.0 * (ix * iz - iw * iy) * ax + 2.0 * (iy * iz + iw * ix) * ay
+            aiz += (1.0 - 2.0 * (ix * ix + iy * iy)) * az
+        # -- correction: R̂ of the predicted q̂ --------------------------------------------
+        r00 = 1.0 - 2.0 * (y * y + z * z)
+        r01 = 2.0 * (x * y - w * z)
+        r02 = 2.0 * (x * z + w * y)
+        r10 = 2.0 * (x * y + w * z)
+        r11 = 1.0 - 2.0 * (x * x + z * z)
+        r12 = 2.0 * (y * z - w * x)
+        r20 = 2.0 * (x * z - w * y)
+        r21 = 2.0 * (y * z + w * x)
+        r22 = 1.0 - 2.0 * (x * x + y * y)
+        if not lowpass or self.acc_compensated:
+            if lowpass:  # compensated sample: restart the {I} low-pass from it
+                self._ai = [aix, aiy, aiz]
+            aex = (r00 * ax + r01 * ay + r02 * az) / a_norm
+            aey = (r10 * ax + r11 * ay + r12 * az) / a_norm
+        else:
+            # low-pass in {I} (α = 1 − exp(−Δt/τ), cached for the last Δt), then to {E} by q_δ
+            if dt != self._alpha_dt:
+                self._alpha_dt = dt
+                self._alpha = 1.0 - math.exp(-dt / self._tau)  # type: ignore[operator]
+            alpha = self._alpha
+            Ax, Ay, Az = self._ai
+            Ax += alpha * (aix - Ax)
+            Ay += alpha * (aiy - Ay)
+            Az += alpha * (aiz - Az)
+            self._ai = [Ax, Ay, Az]
+            aex = (1.0 - 2.0 * (dy * dy + dz * dz)) * Ax + 2.0 * (dx * dy - dw * dz) * Ay
+            aex += 2.0 * (dx * dz + dw * dy) * Az
+            aey = 2.0 * (dx * dy + dw * dz) * Ax + (1.0 - 2.0 * (dx * dx + dz * dz)) * Ay
+            aey += 2.0 * (dy * dz - dw * dx) * Az
+            aez = 2.0 * (dx * dz - dw * dy) * Ax + 2.0 * (dy * dz + dw * dx) * Ay
+            aez += (1.0 - 2.0 * (dx * dx + dy * dy)) * Az
+            n_a = sqrt(aex * aex + aey * aey + aez * aez)
+            aex, aey = aex / n_a, aey / n_a
+        # 𝓔_a = up × R̂ŷ_a = (−a_e,y, a_e,x, 0), weighted by w_a
+        ea0 = -aey
+        ea1 = aex
+        w_a = 1.0
+        if self._acc_gate is not None and self.acc_norm_ref is not None:
+            d = (a_norm - self.acc_norm_ref) / self._acc_gate
+            w_a = 1.0 / (1.0 + d * d)
+            ea0 *= w_a
+            ea1 *= w_a
+        flags = 0
+        boost = 1.0
+        if m is not None:
+            mx, my, mz = m
+            m_norm = sqrt(mx * mx + my * my + mz * mz)
+            mex = (r00 * mx + r01 * my + r02 * mz) / m_norm
+            mey = (r10 * mx + r11 * my + r12 * mz) / m_norm
+            mez = (r20 * mx + r21 * my + r22 * mz) / m_norm
+            md = self.mag_dist
+            if md is None:
+                flags = 2 if self._mag_gates(m_norm, mez) else 1
+            else:
+                dip = -math.asin(max(-1.0, min(1.0, mez)))
+                n_ref = self._n_ref
+                if abs(m_norm - n_ref) > md.norm_tol * n_ref or abs(dip - self._d_ref) > md.dip_tol:
+                    self._mag_disturbed_step(m_norm, dip, dt, ang)
+                    flags = 2
+                else:
+                    k = dt / md.ref_tau
+                    self._n_ref = n_ref + k * (m_norm - n_ref)
+                    self._d_ref += k * (dip - self._d_ref)
+                    flags = 1
+                    if self._disturbed_time > 0.0 or self._recovery_left > 0.0:
+                        boost = self._mag_recovery(dt)
+        (ka00, ka01, ka10, ka11, ka20, ka21, ka30, ka31, ka40, ka41, ka50, ka51) = (
+            self._Ka if flags == 1 else self._Kacc
+        )
+        # x̂ = −(K_a 𝓔_a + K_b 𝓔_b); only its products with the scale Δt/Δt_nom are used
+        c2 = -2.0 * dt / self.dt_nominal  # φ = −2 δμ̂ · scale, δμ̂ = −(K 𝓔)
+        p0 = -c2 * (ka00 * ea0 + ka01 * ea1)
+        p1 = -c2 * (ka10 * ea0 + ka11 * ea1)
+        p2 = -c2 * (ka20 * ea0 + ka21 * ea1)
+        h3 = ka30 * ea0 + ka31 * ea1
+        h4 = ka40 * ea0 + ka41 * ea1
+        h5 = ka50 * ea0 + ka51 * ea1
+        if flags == 1:
+            # 𝓔_b = b_e × R̂ŷ_b, b_e = (0, c, −s)
+            c, s = self._be_c, self._be_s
+            eb0 = c * mez + s * mey
+            eb1 = -s * mex
+            eb2 = -c * mex
+            kb = self._Kb
+            if self._kb_heading_only:  # selective: magnetometer rows 0, 1, 3, 4 are zero
+                p2_b = -c2 * (kb[6] * eb0 + kb[7] * eb1 + kb[8] * eb2)
+                h5 += kb[15] * eb0 + kb[16] * eb1 + kb[17] * eb2
+            else:
+                p0 += -c2 * (kb[0] * eb0 + kb[1] * eb1 + kb[2] * eb2)
+                p1 += -c2 * (kb[3] * eb0 + kb[4] * eb1 + kb[5] * eb2)
+                p2_b = -c2 * (kb[6] * eb0 + kb[7] * eb1 + kb[8] * eb2)
+                h3 += kb[9] * eb0 + kb[10] * eb1 + kb[11] * eb2
+                h4 += kb[12] * eb0 + kb[13] * eb1 + kb[14] * eb2
+                h5 += kb[15] * eb0 + kb[16] * eb1 + kb[17] * eb2
+            p2 += p2_b
+            if md is not None:  # MagDisturbance: recovery gain and heading-rate cap
+                p2 += (boost - 1.0) * p2_b
+                cap = md.recovery_rate_max * dt
+                if p2 > cap:
+                    p2 = cap
+                elif p2 < -cap:
+                    p2 = -cap
+        # q̂ = exp(φ) ⊗ q̂⁻; selective: exp(φ_z e_z) ⊗ exp((φ_x, φ_y, 0)) ⊗ q̂⁻
+        if self.selective:
+            ew, ex, ey, ez = _exp(p0, p1, 0.0)
+            fw, fz = _exp_z(p2)
+            ew, ex, ey, ez = fw * ew, fw * ex - fz * ey, fw * ey + fz * ex, fz * ew
+        else:
+            ew, ex, ey, ez = _exp(p0, p1, p2)
+        tw, tx, ty, tz = self._qd if lowpass else (w, x, y, z)
+        w = ew * tw - ex * tx - ey * ty - ez * tz
+        x = ew * tx + ex * tw + ey * tz - ez * ty
+        y = ew * ty - ex * tz + ey * tw + ez * tx
+        z = ew * tz + ex * ty - ey * tx + ez * tw
+        n_q = sqrt(w * w + x * x + y * y + z * z)
+        w, x, y, z = w / n_q, x / n_q, y / n_q, z / n_q
+        if lowpass:
+            self._qd = [w, x, y, z]
+            tw, tx, ty, tz = w, x, y, z
+            w = tw * iw - tx * ix - ty * iy - tz * iz
+            x = tw * ix + tx * iw + ty * iz - tz * iy
+            y = tw * iy - tx * iz + ty * iw + tz * ix
+            z = tw * iz + tx * iy - ty * ix + tz * iw
+            n_q = sqrt(w * w + x * x + y * y + z * z)
+            w, x, y, z = w / n_q, x / n_q, y / n_q, z / n_q
+        self._q = [w, x, y, z]
+        # ω̂_b = ω̂_b − R̂ᵀ β̂, β̂ = scale · x̂[3:] = c2/2 · (K 𝓔)[3:]
+        hb = 0.5 * c2
+        h3 *= hb
+        h4 *= hb
+        h5 *= hb
+        bx -= r00 * h3 + r10 * h4 + r20 * h5
+        by -= r01 * h3 + r11 * h4 + r21 * h5
+        bz -= r02 * h3 + r12 * h4 + r22 * h5
+        ext = self.ext
+        if ext.rest_bias:
+            # zero-angular-rate update (as Rincf._rest_update)
+            alpha = dt / ext.rest_lp_tau
+            if alpha > 1.0:
+                alpha = 1.0
+            wl0, wl1, wl2 = self._wlp
+            al0, al1, al2 = self._alp
+            wl0 += alpha * (gx - wl0)
+            wl1 += alpha * (gy - wl1)
+            wl2 += alpha * (gz - wl2)
+            al0 += alpha * (ax - al0)
+            al1 += alpha * (ay - al1)
+            al2 += alpha * (az - al2)
+            self._wlp = [wl0, wl1, wl2]
+            self._alp = [al0, al1, al2]
+            d0, d1, d2 = gx - wl0, gy - wl1, gz - wl2
+            e0, e1, e2 = ax - al0, ay - al1, az - al2
+            if (
+                wl0 * wl0 + wl1 * wl1 + wl2 * wl2 < self._rest_gyro_max2
+                and d0 * d0 + d1 * d1 + d2 * d2 < self._rest_gyro_tol2
+                and e0 * e0 + e1 * e1 + e2 * e2 < self._rest_acc_tol2
+            ):
+                self.rest_duration += dt
+            else:
+                self.rest_duration = 0.0
+            self.at_rest = self.rest_duration >= ext.rest_time
+            if self.at_rest:
+                k = dt / ext.rest_bias_tau
+                if k > 1.0:
+                    k = 1.0
+                bx += k * (wl0 - bx)
+                by += k * (wl1 - by)
+                bz += k * (wl2 - bz)
+        self._b = [bx, by, bz]
+        return flags
+
+    def _mag_gates(self, m_norm: float, mez: float) -> bool:
+        """The fixed gates of :class:`.rincf.RincfExtensions` (against the start values)."""
+        ext = self.ext
+        if ext.mag_norm_tol is not None and self.mag_norm_ref:
+            if abs(m_norm / self.mag_norm_ref - 1.0) > ext.mag_norm_tol:
+                return True
+        if ext.mag_dip_tol is not None and self.dip_ref is not None:
+            dip = -math.asin(max(-1.0, min(1.0, mez)))
+            if abs(dip - self.dip_ref) > ext.mag_dip_tol:
+                return True
+        return False
+
+    def _mag_disturbed_step(self, m_norm: float, dip: float, dt: float, rot: float) -> None:
+        """:class:`MagDisturbance` bookkeeping of a disturbed sample: disturbance timer and
+        the new-field candidate (adopted as the reference when consistent long enough
+        under rotation). ``rot`` [rad] is the gyro rotation of this step."""
+        md = self.mag_dist
+        assert md is not None
+        self._disturbed_time += dt
+        self._recovery_left = 0.0
+        n_c, d_c = self._n_cand, self._d_cand
+        if abs(m_norm - n_c) <= md.norm_tol * n_c and abs(dip - d_c) <= md.dip_tol:
+            self._cand_time += dt
+            self._cand_rot += rot
+        else:
+            self._cand_time = self._cand_rot = 0.0
+        k = min(1.0, dt / md.candidate_tau)
+        self._n_cand = n_c + k * (m_norm - n_c)
+        self._d_cand = d_c + k * (dip - d_c)
+        if self._cand_time >= md.new_field_time and self._cand_rot >= md.new_field_rotation:
+            self._n_ref, self._d_ref = self._n_cand, self._d_cand
+            self._set_mag_reference(self._d_ref)
+            self._cand_time = self._cand_rot = 0.0
+            self.new_fields += 1
+
+    def _mag_recovery(self, dt: float) -> float:
+        """Heading-gain factor of an accepted sample after a disturbed stretch."""
+        md = self.mag_dist
+        assert md is not None
+        if self._disturbed_time > 0.0:  # first accepted sample after a disturbance
+            self._recovery_left = md.recovery_time
+            self._disturbed_time = 0.0
+            self._n_cand, self._d_cand = self._n_ref, self._d_ref
+            self._cand_time = self._cand_rot = 0.0
+        self._recovery_left -= dt
+        return md.recovery_gain
+
+    def _set_mag_reference(self, dip: float) -> None:
+        """New field adopted: b_e for its dip (the gains stay those of the start-up dip)."""
+        self._be_c = math.cos(dip)
+        self._be_s = math.sin(dip)
+
+
+def _floats3(v: ArrayLike) -> list[float]:
+    """A 3-vector as a list of Python floats (InvalidSample ``bad_shape`` otherwise)."""
+    out = v.tolist() if isinstance(v, np.ndarray) else list(np.asarray(v, dtype=float).ravel())
+    if len(out) != 3 or isinstance(out[0], list):
+        raise InvalidSample("bad_shape")
+    return [float(out[0]), float(out[1]), float(out[2])]
+
+
+def _rotate(q: list[float], v: list[float]) -> list[float]:
+    """R_q v for a unit quaternion q (wxyz) and a 3-vector v."""
+    w, x, y, z = q
+    vx, vy, vz = v
+    return [
+        (1.0 - 2.0 * (y * y + z * z)) * vx
+        + 2.0 * (x * y - w * z) * vy
+        + 2.0 * (x * z + w * y) * vz,
+        2.0 * (x * y + w * z) * vx
+        + (1.0 - 2.0 * (x * x + z * z)) * vy
+        + 2.0 * (y * z - w * x) * vz,
+        2.0 * (x * z - w * y) * vx
+        + 2.0 * (y * z + w * x) * vy
+        + (1.0 - 2.0 * (x * x + y * y)) * vz,
+    ]
+
+
+def _exp(p0: float, p1: float, p2: float) -> tuple[float, float, float, float]:
+    """exp(φ) (as :func:`relloc_filters.geometry.quat_wxyz_exp`), φ = (p0, p1, p2) [rad]."""
+    ang = math.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
+    if ang < 1e-12:
+        ew, ex, ey, ez = 1.0, 0.5 * p0, 0.5 * p1, 0.5 * p2
+        n_e = math.sqrt(ew * ew + ex * ex + ey * ey + ez * ez)
+        return ew / n_e, ex / n_e, ey / n_e, ez / n_e
+    s = math.sin(0.5 * ang) / ang
+    return math.cos(0.5 * ang), s * p0, s * p1, s * p2
+
+
+def _exp_z(p2: float) -> tuple[float, float]:
+    """(w, z) of exp(p2 e_z)."""
+    if abs(p2) < 1e-12:
+        n_e = math.sqrt(1.0 + 0.25 * p2 * p2)
+        return 1.0 / n_e, 0.5 * p2 / n_e
+    return math.cos(0.5 * p2), math.sin(0.5 * p2)
