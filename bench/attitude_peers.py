@@ -9,8 +9,11 @@ trial, one parameter set for all trials, and is initialised from the data as a u
 * ``rincf``, ``ncf``, ``ekf``: relloc_filters.core.attitude with the attitude engineer's
   BROAD noise figures (``broad_noise``) — the same constructors as their
   ``relloc_filters.bench_attitude`` (RINCF in the thesis' form with its selective update);
-* ``rincf_robust``: the same RINCF with the extensions of attitude_node's default
-  ``rincf_extensions: robust`` preset (``ROBUST_EXTENSIONS``) — what a user runs;
+* ``node_default``: attitude_node's filter exactly as shipped (config/attitude_node.yaml
+  through ``load_node_config``/``make_filter``: its noise figures, the robust preset with
+  the adaptive magnetic-disturbance detector) — what a user runs, the README's row;
+* ``rincf_robust``: the numpy RINCF with the earlier ``ROBUST_EXTENSIONS`` and the BROAD
+  noise figures (designed on 4 of 9 trials, kept for comparison);
 * ``vqf``: VQF 2.1.2 defaults, ``VQF(Ts).update(gyr, acc, mag)`` then ``getQuat9D()``;
 * ``madgwick``, ``mahony``: ``ahrs`` 0.4.0 ``updateMARG`` with the library defaults
   (Madgwick gain 0.041; Mahony k_P 1, k_I 0.3), started at the accelerometer/magnetometer
@@ -56,6 +59,7 @@ from relloc_filters.core.attitude.ekf import EkfAhrs
 from relloc_filters.core.attitude.evaluate import attitude_errors
 from relloc_filters.core.attitude.ncf import Ncf
 from relloc_filters.core.attitude.rincf import ROBUST_EXTENSIONS, Rincf
+from relloc_filters.core.attitude.service import load_node_config, make_filter
 from relloc_filters.geometry import (
     quat_wxyz_conjugate,
     quat_wxyz_from_rpy,
@@ -63,7 +67,7 @@ from relloc_filters.geometry import (
     rotmat_to_quat_wxyz,
 )
 
-OURS = ("rincf", "rincf_robust", "ncf", "ekf")
+OURS = ("node_default", "rincf", "rincf_robust", "ncf", "ekf")
 PEERS = ("vqf", "madgwick", "mahony", "imufusion")
 G = 9.81
 #: rotation NWU -> ENU (a +90° turn about z), for ahrs' Madgwick
@@ -145,6 +149,9 @@ def run_job(args: tuple[str, str, float | None]) -> tuple[str, str, dict[str, fl
         return name, Path(path).stem, None
     if seconds is not None:
         trial = segment(trial, seconds)
+    if name == "node_default":  # attitude_node's shipped YAML, unchanged
+        m, _ = evaluate_trial(make_filter(load_node_config()), trial)
+        return name, trial.name, m
     if name in OURS:
         noise = broad_noise(trial.sampling_rate)
         if name == "rincf_robust":
@@ -203,6 +210,7 @@ def main(argv: list[str] | None = None) -> int:
         "--seconds", type=float, default=120.0, help="first S s of every trial (0: complete)"
     )
     ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--filters", default="", help="comma list (default: all ours and peers)")
     ap.add_argument("--seed", type=int, default=1, help="recorded only (no randomness)")
     a = ap.parse_args(argv)
     t_start = time.monotonic()
@@ -213,10 +221,11 @@ def main(argv: list[str] | None = None) -> int:
     if a.quick:
         paths = [p for p in paths if p.stem[:2] in ("01", "24")]
     seconds: float | None = 60.0 if a.quick else (a.seconds or None)
-    names: list[str] = list(OURS)
+    only = [n for n in a.filters.split(",") if n]
+    names: list[str] = [n for n in OURS if not only or n in only]
     missing: dict[str, str] = {}
     selftest: dict[str, Any] = {}
-    for peer in PEERS:
+    for peer in [p for p in PEERS if not only or p in only]:
         try:
             selftest[peer] = static_self_test(peer)
             names.append(peer)
@@ -255,7 +264,7 @@ def main(argv: list[str] | None = None) -> int:
             ]
         )
     ratio_rows = []
-    for ours in OURS:
+    for ours in [n for n in OURS if n in avg]:
         for peer in [p for p in PEERS if p in avg]:
             ratio_rows.append(
                 [

@@ -10,10 +10,10 @@
     use_mag: true                   # fuse imu/mag (9D); false = 6D (heading on gyro only)
     mag_timeout: 0.1                # [s] max stamp difference IMU - magnetometer sample
     sample_rate: 100.0              # [Hz] nominal IMU rate the gains are designed for
-    gyro_noise_density: 0.0005      # [rad/s/sqrt(Hz)]   (0.005 rad/s per sample at 100 Hz)
-    gyro_bias_random_walk: 0.0001   # [rad/s^2/sqrt(Hz)] = rad/s/sqrt(s)
-    acc_noise_density: 0.005        # [m/s^2/sqrt(Hz)]  effective (0.05 m/s^2 per sample)
-    mag_noise_density: 0.05         # [uT/sqrt(Hz)]     effective (0.5 uT per sample)
+    gyro_noise_density: 0.00012     # [rad/s/sqrt(Hz)]
+    gyro_bias_random_walk: 0.000002 # [rad/s^2/sqrt(Hz)] = rad/s/sqrt(s)
+    acc_noise_density: 0.012        # [m/s^2/sqrt(Hz)]  effective (sensor + platform motion)
+    mag_noise_density: 0.05         # [uT/sqrt(Hz)]     effective
     mag_field_norm: 50.0            # [uT] |b_e| used to express the mag noise as an angle
     mag_dip_deg: 60.0               # [deg] dip for the first design; re-measured at start
     rincf_selective: true           # §4.4.4: mag corrects heading only, acc roll/pitch only

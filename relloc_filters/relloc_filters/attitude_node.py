@@ -92,10 +92,12 @@ _S = ParameterType.PARAMETER_STRING
 _I = ParameterType.PARAMETER_INTEGER
 TESLA_TO_MICROTESLA = 1e6
 
+# noise figures of config/attitude_node.yaml (chosen by cross-validation on BROAD,
+# relloc_filters.cv_attitude; test_attitude_fast checks that both agree)
 _DEF = AttitudeNoise(
-    gyro_noise_density=5e-4,
-    gyro_bias_random_walk=1e-4,
-    acc_noise_density=5e-3,
+    gyro_noise_density=1.2e-4,
+    gyro_bias_random_walk=2e-6,
+    acc_noise_density=0.012,
     mag_noise_density=0.05,
     sample_rate=100.0,
     mag_field_norm=50.0,

@@ -8,6 +8,8 @@ Writes ``attitude_broad.json`` and ``attitude_broad.md`` into ``--out``.
 
 Filters (all gains from noise figures; one parameter set for every trial):
 
+* ``node_default``     attitude_node as shipped (its YAML: noise figures chosen by
+                       cross-validation on BROAD, robust preset, adaptive magnetic detector)
 * ``rincf``            thesis §4.3.5 RINCF with the §4.4.4 selective update (thesis form)
 * ``rincf_full``       the same without selective update (full DARE gain)
 * ``rincf_p``          thesis form + p1/p2 high-rate terms (|Î_ω| saturated at ω_max)
@@ -74,6 +76,8 @@ FACTORIES: dict[str, Callable[[AttitudeNoise], AttitudeFilter]] = {
     "ncf": lambda n: Ncf(n),
     "ekf": lambda n: EkfAhrs(n),
 }
+#: attitude_node's filter as shipped (config/attitude_node.yaml), run unchanged on BROAD
+NODE_DEFAULT = "node_default"
 METRICS = (
     "total_rmse_deg",
     "heading_rmse_deg",
@@ -96,7 +100,10 @@ def _run_broad(
         trial = segment(trial, seconds)
     if name == "vqf":
         return name, trial.name, _run_vqf(trial)
-    f = FACTORIES[name](broad_noise(trial.sampling_rate))
+    if name == NODE_DEFAULT:
+        f = make_filter(load_node_config())
+    else:
+        f = FACTORIES[name](broad_noise(trial.sampling_rate))
     metrics, _ = evaluate_trial(f, trial)
     return name, trial.name, metrics
 
@@ -310,13 +317,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--quick", action="store_true", help="2 trials x 60 s, 20 s rate cases")
     p.add_argument("--peers", action="store_true", help="also run VQF if importable")
     p.add_argument("--trials", default="", help="comma list of trial numbers, e.g. 01,06")
-    p.add_argument("--filters", default=",".join(FACTORIES), help="comma list of filters")
+    p.add_argument(
+        "--filters", default=",".join([NODE_DEFAULT, *FACTORIES]), help="comma list of filters"
+    )
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args(argv)
 
     names = [n for n in args.filters.split(",") if n]
-    unknown = [n for n in names if n not in FACTORIES]
+    unknown = [n for n in names if n not in FACTORIES and n != NODE_DEFAULT]
     if unknown:
         p.error(f"unknown filters {unknown}; choose from {list(FACTORIES)}")
     if args.peers:

@@ -145,3 +145,29 @@ def test_bench_runs_on_folder_with_bad_files(tmp_path: Path) -> None:
     assert res["trials"] == ["01_good", "02_cut_info"]
     assert res["skipped"] == ["03_empty"]
     assert math.isfinite(res["average"]["rincf"]["total_rmse_deg"])
+
+
+def test_cross_validation_selects_out_of_fold() -> None:
+    """Leave-one-group-out: each fold is scored with the candidate best on the other
+    folds; in-sample uses the candidate best on all trials."""
+    from relloc_filters.cv_attitude import cross_validate, fold_of
+
+    assert fold_of("28_x", ("all_trials", "disturbed", "stationary_magnet")) == "stationary_magnet"
+    assert fold_of("01_x", ("all_trials", "undisturbed", "rotation", "slow")) == "rotation"
+    assert fold_of("99_x", ()) == "99_x"
+    folds = {"a1": "A", "a2": "A", "b1": "B", "c1": "C"}
+    # candidate "p" is best on A and B and over all trials, "q" on C
+    tot = {
+        "p": {"a1": 1.0, "a2": 1.0, "b1": 1.0, "c1": 3.0},
+        "q": {"a1": 2.0, "a2": 2.0, "b1": 2.0, "c1": 0.5},
+    }
+    res = {
+        k: {t: {"total_rmse_deg": v, "total_hc_rmse_deg": v / 2} for t, v in d.items()}
+        for k, d in tot.items()
+    }
+    cv = cross_validate(res, folds)
+    assert cv["best_in_sample"] == "p" and cv["in_sample_total_rmse_deg"] == pytest.approx(1.5)
+    # fold A: train b1, c1 -> q (1.25 vs 2); fold B: train a*, c1 -> q (1.5 vs 5/3); C -> p
+    assert cv["chosen_per_fold"] == {"A": "q", "B": "q", "C": "p"}
+    assert cv["cv_total_rmse_deg"] == pytest.approx((2.0 + 2.0 + 2.0 + 3.0) / 4)
+    assert cv["cv_total_hc_rmse_deg"] == pytest.approx((2.0 + 2.0 + 2.0 + 3.0) / 8)

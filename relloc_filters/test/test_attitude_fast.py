@@ -184,3 +184,21 @@ def test_fast_update_cost() -> None:
     run_filter(Rincf(noise, **kw), t[:500], gyro[:500], acc[:500], mag[:500])
     ref = (time.process_time() - c0) * len(t) / 500
     assert fast < ref / 4.0, (fast, ref)
+
+
+def test_node_code_defaults_equal_shipped_yaml() -> None:
+    """One configuration: attitude_node without a params file (its PARAMS defaults) is
+    the shipped YAML, which is what the benchmarks report as the node default."""
+    from relloc_filters.attitude_node import PARAMS
+    from relloc_filters.core.attitude.service import (
+        config_from_params,
+        load_node_config,
+        make_filter,
+        node_settings,
+    )
+
+    shipped = load_node_config()
+    code = config_from_params({name: spec[1] for name, spec in PARAMS.items()})
+    assert code == shipped
+    assert isinstance(make_filter(shipped), RincfFast)
+    assert node_settings(shipped)["mag_mode"] == "adaptive"

@@ -70,6 +70,11 @@ class MagDisturbance:
       drift accumulated while disturbed is removed faster), and the heading correction
       rate is capped at ``recovery_rate_max`` [rad/s] throughout, so that a bad sample
       cannot jump the heading.
+    * Start-up (``start_convergence``): the heading is initialised from one sample (its
+      noise, ~σ_m/‖m_h‖ rad, would otherwise decay with the steady heading time constant
+      τ_h of the DARE gain, tens of seconds). For t < τ_h after initialisation the
+      heading gain is multiplied by τ_h/t: the gain of the running mean of the samples so
+      far, i.e. the Kalman gain from an uninformative start, until it meets the steady one.
 
     Attributes:
         norm_tol: relative tolerance of ‖m‖ against ‖m‖_ref.
@@ -81,6 +86,7 @@ class MagDisturbance:
         recovery_time: [s] duration of the raised heading gain after a disturbance.
         recovery_gain: factor on the heading correction during recovery (≥ 1).
         recovery_rate_max: [rad/s] cap on the heading correction rate.
+        start_convergence: raise the heading gain after initialisation (above).
     """
 
     norm_tol: float = 0.1
@@ -92,6 +98,7 @@ class MagDisturbance:
     recovery_time: float = 3.0
     recovery_gain: float = 3.0
     recovery_rate_max: float = math.radians(10.0)
+    start_convergence: bool = True
 
     def __post_init__(self) -> None:
         for name in ("norm_tol", "dip_tol", "ref_tau", "candidate_tau", "new_field_time"):
@@ -168,6 +175,10 @@ class RincfFast(AttitudeFilter):
         cov_6d = 4.0 * design.P_post_acc[:3, :3]
         cov_6d[2, 2] = self._cov_9d[2, 2]
         self._cov_6d = cov_6d
+        # steady heading time constant τ_h [s]: a heading error ψ gives 𝓔_b,z ≈ cos δ ψ,
+        # corrected by 2 K_b[2, 2] 𝓔_b,z per nominal step (φ = −2 δμ̂)
+        k_h = 2.0 * abs(float(K_b[2, 2])) * float(design.b_e[1])
+        self._tau_h = design.dt / k_h if k_h > 0.0 else 0.0
 
     def on_initialised(self) -> None:
         if self.redesign_for_dip and self.dip_ref is not None:
@@ -212,6 +223,7 @@ class RincfFast(AttitudeFilter):
         self._cand_rot = 0.0
         self._disturbed_time = 0.0
         self._recovery_left = 0.0
+        self._t_init = 0.0
 
     def initialise(self, acc: FloatArray, mag: FloatArray | None) -> None:
         q, dip = initial_attitude(acc, mag)
@@ -432,6 +444,7 @@ class RincfFast(AttitudeFilter):
             if md is None:
                 flags = 2 if self._mag_gates(m_norm, mez) else 1
             else:
+                self._t_init += dt
                 dip = -math.asin(max(-1.0, min(1.0, mez)))
                 n_ref = self._n_ref
                 if abs(m_norm - n_ref) > md.norm_tol * n_ref or abs(dip - self._d_ref) > md.dip_tol:
@@ -442,7 +455,11 @@ class RincfFast(AttitudeFilter):
                     self._n_ref = n_ref + k * (m_norm - n_ref)
                     self._d_ref += k * (dip - self._d_ref)
                     flags = 1
-                    if self._disturbed_time > 0.0 or self._recovery_left > 0.0:
+                    if (
+                        self._disturbed_time > 0.0
+                        or self._recovery_left > 0.0
+                        or self._t_init < self._tau_h
+                    ):
                         boost = self._mag_recovery(dt)
         (ka00, ka01, ka10, ka11, ka20, ka21, ka30, ka31, ka40, ka41, ka50, ka51) = (
             self._Ka if flags == 1 else self._Kacc
@@ -585,7 +602,8 @@ class RincfFast(AttitudeFilter):
             self.new_fields += 1
 
     def _mag_recovery(self, dt: float) -> float:
-        """Heading-gain factor of an accepted sample after a disturbed stretch."""
+        """Heading-gain factor of an accepted sample after a disturbed stretch or soon
+        after initialisation (:class:`MagDisturbance`)."""
         md = self.mag_dist
         assert md is not None
         if self._disturbed_time > 0.0:  # first accepted sample after a disturbance
@@ -593,8 +611,13 @@ class RincfFast(AttitudeFilter):
             self._disturbed_time = 0.0
             self._n_cand, self._d_cand = self._n_ref, self._d_ref
             self._cand_time = self._cand_rot = 0.0
-        self._recovery_left -= dt
-        return md.recovery_gain
+        boost = 1.0
+        if self._recovery_left > 0.0:
+            self._recovery_left -= dt
+            boost = md.recovery_gain
+        if md.start_convergence and self._t_init < self._tau_h:
+            boost = max(boost, self._tau_h / self._t_init)
+        return boost
 
     def _set_mag_reference(self, dip: float) -> None:
         """New field adopted: b_e for its dip (the gains stay those of the start-up dip)."""

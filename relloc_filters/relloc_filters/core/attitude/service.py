@@ -50,7 +50,7 @@ from relloc_filters.core.attitude.ekf import EkfAhrs
 from relloc_filters.core.attitude.model import AttitudeEstimate, AttitudeNoise, FloatArray
 from relloc_filters.core.attitude.ncf import Ncf
 from relloc_filters.core.attitude.rincf import ROBUST_EXTENSIONS, Rincf, RincfExtensions
-from relloc_filters.core.attitude.rincf_fast import RincfFast
+from relloc_filters.core.attitude.rincf_fast import MagDisturbance, RincfFast
 
 FILTER_TYPES = ("rincf", "ncf", "ekf")
 # [rad²] published heading variance while the heading is unknown: a uniform heading
@@ -175,14 +175,86 @@ def load_node_config(path: str | Path | None = None) -> AttitudeServiceConfig:
     return config_from_params(params)
 
 
+#: Extensions of the ``robust`` preset of attitude_node (RincfFast): the strapdown-frame
+#: accelerometer low-pass and the rest (ZARU) bias updates of ROBUST_EXTENSIONS; the
+#: magnetometer is judged by :data:`NODE_MAG_DISTURBANCE` instead of fixed gates. Chosen
+#: by leave-one-group-out cross-validation on BROAD (relloc_filters.cv_attitude).
+NODE_EXTENSIONS = replace(ROBUST_EXTENSIONS, mag_norm_tol=None, mag_dip_tol=None)
+#: Adaptive magnetic-disturbance detector of the ``robust`` preset (see NODE_EXTENSIONS).
+NODE_MAG_DISTURBANCE = MagDisturbance(norm_tol=0.15, dip_tol=math.radians(8.0))
+
+#: Settings of :func:`filter_from_settings` that are MagDisturbance fields; angles in
+#: degrees (``*_deg``) for readability of the study tables.
+_MAG_SETTINGS = {
+    "norm_tol": "norm_tol",
+    "dip_tol_deg": "dip_tol",
+    "ref_tau": "ref_tau",
+    "candidate_tau": "candidate_tau",
+    "new_field_time": "new_field_time",
+    "new_field_rotation": "new_field_rotation",
+    "recovery_time": "recovery_time",
+    "recovery_gain": "recovery_gain",
+    "recovery_rate_max_deg": "recovery_rate_max",
+    "start_convergence": "start_convergence",
+}
+_EXT_SETTINGS = ("acc_gate", "acc_lowpass_tau", "rest_bias", "rest_time", "rest_bias_tau")
+
+
+def node_settings(cfg: AttitudeServiceConfig) -> dict[str, Any]:
+    """The flat settings (JSON-able) of the robust RINCF that :func:`make_filter` builds
+    for ``cfg``: noise figures, gain options, extension and detector settings."""
+    n = cfg.noise
+    out: dict[str, Any] = {k: getattr(n, k) for k in _NOISE_PARAMS}
+    out["mag_dip_deg"] = math.degrees(n.mag_dip)
+    out["selective"] = cfg.rincf_selective
+    out["acc_heading_compensation"] = cfg.rincf_acc_heading_compensation
+    out["extensions"] = cfg.rincf_extensions
+    for k in _EXT_SETTINGS:
+        out[k] = getattr(NODE_EXTENSIONS, k)
+    out["mag_mode"] = "adaptive"
+    for k, field_name in _MAG_SETTINGS.items():
+        v = getattr(NODE_MAG_DISTURBANCE, field_name)
+        out[k] = math.degrees(v) if k.endswith("_deg") else v
+    return out
+
+
+def filter_from_settings(s: dict[str, Any]) -> AttitudeFilter:
+    """RincfFast from flat settings (:func:`node_settings`, possibly overridden).
+
+    ``extensions`` ``none`` gives the thesis' filter; ``robust`` the extensions with
+    ``mag_mode`` ``adaptive`` (MagDisturbance) or ``fixed`` (gates ``norm_tol`` and
+    ``dip_tol_deg`` against the start-up field, the earlier preset)."""
+    noise = AttitudeNoise(
+        **{k: float(s[k]) for k in _NOISE_PARAMS}, mag_dip=math.radians(float(s["mag_dip_deg"]))
+    )
+    kw: dict[str, Any] = {
+        "selective": bool(s["selective"]),
+        "acc_heading_compensation": bool(s["acc_heading_compensation"]),
+    }
+    if s["extensions"] == "robust":
+        ext = replace(NODE_EXTENSIONS, **{k: s[k] for k in _EXT_SETTINGS})
+        if s["mag_mode"] == "fixed":
+            ext = replace(
+                ext, mag_norm_tol=s["norm_tol"], mag_dip_tol=math.radians(s["dip_tol_deg"])
+            )
+        else:
+            md: dict[str, Any] = {
+                f: (math.radians(s[k]) if k.endswith("_deg") else s[k])
+                for k, f in _MAG_SETTINGS.items()
+            }
+            kw["mag_disturbance"] = MagDisturbance(**md)
+        kw["extensions"] = ext
+    return RincfFast(noise, **kw)
+
+
 def make_filter(cfg: AttitudeServiceConfig) -> AttitudeFilter:
     """The filter selected by ``cfg`` (gains computed here, from the noise figures)."""
     if cfg.filter_type == "ncf":
         return Ncf(cfg.noise)
     if cfg.filter_type == "ekf":
         return EkfAhrs(cfg.noise)
-    ext = ROBUST_EXTENSIONS if cfg.rincf_extensions == "robust" else RincfExtensions()
     if cfg.rincf_high_rate:  # p1/p2 terms: only the numpy reference implements them
+        ext = ROBUST_EXTENSIONS if cfg.rincf_extensions == "robust" else RincfExtensions()
         return Rincf(
             cfg.noise,
             selective=cfg.rincf_selective,
@@ -190,13 +262,8 @@ def make_filter(cfg: AttitudeServiceConfig) -> AttitudeFilter:
             acc_heading_compensation=cfg.rincf_acc_heading_compensation,
             extensions=ext,
         )
-    # the same filter on Python floats (equal to Rincf to 1e-9 rad, ~15x cheaper)
-    return RincfFast(
-        cfg.noise,
-        selective=cfg.rincf_selective,
-        acc_heading_compensation=cfg.rincf_acc_heading_compensation,
-        extensions=ext,
-    )
+    # RINCF on Python floats (equal to the numpy Rincf to 1e-9 rad, ~15x cheaper)
+    return filter_from_settings(node_settings(cfg))
 
 
 class AttitudeService:
