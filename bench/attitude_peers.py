@@ -36,6 +36,7 @@ like relloc.
 from __future__ import annotations
 
 import argparse
+import io
 import math
 import sys
 import time
@@ -142,11 +143,12 @@ def static_self_test(name: str, fs: float = 100.0, n: int = 6000) -> dict[str, f
     return out
 
 
-def run_job(args: tuple[str, str, float | None]) -> tuple[str, str, dict[str, float] | None]:
+def run_job(args: tuple[str, str, float | None]) -> tuple[str, str, dict[str, Any]]:
     name, path, seconds = args
-    trial = try_load_trial(path)
-    if trial is None:  # unreadable file: skipped with a one-line message
-        return name, Path(path).stem, None
+    log = io.StringIO()
+    trial = try_load_trial(path, log=log)
+    if trial is None:  # unreadable file: its one-line message, printed once by main
+        return name, Path(path).stem, {"skipped": log.getvalue().strip()}
     if seconds is not None:
         trial = segment(trial, seconds)
     if name == "node_default":  # attitude_node's shipped YAML, unchanged
@@ -211,6 +213,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--filters", default="", help="comma list (default: all ours and peers)")
+    ap.add_argument("--name", default="attitude_peers", help="results file stem")
     ap.add_argument("--seed", type=int, default=1, help="recorded only (no randomness)")
     a = ap.parse_args(argv)
     t_start = time.monotonic()
@@ -233,9 +236,13 @@ def main(argv: list[str] | None = None) -> int:
             missing[peer] = f"not installed ({exc}); pip install -r bench/requirements.txt"
     jobs = [(n, str(p), seconds) for p in paths for n in names]
     per: dict[str, dict[str, dict[str, float]]] = {n: {} for n in names}
+    skipped: dict[str, str] = {}
     with ProcessPoolExecutor(max_workers=a.jobs) as pool:
         for i, (n, tname, m) in enumerate(pool.map(run_job, jobs), start=1):
-            if m is None:
+            if "skipped" in m:
+                if tname not in skipped:
+                    print(m["skipped"], file=sys.stderr)
+                skipped[tname] = str(m["skipped"])
                 continue
             per[n][tname] = m
             print(
@@ -280,7 +287,7 @@ def main(argv: list[str] | None = None) -> int:
         [
             "# Attitude filters on BROAD: relloc vs vqf, ahrs (Madgwick, Mahony), imufusion",
             "",
-            f"{len(paths)} BROAD trials"
+            f"{len(paths) - len(skipped)} BROAD trials"
             + (f" (first {seconds:g} s each)" if seconds else " (complete)")
             + ", 9D, one parameter set for all trials, every filter initialised from the "
             "data. RMSE [deg] over the `movement` samples, averaged over trials; official "
@@ -309,14 +316,17 @@ def main(argv: list[str] | None = None) -> int:
             "",
             table(["trial", *names], per_rows),
             "",
-            "Peers not run: "
+            "Files skipped (unreadable): "
+            + (", ".join(sorted(skipped)) or "none")
+            + ". Peers not run: "
             + (", ".join(f"{k}: {v}" for k, v in missing.items()) or "none")
             + ". BROAD: Laidig, Caruso, Cereatti, Seel, Data 6(7), 2021 (CC BY 4.0).",
         ]
     )
     out = {
         "what": __doc__,
-        "trials": [p.stem for p in paths],
+        "trials": [p.stem for p in paths if p.stem not in skipped],
+        "skipped": skipped,
         "segment_seconds": seconds,
         "reference_peer": ref_peer,
         "average": avg,
@@ -324,7 +334,7 @@ def main(argv: list[str] | None = None) -> int:
         "peer_static_self_test_yaw_enu_deg": selftest,
         "missing": missing,
     }
-    write_result("attitude_peers", out, md, seed=a.seed, quick=a.quick, t_start=t_start)
+    write_result(a.name, out, md, seed=a.seed, quick=a.quick, t_start=t_start)
     print(md)
     return 0
 

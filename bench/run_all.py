@@ -116,6 +116,12 @@ def registry(seed: int) -> list[Bench]:
             ["--quick"],
         ),
         Bench(
+            "attitude_node_load",
+            "attitude_node (node defaults) at a 1 kHz IMU: CPU share of one process",
+            [py, f"{b}/attitude_node_load.py", "--domain-id", "193", *s],
+            ["--quick"],
+        ),
+        Bench(
             "driver",
             "sensor driver parser throughput and byte-to-publish latency (bench_driver)",
             [

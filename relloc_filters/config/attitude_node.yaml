@@ -1,9 +1,12 @@
 # Defaults of relloc_filters/attitude_node (RINCF, thesis §4.3.5). All read-only: the
 # gains are computed once at start-up from the noise figures below. Override per robot:
 #   attitude_node --ros-args -r __ns:=/robot2 --params-file attitude_node.yaml
-# Noise figures: a typical MEMS IMU at 100 Hz (the simulator's IMU: 0.005 rad/s and
-# 0.05 m/s^2 per sample, bias walk 1e-4 rad/s/sqrt(s); magnetometer 0.5 uT per sample).
-# For BROAD's IMU see relloc_filters.core.attitude.broad.broad_noise.
+# Noise figures (densities: the gains follow sample_rate; for another IMU rate the
+# correction is scaled by dt/dt_nom): chosen by leave-one-group-out cross-validation over
+# the 21 shared BROAD trials (python -m relloc_filters.cv_attitude,
+# bench/results/attitude_cv.md), gyro noise measured on BROAD trial 01's rest phase. This
+# file is the setting the benchmarks report as "node default"; the code defaults of
+# attitude_node equal it (test_attitude_fast).
 /**:
   ros__parameters:
     filter_type: rincf              # rincf (§4.3.5) | ncf (Mahony, §4.3.4) | ekf (MEKF)
@@ -11,15 +14,16 @@
     mag_timeout: 0.1                # [s] max stamp difference IMU - magnetometer sample
     sample_rate: 100.0              # [Hz] nominal IMU rate the gains are designed for
     gyro_noise_density: 0.00012     # [rad/s/sqrt(Hz)]
-    gyro_bias_random_walk: 0.000002 # [rad/s^2/sqrt(Hz)] = rad/s/sqrt(s)
-    acc_noise_density: 0.012        # [m/s^2/sqrt(Hz)]  effective (sensor + platform motion)
+    gyro_bias_random_walk: 0.000005 # [rad/s^2/sqrt(Hz)] = rad/s/sqrt(s)
+    acc_noise_density: 0.006        # [m/s^2/sqrt(Hz)]  effective (sensor + platform motion)
     mag_noise_density: 0.05         # [uT/sqrt(Hz)]     effective
     mag_field_norm: 50.0            # [uT] |b_e| used to express the mag noise as an angle
     mag_dip_deg: 60.0               # [deg] dip for the first design; re-measured at start
     rincf_selective: true           # §4.4.4: mag corrects heading only, acc roll/pitch only
     rincf_high_rate: false          # p1/p2 terms (§4.3.5); hurt on BROAD, see bench results
     rincf_acc_heading_compensation: true  # keep acc columns of heading rows (see Rincf)
-    rincf_extensions: robust        # none (thesis form) | robust (low-pass, mag gates, ZARU)
+    rincf_extensions: robust        # none (thesis form) | robust (3 s low-pass, mag norm/dip
+                                    #   gates 15 %/8 deg, ZARU; service.NODE_* presets)
     odom_compensation: full         # off | centripetal (w x v) | full (w x v + dv/dt): remove the
                                     #   platform acceleration seen on `odom` from the accelerometer
     odom_timeout: 0.25              # [s] older odometry is not used (uncompensated, WARN)

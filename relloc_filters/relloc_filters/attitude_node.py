@@ -96,8 +96,8 @@ TESLA_TO_MICROTESLA = 1e6
 # relloc_filters.cv_attitude; test_attitude_fast checks that both agree)
 _DEF = AttitudeNoise(
     gyro_noise_density=1.2e-4,
-    gyro_bias_random_walk=2e-6,
-    acc_noise_density=0.012,
+    gyro_bias_random_walk=5e-6,
+    acc_noise_density=0.006,
     mag_noise_density=0.05,
     sample_rate=100.0,
     mag_field_norm=50.0,
@@ -208,6 +208,15 @@ class AttitudeNode(Node):
         fs = noise.sample_rate
         self._gyro_var = noise.gyro_noise_density**2 * fs
         self._acc_var = noise.acc_noise_density**2 * fs
+        # constant covariances of the published message, converted once (1 kHz IMUs)
+        self._out = Imu()
+        self._out.angular_velocity_covariance = [
+            float(v) for v in np.eye(3).reshape(9) * self._gyro_var
+        ]
+        self._out.linear_acceleration_covariance = [
+            float(v) for v in np.eye(3).reshape(9) * self._acc_var
+        ]
+        self._q_cov_src: Any = object()  # the covariance array last converted
         self.pub = self.create_publisher(Imu, "imu/data", 10)
         rid = int(p["robot_id"])
         self.base_frame = frame_name(str(p["base_frame"]), rid)
@@ -263,28 +272,21 @@ class AttitudeNode(Node):
         self._log_reset()
         if est is None:
             return
-        out = Imu()
+        # one outgoing message, reused (publish serialises it at once): its constant
+        # covariances are converted and validated once, not per sample (1 kHz IMUs)
+        out = self._out
         out.header = msg.header
-        x, y, z, qw = quat_wxyz_to_xyzw(est.q_wxyz)
-        out.orientation.x, out.orientation.y, out.orientation.z, out.orientation.w = (
-            float(x),
-            float(y),
-            float(z),
-            float(qw),
-        )
-        if est.covariance is not None:
-            out.orientation_covariance = [float(v) for v in est.covariance.reshape(9)]
-        wc = gyro - est.gyro_bias
-        out.angular_velocity.x, out.angular_velocity.y, out.angular_velocity.z = (
-            float(wc[0]),
-            float(wc[1]),
-            float(wc[2]),
-        )
-        out.angular_velocity_covariance = [float(v) for v in np.eye(3).reshape(9) * self._gyro_var]
+        x, y, z, qw = quat_wxyz_to_xyzw(est.q_wxyz).tolist()
+        o = out.orientation
+        o.x, o.y, o.z, o.w = x, y, z, qw
+        cov = est.covariance
+        if cov is not self._q_cov_src:  # constant per filter mode: converted on change
+            self._q_cov_src = cov
+            out.orientation_covariance = [0.0] * 9 if cov is None else cov.reshape(9).tolist()
+        wc = (gyro - est.gyro_bias).tolist()
+        av = out.angular_velocity
+        av.x, av.y, av.z = wc
         out.linear_acceleration = msg.linear_acceleration
-        out.linear_acceleration_covariance = [
-            float(v) for v in np.eye(3).reshape(9) * self._acc_var
-        ]
         if not publish_finite(self, self.pub, out, "imu_data"):
             # the filter state itself went non-finite: start afresh (counted, logged)
             self.service.reset()

@@ -201,4 +201,4 @@ def test_node_code_defaults_equal_shipped_yaml() -> None:
     code = config_from_params({name: spec[1] for name, spec in PARAMS.items()})
     assert code == shipped
     assert isinstance(make_filter(shipped), RincfFast)
-    assert node_settings(shipped)["mag_mode"] == "adaptive"
+    assert node_settings(shipped)["mag_mode"] == "fixed"  # the cross-validated choice

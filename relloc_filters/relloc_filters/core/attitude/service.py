@@ -122,8 +122,7 @@ class AttitudeServiceConfig:
                 raise ValueError(f"{name} must be > 0")
 
 
-#: attitude_node parameters that are not :class:`AttitudeServiceConfig` fields: the noise
-#: figures (→ :class:`AttitudeNoise`) and the node-only clock check.
+#: attitude_node parameters that are noise figures (→ :class:`AttitudeNoise`).
 _NOISE_PARAMS = (
     "sample_rate",
     "gyro_noise_density",
@@ -132,23 +131,19 @@ _NOISE_PARAMS = (
     "mag_noise_density",
     "mag_field_norm",
 )
-_NODE_ONLY_PARAMS = ("check_stamps_against_clock",)
 
 
 def config_from_params(params: Mapping[str, Any]) -> AttitudeServiceConfig:
     """:class:`AttitudeServiceConfig` from attitude_node parameters (names of
-    config/attitude_node.yaml); missing ones take the defaults, unknown ones raise
-    ValueError (a typo must not fall back silently)."""
-    known = set(AttitudeServiceConfig.__dataclass_fields__) - {"noise"}
-    known |= set(_NOISE_PARAMS) | {"mag_dip_deg"} | set(_NODE_ONLY_PARAMS)
-    unknown = sorted(set(params) - known)
-    if unknown:
-        raise ValueError(f"unknown attitude_node parameters {unknown}")
+    config/attitude_node.yaml); missing ones take the defaults. Parameters of the node
+    itself (clock check, frames, TF, input budget) are not part of the estimation
+    configuration and are ignored here."""
     noise_kw: dict[str, float] = {k: float(params[k]) for k in _NOISE_PARAMS if k in params}
     if "mag_dip_deg" in params:
         noise_kw["mag_dip"] = math.radians(float(params["mag_dip_deg"]))
     noise = replace(AttitudeServiceConfig().noise, **noise_kw)
-    cfg_kw = {k: v for k, v in params.items() if k in AttitudeServiceConfig.__dataclass_fields__}
+    fields = set(AttitudeServiceConfig.__dataclass_fields__) - {"noise"}
+    cfg_kw = {k: v for k, v in params.items() if k in fields}
     return AttitudeServiceConfig(noise=noise, **cfg_kw)
 
 
@@ -177,11 +172,18 @@ def load_node_config(path: str | Path | None = None) -> AttitudeServiceConfig:
 
 #: Extensions of the ``robust`` preset of attitude_node (RincfFast): the strapdown-frame
 #: accelerometer low-pass and the rest (ZARU) bias updates of ROBUST_EXTENSIONS; the
-#: magnetometer is judged by :data:`NODE_MAG_DISTURBANCE` instead of fixed gates. Chosen
-#: by leave-one-group-out cross-validation on BROAD (relloc_filters.cv_attitude).
+#: magnetometer gates come from :data:`NODE_MAG_MODE` / :data:`NODE_MAG_DISTURBANCE`.
+#: Chosen by leave-one-group-out cross-validation on BROAD (relloc_filters.cv_attitude,
+#: bench/results/attitude_cv.md).
 NODE_EXTENSIONS = replace(ROBUST_EXTENSIONS, mag_norm_tol=None, mag_dip_tol=None)
-#: Adaptive magnetic-disturbance detector of the ``robust`` preset (see NODE_EXTENSIONS).
+#: Tolerances (and, for the adaptive mode, the other settings) of the magnetometer test.
 NODE_MAG_DISTURBANCE = MagDisturbance(norm_tol=0.15, dip_tol=math.radians(8.0))
+#: ``fixed``: norm and dip against the values at start-up (gates of RincfExtensions);
+#: ``adaptive``: against the adaptively estimated reference of MagDisturbance. The
+#: cross-validation chose ``fixed`` in every fold (2.34° vs 2.47° on the 21 shared BROAD
+#: trials): the adaptive reference, following accepted samples, is pulled by
+#: disturbances that stay just inside the tolerances, which the start-up reference is not.
+NODE_MAG_MODE = "fixed"
 
 #: Settings of :func:`filter_from_settings` that are MagDisturbance fields; angles in
 #: degrees (``*_deg``) for readability of the study tables.
@@ -211,7 +213,7 @@ def node_settings(cfg: AttitudeServiceConfig) -> dict[str, Any]:
     out["extensions"] = cfg.rincf_extensions
     for k in _EXT_SETTINGS:
         out[k] = getattr(NODE_EXTENSIONS, k)
-    out["mag_mode"] = "adaptive"
+    out["mag_mode"] = NODE_MAG_MODE
     for k, field_name in _MAG_SETTINGS.items():
         v = getattr(NODE_MAG_DISTURBANCE, field_name)
         out[k] = math.degrees(v) if k.endswith("_deg") else v
