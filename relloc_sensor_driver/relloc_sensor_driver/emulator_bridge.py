@@ -9,16 +9,22 @@ serial port, acts as TDMA coordinator and publishes what the emulated nodes
 measured. The measurements therefore go through the wire protocol, the
 parser and the calibrated models exactly as on the real system.
 
-The emulator measures the latest true poses received (position and yaw of
-each robot; the array is level), so run the simulator in real time
-(``rate_factor`` 1): the emulator's slots follow the wall clock.
+The emulator runs on the node clock (sim time under ``use_sim_time``, as in the
+demo): it measures the true poses interpolated at the node-clock time it handles
+a sync (position linearly, yaw on the circle, from the ``/truth`` stamps; the array
+is level), and ``sensor_node`` schedules its TDMA slots and stamps its
+measurements on the same clock. So a simulator that runs slower than real time
+on a loaded machine (it slows its ``/clock`` rather than drop samples) gives the
+same measurements as one in real time, up to the /clock delay between the two
+processes.
 """
 
 from __future__ import annotations
 
+import bisect
 import math
 import threading
-import time
+from collections import deque
 from typing import Any
 
 from nav_msgs.msg import Odometry
@@ -33,6 +39,8 @@ from relloc_sensor_driver.core.emulator import Faults, Noise, PtyLink, build_emu
 
 Pose = tuple[tuple[float, float, float], float]
 MAX_WORLD_COORDINATE = 1e6  # [m] a true position beyond this is rejected (implausible)
+#: [s] of /truth kept per robot for the interpolation
+TRUTH_HISTORY_S = 2.0
 
 
 class EmulatorBridge(Node):
@@ -61,6 +69,8 @@ class EmulatorBridge(Node):
         if len(self.node_ids) < 2:
             raise ValueError("node_ids needs at least two robots")
         self.poses: dict[int, Pose] = {}
+        #: per robot: (stamp [s], xyz, yaw) of the last TRUTH_HISTORY_S of /truth
+        self.history: dict[int, deque[tuple[float, tuple[float, float, float], float]]] = {}
         fmt = str(self.get_parameter("truth_topic_format").value)
         for rid in self.node_ids:
             self.create_subscription(Odometry, fmt.format(id=rid), self._truth_callback(rid), 10)
@@ -89,19 +99,50 @@ class EmulatorBridge(Node):
         if not all(math.isfinite(v) for v in values):
             return
         validation.bounded_array(values[:3], "truth position", MAX_WORLD_COORDINATE)
-        self.poses[rid] = ((p.x, p.y, p.z), quat_wxyz_yaw([q.w, q.x, q.y, q.z]))
+        pose = ((p.x, p.y, p.z), quat_wxyz_yaw([q.w, q.x, q.y, q.z]))
+        self.poses[rid] = pose
+        t = float(msg.header.stamp.sec) + 1e-9 * float(msg.header.stamp.nanosec)
+        h = self.history.setdefault(rid, deque())
+        if h and t <= h[-1][0]:
+            if t < h[-1][0] - 1.0:  # time jumped back (simulator restart)
+                h.clear()
+            else:
+                return
+        h.append((t, pose[0], pose[1]))
+        while h and h[0][0] < t - TRUTH_HISTORY_S:
+            h.popleft()
+
+    def _now(self) -> float:
+        return 1e-9 * float(self.get_clock().now().nanoseconds)
 
     def _geometry(self, t: float) -> dict[int, Pose]:
-        return dict(self.poses)
+        """True poses at node-clock time ``t`` [s]: interpolated between the /truth
+        samples around it (the newest one when ``t`` is past them)."""
+        out: dict[int, Pose] = {}
+        for rid, h in list(self.history.items()):
+            samples = list(h)
+            if not samples:
+                continue
+            k = bisect.bisect_left([s[0] for s in samples], t)
+            if k <= 0 or k >= len(samples):
+                _, xyz_end, yaw_end = samples[0 if k <= 0 else -1]
+                out[rid] = (xyz_end, yaw_end)
+                continue
+            (t0, p0, y0), (t1, p1, y1) = samples[k - 1], samples[k]
+            a = (t - t0) / (t1 - t0)
+            x, y, z = (u + a * (v - u) for u, v in zip(p0, p1, strict=True))
+            dyaw = math.atan2(math.sin(y1 - y0), math.cos(y1 - y0))
+            out[rid] = ((x, y, z), y0 + a * dyaw)
+        return out
 
     def _run(self) -> None:
         # measure only once every robot's pose is known
         while not self._stop.is_set() and len(self.poses) < len(self.node_ids):
             self._stop.wait(0.05)
-        self.emu.t0 = time.monotonic()
+        self.emu.t0 = 0.0  # geometry(t) gets the node-clock time itself
         while not self._stop.is_set():
             try:
-                if not pump(self.emu, self.link, 0.01, time.monotonic):
+                if not pump(self.emu, self.link, 0.01, self._now):
                     self._stop.wait(0.01)
             except Exception as exc:  # the worker must not die silently
                 if not callback_guard(self).context_ok():

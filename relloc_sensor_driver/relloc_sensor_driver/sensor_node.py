@@ -33,6 +33,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, qos_profile_system_default
 
 from relloc_filters import validation
+from relloc_filters.core.streams import StreamMonitor
 from relloc_filters.rosutil import (
     callback_guard,
     guarded,
@@ -258,11 +259,16 @@ class SensorNode(Node):
 
         default_cal = self._load_default(str(p["calibration_default"]))
         cals = self._load_per_node(list(p["calibration_files"]), node_ids)
+        # TDMA slots on the clock in use: under use_sim_time (emulated sensor nodes fed
+        # by a simulator that may run slower than real time) a slot is T of sim time, so
+        # the measurement rate and the stamps (the slot's sync time) follow the simulation
+        sim_time = bool(self.get_parameter("use_sim_time").value)
+        slot_clock = self._node_seconds if sim_time and clock is time.monotonic else clock
         self.scheduler = TdmaScheduler(
             node_ids,
             Configuration.STAR if conf == "star" else Configuration.MESH,
             float(p["slot_period"]),
-            clock=clock,
+            clock=slot_clock,
             star_transmitter=int(p["star_transmitter"]) or None,
             late_tolerance=float(p["late_tolerance"]),
         )
@@ -295,6 +301,9 @@ class SensorNode(Node):
         }
         self._pub_raw = self.create_publisher(RawSensorFrame, "relloc/raw_frames", qos)
         self._pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        #: the input stream of this node is the serial link: per published measurement
+        #: topic, lag = node clock at publish − slot stamp, delay = publish − frame arrival
+        self.monitor = StreamMonitor()
         self._last_diag: dict[str, float] = {"t": clock()}
         self._last_counts: dict[str, int] = {}
         self.create_timer(float(p["diagnostics_period"]), self._publish_diagnostics)
@@ -304,6 +313,10 @@ class SensorNode(Node):
             f"relloc sensor driver: {conf} over {p['port']} @ {p['baud']} baud, nodes "
             f"{node_ids}, T = {p['slot_period']} s"
         )
+
+    def _node_seconds(self) -> float:
+        """The node clock [s] (sim time under ``use_sim_time``)."""
+        return 1e-9 * float(self.get_clock().now().nanoseconds)
 
     # -- setup ---------------------------------------------------------------------
     def _load_default(self, path: str) -> NodeCalibration:
@@ -373,7 +386,14 @@ class SensorNode(Node):
         msg.tdma_cycle = m.cycle & 0xFFFFFFFF
         msg.tdma_slot = m.slot
         if publish_finite(self, self._pubs_rb[m.observer_id], msg, "range_bearing_out"):
-            self.core.latency.add(self._clock_mono() - t_arrival)
+            delay = self._clock_mono() - t_arrival
+            self.core.latency.add(delay)
+            try:  # lag of the published measurement (stamp = its slot's sync time)
+                t_stamp: float | None = float(stamp.sec) + 1e-9 * float(stamp.nanosec)
+            except (AttributeError, TypeError, ValueError):
+                t_stamp = None
+            topic = getattr(self._pubs_rb[m.observer_id], "topic_name", "relloc/range_bearing")
+            self.monitor.record(topic, t_stamp, self._node_seconds(), None, delay)
 
     @guarded("raw_frames_out")
     def _publish_raw(self, rep: MeasurementReport, stamp: Any, slot: Slot | None) -> None:
@@ -556,6 +576,18 @@ class SensorNode(Node):
                     ),
                 )
             )
+        # inputs: the serial link's reports (lost = expected TDMA reports not received)
+        lost = sum(ts.missing_reports.values())
+        statuses.insert(
+            0,
+            DiagnosticStatus(
+                level=DiagnosticStatus.WARN if delta["missing"] else DiagnosticStatus.OK,
+                name=f"{name}: inputs",
+                message=f"{lost} reports lost in all",
+                hardware_id=name,
+                values=kv({"inputs_lost": lost, **self.monitor.values()}),
+            ),
+        )
         publish_diagnostics(self, self._pub_diag, *statuses)
 
 

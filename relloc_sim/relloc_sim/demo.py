@@ -145,8 +145,6 @@ def argument_problem(a: argparse.Namespace) -> str | None:
         return f"--duration and --rate must be finite and > 0 (got {a.duration:g}, {a.rate:g})"
     if a.robots is not None and a.robots < 2:
         return "--robots must be at least 2"
-    if a.hardware_emulation and a.rate != 1.0:
-        return "--hardware-emulation runs the emulated sensor nodes on the wall clock: use --rate 1"
     if a.ros2_run and shutil.which("ros2") is None:
         return "--ros2-run needs the 'ros2' command (a full ROS 2 install)"
     try:
@@ -217,7 +215,7 @@ def team_relpose_spec(scenario: str) -> str:
 def record_topics(robot_ids: Sequence[int]) -> list[str]:
     """Topics a run records (demo and scripts/team.sh): estimates, truth, the
     track exchange, /tf and each robot's inputs."""
-    topics = ["/clock", "/relloc/tracks", "/tf", "/tf_static"]
+    topics = ["/clock", "/relloc/tracks", "/tf", "/tf_static", "/diagnostics"]
     for rid in robot_ids:
         ns = f"/robot{rid}"
         topics += [
@@ -298,7 +296,12 @@ class Demo:
                 "relloc_sensor_driver",
                 "emulator_bridge",
                 name="emulator_bridge",
-                params={"node_ids": self.robot_ids, "link": link, "seed": cfg.seed},
+                params={
+                    "node_ids": self.robot_ids,
+                    "link": link,
+                    "seed": cfg.seed,
+                    "use_sim_time": True,  # emulated nodes on the simulator's clock
+                },
             )
             self._start(
                 "relloc_sensor_driver",
@@ -339,7 +342,9 @@ class Demo:
         """Wait for the simulator to finish, printing progress; False if a node died."""
         assert self.sim is not None
         t0 = time.monotonic()
-        budget = self.cfg.duration / self.cfg.rate + 60.0
+        # on a loaded machine the simulator slows its clock rather than drop samples
+        # (achieved rate in the overload report): allow 4x the nominal wall time
+        budget = 4.0 * self.cfg.duration / self.cfg.rate + 60.0
         last_print = 0.0
         while self.sim.alive and not self.interrupted:
             elapsed = time.monotonic() - t0
@@ -403,6 +408,20 @@ def evaluate(bag_dir: Path, out: Path) -> int:
     return sum(len(r.rows) for r in results)
 
 
+def report_overload(bag_dir: Path, out: Path) -> str:
+    """Print the overload warning of the run under its table, if any (and write it to
+    ``overload.txt``; :mod:`relloc_sim.overload`: inputs lost or too late, the
+    simulator's achieved rate)."""
+    from relloc_sim.overload import from_bag, warning_text
+
+    rep = from_bag(bag_dir)
+    text = warning_text(rep) if rep is not None else ""
+    if text:
+        print(text, flush=True)
+        (out / "overload.txt").write_text(text + "\n")
+    return text
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     cfg = parse_args(argv)
     demo = Demo(cfg)
@@ -439,6 +458,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     say(f"bag: {demo.bag_dir}  (plays back with: relloc_run relloc_sim play {demo.bag_dir})")
     say(f"table: {cfg.out / 'metrics.md'}  summary plot: {cfg.out / 'summary.png'}")
     say(f"per-pair plots: {cfg.out / 'plots'}  logs: {cfg.out / 'logs'}")
+    report_overload(demo.bag_dir, cfg.out)
     return 0 if n > 0 else 1
 
 
@@ -490,7 +510,9 @@ def team_main(argv: Sequence[str] | None = None) -> int:
         a.scenario, a.duration, None, a.seed, a.rate, False, False, bag.parent, 0, "full"
     )
     write_run_info(bag, {**run_info(cfg, ids), "made_by": "scripts/team.sh"})
-    return 0 if evaluate(bag, bag.parent) > 0 else 1
+    n = evaluate(bag, bag.parent)
+    report_overload(bag, bag.parent)
+    return 0 if n > 0 else 1
 
 
 if __name__ == "__main__":

@@ -10,6 +10,15 @@ relative truth on ``/truth/robotN/relative_poses``), the simulation time on
 Pacing: ``rate_factor`` 1 is real time, 10 ten times faster, 0 as fast as
 possible. The node itself always runs on the steady wall clock (it is the
 clock source). Output is deterministic given ``scenario`` and ``seed``.
+When the machine cannot keep up (the node is descheduled, or publishing takes
+longer than the sim time it covers), the simulator slows its ``/clock``
+instead of catching up in a burst that would overflow its subscribers'
+queues: it never runs more than 0.25 s (wall) behind its schedule, the
+schedule moves back instead. Every sample is published, at the same sim
+time; the achieved real-time factor (sim time / wall time since the start) is
+``achieved_rate_factor`` in ``/diagnostics`` and ``slowed_s`` the wall
+seconds the clock was held back. With ``start_wall_time`` (a time base shared
+with other instances) the schedule cannot move: the node catches up instead.
 
 Split simulation (one robot's sensors per host, e.g. the network-namespace
 partition test): ``robots`` ([] = all) limits the published topics to those
@@ -59,6 +68,9 @@ from relloc_sim.core.scenario import ImuConfig, MagConfig, ScenarioError, load_s
 from relloc_sim.core.world import Simulator
 
 _BATCH_WALL_S = 0.02  # longest time one timer callback may publish for
+#: [s of sim time × rate_factor⁻¹, i.e. wall] the schedule may run ahead of what has been
+#: published before the simulator slows its clock instead of catching up in a burst
+_MAX_BEHIND_WALL_S = 0.25
 
 
 def _events_of(sim: Simulator, t_end: float) -> Iterator[Event]:
@@ -207,6 +219,7 @@ class SimNode(Node):
         self.finished_at: float | None = None
         self.done = False
         self.max_lag = 0.0
+        self.slowed_s = 0.0  # wall seconds the schedule was moved back (clock slowed)
         self.wall_start = self._wall() + self.start_delay_s
         if self.start_wall_time > 0.0:
             # sim time 0 is a system-clock instant shared by every instance
@@ -310,7 +323,9 @@ class SimNode(Node):
             return
         if now < self.wall_start:
             return
-        horizon = (now - self.wall_start) * self.rate_factor if self.rate_factor > 0 else None
+        if self.pending is None:
+            self.pending = next(self.events, None)
+        horizon = self._horizon(now, self.pending)
         deadline = now + _BATCH_WALL_S
         while self.context.ok():  # a signal may shut the context down mid-batch
             if self.pending is None:
@@ -331,6 +346,28 @@ class SimNode(Node):
                     self.max_lag = max(self.max_lag, horizon - self.sim_now)
                 return
 
+    def _horizon(self, now: float, pending: Event | None) -> float | None:
+        """Sim time due at wall time ``now`` (None: as fast as possible); the schedule is
+        moved back when the next unpublished event ``pending`` was due more than
+        ``_MAX_BEHIND_WALL_S`` ago (module docstring)."""
+        if self.rate_factor <= 0:
+            return None
+        behind = 0.0
+        if pending is not None:
+            behind = (now - self.wall_start) - pending.t / self.rate_factor
+        if self.start_wall_time <= 0.0 and behind > _MAX_BEHIND_WALL_S:
+            self.wall_start += behind - _MAX_BEHIND_WALL_S
+            self.slowed_s += behind - _MAX_BEHIND_WALL_S
+        return (now - self.wall_start) * self.rate_factor
+
+    def achieved_rate(self, now: float | None = None) -> float:
+        """Sim time published / wall time since sim time 0 (nan before the start)."""
+        now = self._wall() if now is None else now
+        if self.finished_at is not None:
+            now = self.finished_at
+        elapsed = now - (self.wall_start - self.slowed_s)
+        return self.sim_now / elapsed if elapsed > 0.0 else float("nan")
+
     def _finish(self, now: float) -> None:
         self.done = True
         self.finished_at = now
@@ -339,7 +376,9 @@ class SimNode(Node):
         total = sum(self.counts.values())
         self.get_logger().info(
             f"scenario {self.scenario.name!r} done: {total} messages, sim time {self.t_end:.2f} s, "
-            f"wall {now - self.wall_start:.2f} s"
+            f"wall {now - self.wall_start + self.slowed_s:.2f} s, achieved rate factor "
+            f"{self.achieved_rate(now):.2f} (asked {self.rate_factor:g}; clock slowed "
+            f"{self.slowed_s:.2f} s)"
         )
 
     def _diagnostics(self) -> None:
@@ -357,6 +396,9 @@ class SimNode(Node):
             "sim_time_s": f"{self.sim_now:.3f}",
             "t_end_s": f"{self.t_end:.3f}",
             "rate_factor": f"{self.rate_factor:g}",
+            "achieved_rate_factor": f"{self.achieved_rate():.3f}",
+            "slowed_s": f"{self.slowed_s:.3f}",
+            "samples_dropped": "0",  # never: behind schedule, the clock slows
             "robots": ",".join(str(r) for r in sorted(self.robots)),
             **{f"published/{k}": str(v) for k, v in sorted(self.counts.items())},
         }

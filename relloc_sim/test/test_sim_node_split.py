@@ -64,7 +64,8 @@ def test_two_instances_share_one_world_and_time_base() -> None:
                 "/truth/robot3": 0,
             }
 
-        assert spin_until(node, graph_ready, timeout=6.0), node.get_topic_names_and_types()
+        # two processes starting on a loaded 2-core machine (load 15-20) can take > 6 s
+        assert spin_until(node, graph_ready, timeout=20.0), node.get_topic_names_and_types()
         assert spin_until(node, lambda: not a.alive and not b.alive, timeout=20.0), (
             a.output() + b.output()
         )

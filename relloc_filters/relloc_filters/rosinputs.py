@@ -1,0 +1,245 @@
+"""Input subscriptions of a relloc node: monitored, deep enough, applied in stamp order.
+
+:class:`InputStreams` is what every node uses instead of ``create_subscription``
+for its inputs (``self.inputs.subscribe(Imu, "imu/data_raw", self._on_imu, rate_hz=100)``):
+
+* **Monitored.** Each message taken goes to a
+  :class:`~relloc_filters.core.streams.StreamMonitor` with its header stamp,
+  the node clock, the publication sequence number and the source timestamp of
+  the middleware's message info; :meth:`InputStreams.status` is the node's
+  ``<node>: inputs`` entry in ``/diagnostics`` (received, lost, lag p50/p99 per
+  topic; WARN while inputs are being lost).
+* **Deep enough.** :func:`input_qos` sizes the KEEP_LAST queue to the stream's
+  rate × :data:`MAX_STALL_S`: a node descheduled (or busy) for up to that long
+  loses no sample it could still use. Best effort, per REP 2003, so that any
+  driver (system-default or sensor-data QoS) connects.
+* **Stamp order.** A callback does not run alone: the message that woke the
+  executor and every message already waiting on this node's other input
+  subscriptions are taken together and handed to their callbacks in header
+  stamp order. rclpy's executor takes one message per subscription per wait,
+  in subscription order, so after a stall it would interleave a backlog of
+  odometry with a backlog of fixes in an order that depends on the scheduling;
+  with this, what the estimator sees is the stamp order of everything that has
+  arrived (unless the stamps of one batch span more than :data:`MAX_STALL_S`: a
+  time jump, whose messages are kept in the order taken). What arrives later
+  than an input it precedes is the estimator's bounded reorder window (rewind
+  buffer, reorder buffer) to place.
+  :meth:`InputStreams.drain` does the same from a timer (a publishing tick
+  first applies everything already received).
+
+The executor may still hold a handler for a subscription drained this way: it
+then takes nothing and does nothing.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.exceptions import InvalidHandle
+from rclpy.node import Node
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+)
+from rclpy.subscription import Subscription
+
+from relloc_filters.core.streams import StreamMonitor
+
+#: longest stall [s] of a node (descheduled, busy in a callback) after which it has
+#: still lost no input: input queues hold rate × this many messages (README, "Real time")
+MAX_STALL_S = 2.0
+
+#: most messages taken from one subscription by one drain (bounds the work when
+#: messages keep arriving while it runs)
+DRAIN_MAX = 512
+
+
+def input_qos(rate_hz: float, stall_s: float = MAX_STALL_S) -> QoSProfile:
+    """Best-effort KEEP_LAST QoS holding ``rate_hz`` × ``stall_s`` messages (at least 10)."""
+    depth = max(10, math.ceil(rate_hz * stall_s))
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=depth,
+        reliability=ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.VOLATILE,
+    )
+
+
+def header_stamp(msg: Any) -> float:
+    """``msg.header.stamp`` in seconds."""
+    s = msg.header.stamp
+    return float(s.sec) + 1e-9 * float(s.nanosec)
+
+
+@dataclass
+class _Input:
+    sub: Subscription
+    topic: str
+    callback: Callable[[Any], object]
+    stamp: Callable[[Any], float] | None
+
+
+class InputStreams:
+    """The monitored input subscriptions of one node (module docstring).
+
+    Args:
+        node: the node that owns the subscriptions.
+        ordered: hand waiting messages of all inputs to their callbacks in stamp order.
+    """
+
+    def __init__(self, node: Node, ordered: bool = True) -> None:
+        self.node = node
+        self.ordered = ordered
+        self.monitor = StreamMonitor()
+        self._inputs: list[_Input] = []
+        self._by_sub: dict[int, _Input] = {}
+        self._busy = False
+        self._drain_ok = True
+        self.drained = 0  # messages applied by drains (not by the executor)
+        #: called after every batch of messages applied from one executor callback
+        #: (publish-on-update nodes publish there once per batch, not per message)
+        self.after_batch: Callable[[], None] | None = None
+        self._lost_seen = 0
+
+    def subscribe(
+        self,
+        msg_type: Any,
+        topic: str,
+        callback: Callable[[Any], object],
+        qos: QoSProfile | None = None,
+        *,
+        rate_hz: float = 10.0,
+        stamp: Callable[[Any], float] | None = header_stamp,
+    ) -> Subscription:
+        """Subscribe ``callback`` to ``topic``; QoS from ``rate_hz`` unless ``qos`` is given.
+
+        ``stamp`` gives a message's time [s] (lag and ordering); None: the message
+        has no stamp (no lag, applied before stamped ones of the same drain).
+        """
+        entry: _Input | None = None
+
+        def on_message(msg: Any, info: Any) -> None:
+            assert entry is not None
+            self._on_message(entry, msg, info)
+
+        def on_lost(ev: Any) -> None:  # rmw_message_lost_status_t
+            self.monitor.message_lost(
+                entry.topic if entry is not None else topic, int(ev.total_count_change)
+            )
+
+        events = SubscriptionEventCallbacks(message_lost=on_lost)
+        sub = self.node.create_subscription(
+            msg_type,
+            topic,
+            on_message,  # type: ignore[arg-type]  # rclpy passes MessageInfo to 2-arg callbacks
+            qos if qos is not None else input_qos(rate_hz),
+            event_callbacks=events,
+        )
+        entry = _Input(sub, sub.topic_name, callback, stamp)
+        self._inputs.append(entry)
+        return sub
+
+    # ------------------------------------------------------------ taking
+    def _record(self, entry: _Input, msg: Any, info: Any) -> float:
+        """Monitor one taken message; its ordering key."""
+        t: float | None = None
+        if entry.stamp is not None:
+            try:
+                t = entry.stamp(msg)
+            except (AttributeError, TypeError, ValueError):
+                t = None
+        seq = delay = None
+        if info:
+            seq = info.get("publication_sequence_number")
+            src = info.get("source_timestamp")
+            if src:
+                delay = time.time() - 1e-9 * float(src)
+        now = 1e-9 * float(self.node.get_clock().now().nanoseconds)
+        self.monitor.record(entry.topic, t, now, seq, delay)
+        return t if t is not None and math.isfinite(t) else -math.inf
+
+    def _on_message(self, entry: _Input, msg: Any, info: Any) -> None:
+        key = self._record(entry, msg, info)
+        if self._busy:
+            entry.callback(msg)
+            return
+        if not self.ordered:
+            self._apply([(key, 0, entry, msg)])
+            return
+        self._apply([(key, 0, entry, msg), *self._take_waiting(1)])
+
+    def _take_waiting(self, seq0: int) -> list[tuple[float, int, _Input, Any]]:
+        pending: list[tuple[float, int, _Input, Any]] = []
+        if not self._drain_ok:
+            return pending
+        n = seq0
+        try:
+            for entry in self._inputs:
+                s = entry.sub
+                with s.handle:
+                    for _ in range(DRAIN_MAX):
+                        got = s.handle.take_message(s.msg_type, s.raw)
+                        if got is None:
+                            break
+                        msg, info = got
+                        pending.append((self._record(entry, msg, info), n, entry, msg))
+                        n += 1
+        except InvalidHandle:  # node being destroyed
+            return pending
+        except (AttributeError, TypeError) as exc:  # take API of another rclpy
+            self._drain_ok = False
+            self.node.get_logger().warning(f"inputs not taken in stamp order (rclpy API: {exc})")
+        self.drained += len(pending)
+        return pending
+
+    def _apply(self, pending: list[tuple[float, int, _Input, Any]]) -> None:
+        keys = [p[0] for p in pending if math.isfinite(p[0])]
+        if keys and max(keys) - min(keys) <= MAX_STALL_S:
+            pending.sort(key=lambda p: (p[0], p[1]))
+        # else: stamps more than a stall apart in one batch (a time jump: bag loop,
+        # simulator restart, a garbage stamp): kept in the order taken, so the
+        # estimators' time-jump and stale-stamp checks see them as they came
+        self._busy = True
+        try:
+            for _, _, entry, msg in pending:
+                entry.callback(msg)
+        finally:
+            self._busy = False
+        if pending and self.after_batch is not None:
+            self.after_batch()
+
+    def drain(self) -> int:
+        """Apply every input message already received, in stamp order; their number."""
+        if self._busy:
+            return 0
+        pending = self._take_waiting(0)
+        self._apply(pending)
+        return len(pending)
+
+    # ------------------------------------------------------------ report
+    def status(self) -> DiagnosticStatus:
+        """``<node>: inputs`` diagnostics: per-topic figures of the monitor (WARN while losing)."""
+        st = DiagnosticStatus()
+        st.name = f"{self.node.get_fully_qualified_name()}: inputs"
+        st.hardware_id = self.node.get_fully_qualified_name()
+        lost = self.monitor.total_lost()
+        new = lost - self._lost_seen
+        self._lost_seen = lost
+        if new > 0:
+            st.level = DiagnosticStatus.WARN
+            st.message = f"{new} inputs lost since the last report ({lost} in all)"
+        else:
+            st.level = DiagnosticStatus.OK
+            st.message = f"{lost} inputs lost in all"
+        values = {"inputs_lost": str(lost), "inputs_drained": str(self.drained)}
+        values.update(self.monitor.values())
+        st.values = [KeyValue(key=k, value=v) for k, v in values.items()]
+        return st
