@@ -170,6 +170,31 @@ def registry(seed: int) -> list[Bench]:
             needs_data=str(mrclam),
         ),
         Bench(
+            "mrclam_honest",
+            "MRCLAM dataset 6, honest protocol: noise figures calibrated on the second half, "
+            "first half scored (known map + fuser, b', centralized EKF; the other direction: "
+            "--split first; issue 14)",
+            [
+                py,
+                "-m",
+                "relloc_sim.mrclam_eval",
+                str(mrclam),
+                "--configs",
+                "b_map",
+                "--split",
+                "second",
+                "--duration",
+                "450",
+                "--out",
+                str(RESULTS / "mrclam_dataset6_calib_second"),
+                "--seed",
+                str(seed),
+            ],
+            ["--duration", "40"],
+            needs_data=str(mrclam),
+            md="mrclam_dataset6_calib_second.md",
+        ),
+        Bench(
             "accuracy",
             "distributed fuser vs centralized EKF: thesis §5.4.3 MC, §5.4.2, §6.3.2, MRCLAM 6",
             [py, f"{b}/accuracy.py", "--workers", "1", *s],

@@ -64,3 +64,12 @@
     peer_rate: 10.0              # [Hz] authentic lists fused per sender at most
     max_list_rate: 200.0         # [Hz] lists taken from /relloc/tracks at most
     team_key_file: ""            # HMAC team key file: >= 64 hex digits, mode 600; "" = unsigned
+    self_pose_mode: replace      # relloc/self_pose replaces the navigation track's pose (§6.2.1);
+                                 #   fuse = Kalman update with it (counts it again at every sample)
+    shared_frames: [map]         # self_pose frames the team shares: neighbours localized in the same
+                                 #   one are fused by composing the two self-poses, refined by sightings
+    await_self_pose: false       # true: lists carry no navigation track until the first self_pose
+    selfloc_correlation_time: 10.0  # [s] how long self-localization errors stay correlated
+    shared_inflate_after: 2      # gated sightings of a pair within that time inflate its prior
+    odom_latency: 0.0            # [s] odometry describes the motion this much later; set it to
+                                 #   selfloc_node's odom_latency when both run (MRCLAM: 0.2)

@@ -19,7 +19,8 @@ session nonce, the sessions it has heard, and every track field in a fixed
 order and fixed width (big-endian), so that the tag does not depend on any
 CDR padding or on the language that produced the list; with the compact
 encoding (issue 19) also every compact track (float32 as sent) and the delta
-base sequence.
+base sequence; with a shared navigation frame (issue 14) its name (section
+``b"F"``, length-prefixed UTF-8).
 
 Sessions (issue 20). Every fuser process draws a random 64-bit *session*
 at start (and again after a clock reset). Its lists carry it, and also the
@@ -202,6 +203,7 @@ def canonical_bytes(
     base_sequence: int = 0,
     session: int = 0,
     heard: Sequence[int] = (),
+    navigation_frame: str = "",
 ) -> bytes:
     """The byte string the tag is computed over (see the module docstring).
 
@@ -234,6 +236,9 @@ def canonical_bytes(
     parts = [CANONICAL_VERSION, head, struct.pack(f">{len(heard)}Q", *heard), rec.tobytes()]
     if compact or base_sequence:
         parts.append(_compact_bytes(compact, base_sequence))
+    if navigation_frame:
+        frame = str(navigation_frame).encode("utf-8")
+        parts.append(b"F" + struct.pack(">H", len(frame)) + frame)
     return b"".join(parts)
 
 
@@ -248,11 +253,12 @@ def sign(
     base_sequence: int = 0,
     session: int = 0,
     heard: Sequence[int] = (),
+    navigation_frame: str = "",
 ) -> bytes:
     """HMAC-SHA256 tag (32 bytes) of a track list under the team key."""
     data = canonical_bytes(
         key.key_id, sender_id, sequence, stamp_sec, stamp_nanosec, tracks, compact,
-        base_sequence, session, heard,
+        base_sequence, session, heard, navigation_frame,
     )  # fmt: skip
     return hmac.new(key.secret, data, hashlib.sha256).digest()
 
@@ -357,11 +363,12 @@ class TrackListVerifier:
         base_sequence: int = 0,
         session: int = 0,
         heard: Sequence[int] = (),
+        navigation_frame: str = "",
     ) -> str | None:
         """None when the list may be fused, else the reason it is dropped (also counted)."""
         reason = self._reason(
             key_id, bytes(tag), sender_id, sequence, stamp_sec, stamp_nanosec, tracks, now,
-            compact, base_sequence, session, heard,
+            compact, base_sequence, session, heard, navigation_frame,
         )  # fmt: skip
         if reason is not None:
             self.rejected[reason] += 1
@@ -381,6 +388,7 @@ class TrackListVerifier:
         base_sequence: int,
         session: int,
         heard: Sequence[int],
+        navigation_frame: str = "",
     ) -> str | None:
         r = self.precheck(
             sender_id, sequence, stamp_sec, stamp_nanosec, now, key_id, bool(tag) or None
@@ -405,9 +413,9 @@ class TrackListVerifier:
             try:
                 expected = sign(
                     self.key, sender_id, sequence, stamp_sec, stamp_nanosec, tracks, compact,
-                    base_sequence, session, heard,
+                    base_sequence, session, heard, navigation_frame,
                 )  # fmt: skip
-            except (ValueError, TypeError, OverflowError, struct.error):
+            except (ValueError, TypeError, OverflowError, struct.error, UnicodeError):
                 return "forged"
             if not hmac.compare_digest(expected, tag):
                 return "forged"

@@ -6,7 +6,9 @@ Subscribes (namespace /robotN):
   relloc/range_bearing  relloc_msgs/RangeBearing      own identified measurements (best effort)
   relloc/detections     relloc_msgs/RangeBearingArray own anonymous scans (best effort)
   odom                  nav_msgs/Odometry             own velocities (best effort)
-  relloc/self_pose      nav_msgs/Odometry             optional SLAM pose in robotN/odom
+  relloc/self_pose      nav_msgs/Odometry             optional self-localization pose
+                                                      (selfloc_node): in robotN/odom (SLAM)
+                                                      or a ``shared_frames`` one (e.g. map)
   imu/data              sensor_msgs/Imu               attitude, to level body-frame measurements
                                                       (older than ``attitude_timeout``: not used,
                                                       counted ``unlevelled_attitude_*``, WARN)
@@ -107,7 +109,9 @@ from relloc_fuser.core.intake import ENCODINGS, TrackListIntake, seal
 from relloc_fuser.core.params import FuserParams
 from relloc_fuser.core.peek import peek_track_list
 from relloc_fuser.core.schedule import ListScheduler
+from relloc_fuser.core.shared_frame import SharedFrameParams
 from relloc_fuser.core.tracks import TrackList
+from relloc_fuser.latency import LatencyQueue
 from relloc_fuser.msg_conv import (
     estimates_to_msg,
     sec_to_stamp,
@@ -315,6 +319,42 @@ _PARAMETERS: list[tuple[str, object, str, object]] = [
     ("peer_rate", 10.0, "[Hz] authentic lists fused per sender at most (burst 5)", _RATE_IN),
     ("max_list_rate", 200.0, "[Hz] lists deserialized from /relloc/tracks at most", _RATE_IN),
     ("team_key_file", "", "team HMAC key file: >= 64 hex digits, mode 600; '' = unsigned", None),
+    (
+        "odom_latency",
+        0.0,
+        "[s] odometry describes the motion this much later (as selfloc_node)",
+        _POS,
+    ),
+    (
+        "self_pose_mode",
+        "replace",
+        "relloc/self_pose: 'replace' the navigation track's pose (§6.2.1) or 'fuse' it (KF update)",
+        None,
+    ),
+    (
+        "shared_frames",
+        ["map"],
+        "self_pose frames the team shares (neighbours localized in them: shared_frame fusion)",
+        None,
+    ),
+    (
+        "await_self_pose",
+        False,
+        "send track lists without the navigation track until the first self_pose",
+        None,
+    ),
+    (
+        "selfloc_correlation_time",
+        10.0,
+        "[s] correlation time of the self-localization errors (shared_frame fusion)",
+        _POS,
+    ),
+    (
+        "shared_inflate_after",
+        2,
+        "gated sightings of a pair within that time that inflate its self-pose prior",
+        _COUNT,
+    ),
 ]
 
 
@@ -354,12 +394,24 @@ class FuserNode(Node):
             neighbourhood_slack=int(g("neighbourhood_slack").value),
             list_budget=float(g("list_budget").value),
         )
+        self.odom_queue: LatencyQueue[tuple[np.ndarray, float, float, float]] = LatencyQueue(
+            float(g("odom_latency").value)
+        )
+        self.self_pose_mode = str(g("self_pose_mode").value)
+        if self.self_pose_mode not in ("replace", "fuse"):
+            raise ValueError("self_pose_mode must be 'replace' or 'fuse'")
+        self.shared_frames = {str(f) for f in g("shared_frames").value if str(f)}
         self.fuser = Fuser(
             self.robot_id,
             self.params,
             seed=int(g("seed").value),
             nav_register=bool(g("nav_register").value),
+            shared=SharedFrameParams(
+                correlation_time=float(g("selfloc_correlation_time").value),
+                inflate_after=int(g("shared_inflate_after").value),
+            ),
         )
+        self.fuser.await_navigation_pose = bool(g("await_self_pose").value)
         self.tol = float(g("reorder_tolerance").value)
         self.max_input_future = float(g("max_input_future").value)
         self.max_input_age = float(g("max_input_age").value)
@@ -465,6 +517,7 @@ class FuserNode(Node):
         t = stamp_to_sec(stamp)
         if self.fuser.check_clock(t):  # time jumped back (bag loop, sim reset)
             self.intake.forget_peers()
+            self.odom_queue.clear()
             self.get_logger().warning(
                 f"time jumped back to {t:.3f} s: fuser reset ({self.fuser.resets} so far)"
             )
@@ -540,6 +593,7 @@ class FuserNode(Node):
             return
         meas = self._measurement(m, t)
         if meas is not None:
+            self._release_odometry(t)
             self.fuser.correct(t, [meas])
 
     @guarded("detections")
@@ -573,7 +627,14 @@ class FuserNode(Node):
         C = np.asarray(msg.twist.covariance, dtype=float).reshape(6, 6)
         var_v = float(np.mean(np.diag(C)[:3])) if np.all(np.diag(C)[:3] > 0) else 0.0
         var_w = float(C[5, 5]) if C[5, 5] > 0 else 0.0
-        self.fuser.odometry(t, v, float(tw.angular.z), var_v, var_w)
+        # the motion time is stamp + odom_latency (like selfloc_node's self_pose stamps),
+        # applied once the data time gets there (relloc_fuser.latency)
+        self.odom_queue.push(t, (v, float(tw.angular.z), var_v, var_w))
+        self._release_odometry(t)
+
+    def _release_odometry(self, now: float) -> None:
+        for tm, (v, w, var_v, var_w) in self.odom_queue.release(now):
+            self.fuser.odometry(tm, v, w, var_v, var_w)
 
     @guarded("self_pose")
     def _on_self_pose(self, msg: Odometry) -> None:
@@ -587,12 +648,18 @@ class FuserNode(Node):
         t = self._time(msg.header.stamp, "pose")
         if t is None:
             return
+        self._release_odometry(t)
         try:
             yaw = quat_wxyz_yaw([q.w, q.x, q.y, q.z])
         except ValueError:
             self.rejected["pose_bad_quaternion"] += 1
             return
         C = np.asarray(msg.pose.covariance, dtype=float).reshape(6, 6)
+        if self.self_pose_mode == "replace":
+            frame = msg.header.frame_id if msg.header.frame_id in self.shared_frames else ""
+            P3 = C[np.ix_([0, 1, 5], [0, 1, 5])]
+            self.fuser.set_navigation_pose(t, np.array([p.x, p.y, yaw]), P3, frame)
+            return
         idx = [0, 1, 2, 5]
         P = C[np.ix_(idx, idx)]
         self.fuser.self_pose(t, np.array([p.x, p.y, p.z, yaw]), P)
@@ -791,6 +858,11 @@ class FuserNode(Node):
             KeyValue(key="lists_superseded", value=str(self.schedule.superseded)),
             KeyValue(key="deltas_sent", value=str(self.delta.stats["delta"])),
             KeyValue(key="pd_repaired", value=str(self.intake.decoding["pd_repaired"])),
+            KeyValue(key="navigation_frame", value=self.fuser.shared.frame),
+            KeyValue(
+                key="shared_frame_peers",
+                value=",".join(str(r) for r in sorted(self.fuser.shared.peers)),
+            ),
         ]
         for what, n in sorted(self.fuser.hood.skipped.items()):
             kv.append(KeyValue(key=f"outside_neighbourhood_{what}", value=str(n)))
@@ -798,6 +870,8 @@ class FuserNode(Node):
             kv.append(KeyValue(key=f"tracks_robot{rid}", value=str(len(mix))))
         q = self.fuser.quarantined_peers()
         kv.append(KeyValue(key="quarantined_peers", value=",".join(str(r) for r in q)))
+        for name, n in sorted(self.fuser.shared.counters.items()):
+            kv.append(KeyValue(key=f"shared_frame_{name}", value=str(n)))
         for rid, n in sorted(self.fuser.quarantines.items()):
             kv.append(KeyValue(key=f"quarantines_robot{rid}", value=str(n)))
         for rid, n in sorted(self.intake.accepted.items()):

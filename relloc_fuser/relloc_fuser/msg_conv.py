@@ -86,6 +86,7 @@ def signed_list_to_msg(env: SignedList, frame_id: str) -> TrackListMsg:
     msg.auth_tag = list(env.tag)
     msg.session = int(env.session)
     msg.heard_sessions = [int(h) for h in env.heard]
+    msg.navigation_frame = env.navigation_frame
     return msg
 
 
@@ -108,6 +109,7 @@ def signed_list_from_msg(msg: TrackListMsg) -> SignedList:
         int(msg.base_sequence),
         int(msg.session),
         tuple(int(h) for h in msg.heard_sessions),
+        str(msg.navigation_frame),
     )
 
 

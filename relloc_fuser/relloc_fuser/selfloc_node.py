@@ -48,6 +48,7 @@ from relloc_filters.rosutil import (
 )
 from relloc_filters.validation import RateLimiter, Rejected, StampGuard
 from relloc_fuser.core.guard import all_finite, check_stamp
+from relloc_fuser.latency import LatencyQueue
 from relloc_fuser.msg_conv import sec_to_stamp, stamp_to_sec
 from relloc_fuser.selfloc.ekf import FUSED, EkfSlam, LandmarkEKF, SelfLocParams
 from relloc_msgs.msg import RangeBearing
@@ -112,6 +113,7 @@ class SelfLocNode(Node):
             seed=int(g("seed").value),
         )
         self.latency = float(g("odom_latency").value)
+        self.odom_queue: LatencyQueue[tuple[float, float]] = LatencyQueue(self.latency)
         ids = [int(v) for v in g("landmark_ids").value]
         xs = [float(v) for v in g("landmark_x").value]
         ys = [float(v) for v in g("landmark_y").value]
@@ -161,6 +163,7 @@ class SelfLocNode(Node):
 
     def _reset(self) -> None:
         self.filter = self._new_filter()
+        self.odom_queue.clear()
         self.n_resets += 1
 
     def _stamp_ok(self, stamp: Any, what: str) -> bool:
@@ -173,6 +176,14 @@ class SelfLocNode(Node):
             self.rejected[f"{what}_{reason}"] += 1
             return False
         return True
+
+    def _release_odometry(self, now: float) -> None:
+        """Apply the odometry samples whose motion time (stamp + latency) has come."""
+        for tm, (v, w) in self.odom_queue.release(now):
+            if not self.filter.odometry(tm, v, w):
+                self.rejected["odom_stale"] += 1
+                continue
+            self._last_twist = (v, w)
 
     # -- inputs ---------------------------------------------------------------
     @guarded("odom")
@@ -191,11 +202,10 @@ class SelfLocNode(Node):
         except Rejected as exc:
             self.rejected[f"odom_{exc.reason}"] += 1
             return
-        # a sample describes the motion ``latency`` later (calibrated)
-        if not self.filter.odometry(t + self.latency, v, w):
-            self.rejected["odom_stale"] += 1
-            return
-        self._last_twist = (v, w)
+        # a sample describes the motion ``latency`` later (calibrated): applied when the
+        # data time gets there, so sightings stamped in between are not stale
+        self.odom_queue.push(t, (v, w))
+        self._release_odometry(t)
 
     @guarded("landmarks")
     def _on_landmark(self, m: RangeBearing) -> None:
@@ -218,6 +228,7 @@ class SelfLocNode(Node):
         except Rejected as exc:
             self.rejected[f"landmark_{exc.reason}"] += 1
             return
+        self._release_odometry(t)
         out = self.filter.sighting(t, int(m.target_id), float(m.range), float(m.azimuth))
         if out.status != FUSED and out.reason:
             self.rejected[f"sighting_{out.reason}"] += 1

@@ -205,5 +205,10 @@ def test_canonical_bytes_fixed_layout():
     assert data.startswith(b"RLTL\x02")
     # header 5 + 4+2+4+4+4+2 + 8+2 = 35 bytes, 2 heard sessions of 8; each track 588
     assert len(data) == 35 + 16 + 2 * 588
+    # a shared navigation frame (issue 14) appends section F, length-prefixed UTF-8
+    framed = canonical_bytes(
+        7, 3, 9, 100, 5, [T(), T(robot_id=4)], session=11, heard=(1, 2), navigation_frame="map"
+    )
+    assert framed == data + b"F\x00\x03map"
     with pytest.raises(ValueError, match="8 state values"):
         canonical_bytes(7, 3, 9, 100, 5, [T(state=[0.0] * 7)])

@@ -31,3 +31,9 @@ uint32 base_sequence
 # recorded before a restart or in an earlier run of a repeating clock are refused.
 uint64 session                  # sender's session nonce; 0 = none (unsessioned sender)
 uint64[] heard_sessions         # sessions of the peers heard recently (at most 256)
+# Shared navigation frame (added for issue 14): the frame the navigation track
+# (kind KIND_NAVIGATION) is in when the team shares it, e.g. "map" for robots
+# self-localized in one surveyed map; empty when it is the sender's own
+# odometry frame. Receivers localized in the same frame take the navigation
+# frame register entry as the identity. Covered by auth_tag.
+string navigation_frame

@@ -40,11 +40,13 @@ and the fusers from nothing, and every heading is estimated.
 
 Known-map robots share the navigation frame ``map``; their navigation frame
 register entries x^{l*,i*} are therefore the identity, which the evaluation
-declares to the fuser (see :func:`declare_shared_frame`), and the
-self-localization pose *replaces* the pose rows of the fuser's navigation
-track (the thesis: SLAM "is used as the filter that propagates the
-navigation frame track", §6.2.1) rather than being fused into them as an
-independent measurement each time (:func:`set_navigation_pose`).
+declares to the fuser through the product API, as ``selfloc_node`` +
+``fuser_node`` do: the self-localization pose *replaces* the pose rows of
+the fuser's navigation track (:meth:`Fuser.set_navigation_pose` with frame
+``map``; the thesis: SLAM "is used as the filter that propagates the
+navigation frame track", §6.2.1), the track lists carry the frame name, and
+neighbours in the same frame are fused by
+:mod:`relloc_fuser.core.shared_frame`.
 """
 
 from __future__ import annotations
@@ -73,7 +75,7 @@ from relloc_filters.geometry import (
 from relloc_fuser.core.centralized import CentralizedEKF
 from relloc_fuser.core.fuser import Fuser, Measurement
 from relloc_fuser.core.params import FuserParams
-from relloc_fuser.core.tracks import KIND_NAVIGATION, Track, TrackList
+from relloc_fuser.core.shared_frame import SharedFrameParams, compose_planar
 from relloc_fuser.selfloc import calibration as cal
 from relloc_fuser.selfloc.ekf import EkfSlam, LandmarkEKF, SelfLocParams
 from relloc_fuser.selfloc.models import motion, motion_jacobians, process_noise
@@ -148,6 +150,33 @@ class Calibration:
         return var_r, self.rr_sigma_bearing**2 * fb
 
 
+def crop(ds: Any, t0: float, t1: float) -> Any:
+    """The sub-dataset restricted to [t0, t1) [s from its start] (every stream of every robot)."""
+    from relloc_sim.mrclam.loader import MrclamDataset, RobotData
+
+    a, b = ds.start_time + t0, ds.start_time + t1
+    robots = {}
+    for rid, r in ds.robots.items():
+        mo = (r.odom_t >= a) & (r.odom_t < b)
+        mg = (r.truth_t >= a) & (r.truth_t < b)
+        mm = (r.meas_t >= a) & (r.meas_t < b)
+        robots[rid] = RobotData(
+            r.robot_id,
+            r.odom_t[mo],
+            r.odom_v[mo],
+            r.odom_w[mo],
+            r.truth_t[mg],
+            r.truth_xy[mg],
+            r.truth_theta[mg],
+            r.meas_t[mm],
+            r.meas_barcode[mm],
+            r.meas_subject[mm],
+            r.meas_range[mm],
+            r.meas_bearing[mm],
+        )
+    return MrclamDataset(Path(f"{ds.path}[{t0:g}s,{t1:g}s)"), robots, ds.barcodes, ds.landmarks)
+
+
 def calibrate(ds: Any, odometry_window: float = 5.0) -> Calibration:
     """Estimate every noise figure of :class:`Calibration` from one MRCLAM sub-dataset."""
     from relloc_sim.mrclam.residuals import compute_residuals, outlier_mask
@@ -178,42 +207,6 @@ def calibrate(ds: Any, odometry_window: float = 5.0) -> Calibration:
         q_omega=q_w,
         odometry_window=odometry_window,
         **out,
-    )
-
-
-# ---------------------------------------------------------------------------
-# hooks into the fuser (see the module docstring and the report)
-# ---------------------------------------------------------------------------
-
-
-def set_navigation_pose(fuser: Fuser, g: FloatArray, P: FloatArray) -> None:
-    """Make the self-localization pose g = (x, y, θ) (3,), P (3, 3) the pose rows of x^{l,l*}.
-
-    The velocity rows (odometry-corrected by the fuser) are kept; the
-    pose-velocity cross-covariance is dropped (the self-localization filter
-    does not provide it). z is 0 with variance 1e-6 m² (planar robots).
-    """
-    x, Pn = fuser.nav.x, fuser.nav.P
-    x[0], x[1], x[2], x[3] = g[0], g[1], 0.0, g[2]
-    Pn[:4, :] = 0.0
-    Pn[:, :4] = 0.0
-    idx = [0, 1, 3]
-    Pn[np.ix_(idx, idx)] = P
-    Pn[2, 2] = 1e-6
-
-
-def declare_shared_frame(fuser: Fuser, peer: int, var: float = 1e-8) -> None:
-    """Register x^{l*,i*} = identity: robot ``peer`` localizes in the same frame (``map``)."""
-    fuser.register[peer] = Track(peer, np.zeros(8), var * np.eye(8), 1.0, KIND_NAVIGATION)
-
-
-def strip_navigation(lst: TrackList) -> TrackList:
-    """The list without its navigation track (sent while self-localization is not yet fixed)."""
-    return TrackList(
-        lst.sender_id,
-        lst.sequence,
-        lst.stamp,
-        tuple(t for t in lst.tracks if t.kind != KIND_NAVIGATION),
     )
 
 
@@ -256,6 +249,14 @@ class Settings:
     #: [m] a track is dropped beyond this position σ (the library's default; the
     #: fuser engineer's studies.mrclam uses 3 m: more coverage, larger errors)
     max_position_std: float = 1.0
+    #: settings of the neighbours in the shared ``map`` frame (b), see
+    #: relloc_fuser.core.shared_frame.SharedFrameParams (library defaults)
+    shared: dict[str, Any] = field(default_factory=lambda: asdict(SharedFrameParams()))
+    #: [s from the dataset start] only samples in [t0, t1) are scored (None: all);
+    #: the filters run over everything before, as a robot would
+    score_window: tuple[float, float] | None = None
+    #: configurations run (a subset of CONFIGS; b' and the centralized EKF need b_map)
+    configs: tuple[str, ...] = CONFIGS
 
 
 @dataclass
@@ -264,7 +265,6 @@ class _Robot:
     fuser: Fuser
     selfloc: LandmarkEKF | EkfSlam | None
     screen: RobotSightingScreen
-    nav_ready: bool = False
 
 
 @dataclass
@@ -303,31 +303,37 @@ def _relative(gl: FloatArray, gi: FloatArray) -> FloatArray:
 def run(ds: Any, calib: Calibration, settings: Settings, log: Any = None) -> dict[str, Any]:
     """Run every configuration on ``ds`` and return the metrics (see :func:`summarize`)."""
     wall0 = time.time()
+    configs = tuple(c for c in CONFIGS if c in settings.configs)
     ids = sorted(ds.robots)
     t0 = min(float(r.odom_t[0]) for r in ds.robots.values())
     t_start = ds.start_time
     t_end = ds.end_time if settings.duration is None else t_start + settings.duration
     fps = {
-        c: FuserParams(**{**settings.fuser, **settings.fuser_config.get(c, {})}) for c in CONFIGS
+        c: FuserParams(**{**settings.fuser, **settings.fuser_config.get(c, {})}) for c in configs
     }
     slp = calib.landmark_params(settings.gate_probability, settings.seed)
     lm_map = {k: v for k, v in ds.landmarks.items()}
     sp = ScreenParams(gate_probability=settings.gate_probability)
 
     def make(config: str, rid: int) -> _Robot:
-        f = Fuser(rid, fps[config], seed=settings.seed + rid, team=tuple(ids))
+        f = Fuser(
+            rid,
+            fps[config],
+            seed=settings.seed + rid,
+            team=tuple(ids),
+            shared=SharedFrameParams(**settings.shared),
+        )
         f.max_position_std = settings.max_position_std
         sl: LandmarkEKF | EkfSlam | None = None
         if config == "b_map":
             sl = LandmarkEKF(lm_map, slp)
-            for j in ids:
-                if j != rid:
-                    declare_shared_frame(f, j)
+            f.await_navigation_pose = True
         elif config == "c_slam":
             sl = EkfSlam(slp)
-        return _Robot(rid, f, sl, RobotSightingScreen(sp), nav_ready=sl is None)
+            f.await_navigation_pose = True
+        return _Robot(rid, f, sl, RobotSightingScreen(sp))
 
-    teams = {c: {rid: make(c, rid) for rid in ids} for c in CONFIGS}
+    teams = {c: {rid: make(c, rid) for rid in ids} for c in configs}
 
     # ---- events: (t, kind, robot, index) ----------------------------------
     K_ODOM, K_FODOM, K_LM, K_RR, K_EXCH, K_SAMPLE = range(6)
@@ -356,6 +362,9 @@ def run(ds: Any, calib: Calibration, settings: Settings, log: Any = None) -> dic
             ev_i.append(np.flatnonzero(sel))
     tx = np.arange(t0 + 1.0 / settings.exchange_rate, t_end, 1.0 / settings.exchange_rate)
     ts = np.arange(t0 + 0.5 / settings.sample_rate, t_end, 1.0 / settings.sample_rate)
+    if settings.score_window is not None:  # honest protocol: score only the held-out part
+        w0, w1 = settings.score_window
+        ts = ts[(ts >= t_start + w0) & (ts < t_start + w1)]
     for arr, kind in ((tx, K_EXCH), (ts, K_SAMPLE)):
         ev_t.append(arr)
         ev_k.append(np.full(arr.size, kind))
@@ -371,6 +380,7 @@ def run(ds: Any, calib: Calibration, settings: Settings, log: Any = None) -> dic
     cen: CentralizedEKF | None = None
     cen_rejected: Counter = Counter()
     cen_fused = 0
+    cen_reinit: list[float] = []  # [s from the start] re-initializations after divergence
     gate3 = float(chi2.ppf(settings.gate_probability, 3))
     q_lat = 1e-2 * calib.q_v  # nonholonomic: lateral velocity noise far below forward
     last_u: dict[int, tuple[float, float]] = {rid: (0.0, 0.0) for rid in ids}
@@ -378,7 +388,7 @@ def run(ds: Any, calib: Calibration, settings: Settings, log: Any = None) -> dic
     # ---- outputs -----------------------------------------------------------
     rel: dict[str, dict[tuple[int, int], _Series]] = {
         c: {(l, i): _Series() for l in ids for i in ids if l != i}
-        for c in (*CONFIGS, "centralized", "b_composed")
+        for c in (*configs, "centralized", "b_composed")
     }
     #: (b') what the exchanged map poses alone give: ⊖g_l(t) ⊕ ĝ_i(t), with ĝ_i the
     #: pose robot i broadcast at the last exchange, predicted with its odometry then
@@ -402,7 +412,7 @@ def run(ds: Any, calib: Calibration, settings: Settings, log: Any = None) -> dic
 
     # truth labels of robot sightings, to score the screen (metrics only)
     labels = _label_robot_sightings(ds)
-    screen_truth: dict[str, Counter] = {c: Counter() for c in CONFIGS}
+    screen_truth: dict[str, Counter] = {c: Counter() for c in configs}
     progress_every = max(1, order.size // 20)
     for n_ev, e in enumerate(order):
         t, kind, rid, k = float(T[e]), int(Kk[e]), int(Rr[e]), int(Ii[e])
@@ -411,9 +421,10 @@ def run(ds: Any, calib: Calibration, settings: Settings, log: Any = None) -> dic
         if kind == K_ODOM:
             r = ds.robots[rid]
             v, w = float(r.odom_v[k]), float(r.odom_w[k])
-            for c in ("b_map", "c_slam"):
+            for c in configs:
                 sl = teams[c][rid].selfloc
-                assert sl is not None
+                if sl is None:
+                    continue
                 sl.odometry(t, v, w)
             # dead reckoning of the raw odometry from the Vicon start pose (baseline)
             tr = float(r.odom_t[k])
@@ -430,15 +441,14 @@ def run(ds: Any, calib: Calibration, settings: Settings, log: Any = None) -> dic
             _, dv, dw = dec[rid]
             v, w = float(dv[k]), float(dw[k])
             period = 1.0 / settings.fuser_odom_rate
-            for c in CONFIGS:
+            for c in configs:
                 rb = teams[c][rid]
                 rb.fuser.odometry(
                     t, np.array([v, 0.0, 0.0]), w, calib.q_v / period, calib.q_omega / period
                 )
                 if rb.selfloc is not None and rb.selfloc.initialized:
                     g, P = rb.selfloc.pose()
-                    set_navigation_pose(rb.fuser, g, P)
-                    rb.nav_ready = True
+                    rb.fuser.set_navigation_pose(t, g, P, "map" if c == "b_map" else "")
             if cen is not None:
                 cen.predict(t)
                 cen.set_input(
@@ -450,15 +460,17 @@ def run(ds: Any, calib: Calibration, settings: Settings, log: Any = None) -> dic
             last_u[rid] = (v, w)
         elif kind == K_LM:
             r = ds.robots[rid]
-            for c in ("b_map", "c_slam"):
+            for c in configs:
                 sl = teams[c][rid].selfloc
-                assert sl is not None
+                if sl is None:
+                    continue
                 sl.sighting(
                     t, int(r.meas_subject[k]), float(r.meas_range[k]), float(r.meas_bearing[k])
                 )
         elif kind == K_RR:
             target, z, R, R1 = robot_meas(rid, k)
-            for c in CONFIGS:
+            screened: str | None = None  # (b)'s screen verdict, reused by the centralized EKF
+            for c in configs:
                 rb = teams[c][rid]
                 lms = None
                 if rb.selfloc is not None and rb.selfloc.initialized:
@@ -467,32 +479,40 @@ def run(ds: Any, calib: Calibration, settings: Settings, log: Any = None) -> dic
                 lab = labels.get((rid, k))
                 if lab is not None:
                     screen_truth[c][("rejected_" if reason else "passed_") + lab] += 1
+                if c == "b_map":
+                    screened = reason
                 if reason is None:
                     rb.fuser.correct(t, [Measurement(target, z, R)])
-            if cen is not None:
+            if cen is not None and screened is not None:
+                cen_rejected["screen"] += 1
+            elif cen is not None:
                 cen.predict(t)
                 if cen.correct(rid, target, z, R, gate=gate3):
                     cen_fused += 1
                 else:
                     cen_rejected["gate"] += 1
+                if cen.diverged:
+                    init = _centralized_initial(teams["b_map"], ids)
+                    if init is not None:
+                        cen.reinitialize(*init)
+                        cen_reinit.append(t - t_start)
         elif kind == K_EXCH:
             n_exch += 1
-            for rb in teams["b_map"].values():
+            for rb in teams.get("b_map", {}).values():
                 if rb.selfloc is not None and rb.selfloc.initialized:
                     g, P = rb.selfloc.pose()
                     broadcast[rb.rid] = (t, g, P, last_u[rb.rid])
-            for c in CONFIGS:
-                lists = []
-                for rb in teams[c].values():
-                    lst = rb.fuser.track_list(t)
-                    lists.append(lst if rb.nav_ready else strip_navigation(lst))
+            for c in configs:
+                lists = [rb.fuser.track_list(t) for rb in teams[c].values()]
                 for rb in teams[c].values():
                     for lst in lists:
                         if lst.sender_id != rb.rid:
                             rb.fuser.fuse(lst)
-            if cen is None and settings.centralized:
-                cen = _start_centralized(teams["b_map"], ids, t)
-                if cen is not None:
+            if cen is None and settings.centralized and "b_map" in teams:
+                init = _centralized_initial(teams["b_map"], ids)
+                if init is not None:
+                    cen = CentralizedEKF(ids[0], ids, *init)
+                    cen.predict(t)
                     for j, (v, w) in last_u.items():
                         cen.set_input(
                             j,
@@ -502,7 +522,7 @@ def run(ds: Any, calib: Calibration, settings: Settings, log: Any = None) -> dic
                         )
         elif kind == K_SAMPLE:
             truth = {j: _truth_pose(ds, j, t) for j in ids}
-            for c in CONFIGS:
+            for c in configs:
                 for rb in teams[c].values():
                     rb.fuser.advance(t)
                     gl = truth[rb.rid]
@@ -526,8 +546,10 @@ def run(ds: Any, calib: Calibration, settings: Settings, log: Any = None) -> dic
                                 if g0 is None:
                                     continue
                                 a = slam_anchor[rb.rid] = np.array([g0[0], g0[1], g0[3]])
-                            _add_abs(absol[c][rb.rid], t, _compose3(a, g), _rotate_cov(a, P), gl)
-            for l in ids:
+                            _add_abs(
+                                absol[c][rb.rid], t, _compose3(a, g), _anchored_cov(a, g, P), gl
+                            )
+            for l in ids if "b_map" in teams else ():
                 sl = teams["b_map"][l].selfloc
                 if sl is None or not sl.initialized or truth[l] is None:
                     continue
@@ -554,7 +576,7 @@ def run(ds: Any, calib: Calibration, settings: Settings, log: Any = None) -> dic
                     _add_abs(absol["dead_reckoning"][rid2], t, g, np.eye(3), gl)
     wall = time.time() - wall0
     counters: dict[str, Any] = {}
-    for c in CONFIGS:
+    for c in configs:
         counters[c] = {
             str(rb.rid): {
                 "screen_rejected": dict(rb.screen.rejected),
@@ -563,10 +585,16 @@ def run(ds: Any, calib: Calibration, settings: Settings, log: Any = None) -> dic
                 "selfloc_rejected": dict(rb.selfloc.rejected) if rb.selfloc is not None else {},
                 "selfloc_fused": int(sum(rb.selfloc.accepted.values())) if rb.selfloc else 0,
                 "landmarks_seen": rb.selfloc.landmarks_seen() if rb.selfloc else 0,
+                "shared_frame": dict(rb.fuser.shared.counters),
             }
             for rb in teams[c].values()
         }
-    counters["centralized"] = {"fused": cen_fused, "rejected": dict(cen_rejected)}
+    counters["centralized"] = {
+        "fused": cen_fused,
+        "rejected": dict(cen_rejected),
+        "divergences": int(cen.monitor.counters["divergence"]) if cen is not None else 0,
+        "reinitialized_at_s": cen_reinit,
+    }
     counters["screen_vs_truth"] = {c: dict(v) for c, v in screen_truth.items()}
     return {
         "rel": rel,
@@ -575,6 +603,7 @@ def run(ds: Any, calib: Calibration, settings: Settings, log: Any = None) -> dic
         "wall_time_s": wall,
         "exchanges": n_exch,
         "n_samples": int(ts.size),
+        "dataset": str(ds.path),
         "t_start": t_start,
         "t_end": t_end,
     }
@@ -634,10 +663,22 @@ def _compose3(a: FloatArray, g: FloatArray) -> FloatArray:
     )
 
 
-def _rotate_cov(a: FloatArray, P: FloatArray) -> FloatArray:
+#: [m], [rad] standard deviation of the tie of a SLAM start frame to the room (the
+#: Vicon start pose): without it the first samples of a SLAM run, whose own
+#: covariance is ~0 by definition of the frame, score a meaningless NEES (1e6)
+SLAM_ANCHOR_STD = (0.01, 0.01)
+
+
+def _anchored_cov(a: FloatArray, g: FloatArray, P: FloatArray) -> FloatArray:
+    """Covariance (3, 3) of a ⊕ g: g's P rotated into the room plus the anchor's uncertainty."""
     c, s = math.cos(a[2]), math.sin(a[2])
     Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-    return Rz @ P @ Rz.T
+    Ja = np.eye(3)
+    Ja[0, 2] = -s * g[0] - c * g[1]
+    Ja[1, 2] = c * g[0] - s * g[1]
+    sp, sa = SLAM_ANCHOR_STD
+    Pa = np.diag([sp**2, sp**2, sa**2])
+    return Rz @ P @ Rz.T + Ja @ Pa @ Ja.T
 
 
 def _add_rel(s: _Series, t: float, x: FloatArray, P: FloatArray, truth: FloatArray) -> None:
@@ -662,8 +703,16 @@ def _add_abs(s: _Series, t: float, g: FloatArray, P: FloatArray, truth: FloatArr
     s.P.append(P4)
 
 
-def _start_centralized(team: dict[int, _Robot], ids: list[int], t: float) -> CentralizedEKF | None:
-    """Centralized EKF relative to robot ids[0], from the known-map fixes of all robots."""
+def _centralized_initial(
+    team: dict[int, _Robot], ids: list[int]
+) -> tuple[dict[int, FloatArray], FloatArray] | None:
+    """Initial poses x^{l,i} (4,) relative to robot ids[0] and their joint covariance.
+
+    From the known-map fixes g_k (3,), P_k of all robots (independent
+    filters): x^{l,i} = ⊖g_l ⊕ g_i, covariance J blkdiag(P_1..P_N) Jᵀ — the
+    blocks are correlated through robot l's fix. z: 0 with variance 1e-6 m².
+    None while a robot has no fix.
+    """
     poses = {}
     for rid, rb in team.items():
         sl = rb.selfloc
@@ -671,28 +720,23 @@ def _start_centralized(team: dict[int, _Robot], ids: list[int], t: float) -> Cen
             return None
         poses[rid] = sl.pose()
     l = ids[0]
-    gl, Pl = poses[l]
+    others = ids[1:]
+    col = {r: 3 * k for k, r in enumerate(ids)}
+    S = np.zeros((3 * len(ids), 3 * len(ids)))
+    for r in ids:
+        S[col[r] : col[r] + 3, col[r] : col[r] + 3] = poses[r][1]
+    J = np.zeros((4 * len(others), 3 * len(ids)))
     x0 = {}
-    P0 = np.zeros((4, 4))
-    for i in ids[1:]:
-        gi, Pi = poses[i]
-        a = np.array([gl[0], gl[1], 0.0, gl[2]])
-        b = np.array([gi[0], gi[1], 0.0, gi[2]])
-        inv = pose_inverse(a)
-        J_inv = pose_inverse_jacobian(a)
-        J1, J2 = pose_compose_jacobians(inv, b)
-        Pa = np.zeros((4, 4))
-        Pb = np.zeros((4, 4))
-        idx = [0, 1, 3]
-        Pa[np.ix_(idx, idx)] = Pl
-        Pb[np.ix_(idx, idx)] = Pi
-        C = J1 @ J_inv @ Pa @ J_inv.T @ J1.T + J2 @ Pb @ J2.T
-        x0[i] = pose_compose(inv, b)
-        P0 = np.maximum(P0, C)  # one P0 for all (the class's interface): the largest
-    P0 = np.diag(np.diag(P0)) + 1e-6 * np.eye(4)
-    ekf = CentralizedEKF(l, ids, x0, P0)
-    ekf.predict(t)
-    return ekf
+    for k, i in enumerate(others):
+        xr, Ji = compose_planar(poses[l][0], poses[i][0])
+        x0[i] = np.array([xr[0], xr[1], 0.0, xr[2]])
+        rows = [4 * k, 4 * k + 1, 4 * k + 3]
+        J[np.ix_(rows, range(col[l], col[l] + 3))] = Ji[:, :3]
+        J[np.ix_(rows, range(col[i], col[i] + 3))] = Ji[:, 3:]
+    P0 = J @ S @ J.T
+    for k in range(len(others)):
+        P0[4 * k + 2, 4 * k + 2] = 1e-6
+    return x0, 0.5 * (P0 + P0.T)
 
 
 def _predict_broadcast(
@@ -790,6 +834,18 @@ def summarize(res: dict[str, Any], calib: Calibration, settings: Settings) -> di
         "calibration": asdict(calib),
         "selfloc_params": calib.landmark_params(settings.gate_probability, settings.seed).as_dict(),
         "settings": asdict(settings),
+        "protocol": (
+            f"noise figures calibrated on {calib.source}; scored "
+            + (
+                "on the same data (in-sample)"
+                if settings.score_window is None and calib.source == res.get("dataset")
+                else (
+                    f"on [{settings.score_window[0]:.0f}, {settings.score_window[1]:.0f}) s"
+                    if settings.score_window is not None
+                    else "on all of it"
+                )
+            )
+        ),
         "ground_truth_use": [
             "calibration of noise figures (odometry latency and PSD, range/bearing "
             "noise models and their AR(1) correlation)",
@@ -865,6 +921,8 @@ def markdown(summary: dict[str, Any]) -> str:
         "Heading estimated by every filter (never taken from ground truth). Ground truth is used "
         "for: " + "; ".join(summary["ground_truth_use"]) + ".",
         "",
+        f"Protocol: {summary['protocol']}.",
+        "",
         "| configuration | abs. mean err [m] | abs. RMSE [m] | abs. heading RMSE [rad] | "
         "abs. ANEES | rel. mean err [m] | rel. RMSE [m] | rel. heading RMSE [rad] | "
         "rel. ANEES (median of pairs) | rel. coverage |",
@@ -881,6 +939,28 @@ def markdown(summary: dict[str, Any]) -> str:
             f"{f(r.get('rmse_heading'))} | {f(r.get('anees_median_of_pairs'), 2)} | "
             f"{f(r.get('coverage'), 2)} |"
         )
+    cc = summary["counters"].get("centralized", {})
+    if cc:
+        rej = cc.get("rejected", {})
+        at = ", ".join(f"{v:.0f}" for v in cc.get("reinitialized_at_s", []))
+        lines += [
+            "",
+            f"Centralized EKF: {cc.get('fused', 0)} sightings fused, {rej.get('gate', 0)} gated, "
+            f"{rej.get('screen', 0)} removed by (b)'s screen; divergence detected "
+            f"{cc.get('divergences', 0)} times"
+            + (f", re-initialized from the known-map fixes at {at} s" if at else "")
+            + " (relloc_fuser.core.centralized.DivergenceMonitor).",
+        ]
+    sf: Counter[str] = Counter()
+    for rob in summary["counters"].get("b_map", {}).values():
+        sf.update(rob.get("shared_frame", {}))
+    if sf:
+        lines += [
+            "",
+            f"(b) shared-frame fusion (relloc_fuser.core.shared_frame): {sf['fused']} sightings "
+            f"fused into the composed self-poses, {sf['gated']} gated, {sf['inflated']} "
+            "inflations of a pair's self-pose prior after repeated gated sightings.",
+        ]
     st = summary["settings"]
     cfg_over = "; ".join(
         f"{k}: " + ", ".join(f"{n} = {v}" for n, v in d.items())
@@ -917,8 +997,8 @@ def markdown(summary: dict[str, Any]) -> str:
         "|---|---|---|---|---|---|",
     ]
     for rid in sorted(cfg["dead_reckoning"]["absolute"]):
-        b = cfg["b_map"]["absolute"].get(rid, {})
-        c = cfg["c_slam"]["absolute"].get(rid, {})
+        b = cfg.get("b_map", {}).get("absolute", {}).get(rid, {})
+        c = cfg.get("c_slam", {}).get("absolute", {}).get(rid, {})
         d = cfg["dead_reckoning"]["absolute"].get(rid, {})
         lines.append(
             f"| {rid} | {f(b.get('mean_position_error'))} | {f(b.get('rmse_position'))} | "
@@ -932,7 +1012,7 @@ def markdown(summary: dict[str, Any]) -> str:
         "| pair | (a) | (b) | (c) | centralized |",
         "|---|---|---|---|---|",
     ]
-    for pair in cfg["a_r2r"]["pairs"]:
+    for pair in next(iter(cfg[k]["pairs"] for k in cfg if "pairs" in cfg[k])):
         row = [pair]
         for key in ("a_r2r", "b_map", "c_slam", "centralized"):
             p = cfg.get(key, {}).get("pairs", {}).get(pair, {})
@@ -969,25 +1049,58 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--calibration", default=None, help="calibrate noise figures on this sub-dataset instead"
     )
+    ap.add_argument(
+        "--split",
+        choices=("first", "second"),
+        default=None,
+        help="honest protocol on one sub-dataset: calibrate on this half, score the other",
+    )
     ap.add_argument("--no-centralized", action="store_true")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument(
+        "--configs",
+        default=",".join(CONFIGS),
+        help="comma-separated subset of " + ",".join(CONFIGS),
+    )
     ap.add_argument("--max-position-std", type=float, default=1.0, help="[m] fuser track-drop σ")
     ap.add_argument(
         "--exchange-rate", type=float, default=1.0, help="[Hz] track lists between the fusers"
+    )
+    ap.add_argument(
+        "--shared",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="override a SharedFrameParams field (development; the report records it)",
     )
     args = ap.parse_args(argv)
     from relloc_sim.eval.report import write_json
     from relloc_sim.mrclam.loader import load_dataset
 
     ds = load_dataset(args.dataset)
-    calib = calibrate(load_dataset(args.calibration) if args.calibration else ds)
+    length = ds.end_time - ds.start_time
+    half = 0.5 * length
+    score_window = None
+    if args.split == "first":
+        calib = calibrate(crop(ds, 0.0, half))
+        score_window = (half, length + 1.0)
+    elif args.split == "second":
+        calib = calibrate(crop(ds, half, length + 1.0))
+        score_window = (0.0, half)
+    else:
+        calib = calibrate(load_dataset(args.calibration) if args.calibration else ds)
     settings = Settings(
         duration=120.0 if args.quick else args.duration,
         centralized=not args.no_centralized,
         seed=args.seed,
         max_position_std=args.max_position_std,
         exchange_rate=args.exchange_rate,
+        configs=tuple(c for c in args.configs.split(",") if c),
+        score_window=score_window,
     )
+    for kv in args.shared:
+        name, _, val = kv.partition("=")
+        settings.shared[name] = type(settings.shared[name])(float(val))
 
     def log(msg: str) -> None:
         print(msg, file=sys.stderr, flush=True)

@@ -64,3 +64,15 @@ def test_misreads_are_screened_not_fused(summary):
     assert st.get("rejected_inlier", 0) <= 0.05 * st["passed_inlier"]
     for r, c in s["counters"]["b_map"].items():
         assert c["selfloc_fused"] > 0, r
+
+
+def test_fused_never_worse_than_composed_self_poses(summary):
+    """(b) refines the composition of exchanged map poses (b'); issue 14 part 2."""
+    s, _ = summary
+    cfg = s["configs"]
+    b, bc = cfg["b_map"]["relative_mean"], cfg["b_composed"]["relative_mean"]
+    assert b["n"] > 0 and bc["n"] > 0
+    assert b["rmse_position"] <= bc["rmse_position"] + 0.01
+    assert b["rmse_heading"] <= bc["rmse_heading"] + 0.01
+    cen = s["counters"]["centralized"]
+    assert cen["divergences"] >= 0 and isinstance(cen["reinitialized_at_s"], list)

@@ -23,12 +23,32 @@ its frame {I} (eq. 5.2), with the Joseph form of the covariance update.
 
 Cost per prediction step is O(N³) (dense 4N×4N products); that is the
 scaling the distributed fuser avoids.
+
+Initial covariance (our addition, issue 14): per robot, or the full joint
+matrix — initial poses computed from one reference (e.g. every robot's
+known-map fix composed with robot l's) are correlated through that
+reference, and a block-diagonal or shared P0 misstates it.
+
+Divergence (our addition, issue 14): the thesis' EKF has no defence against
+a wrong linearisation point; on real data (sparse sightings, odometry scale
+errors of 10-20 %) its relative headings drift between sightings until the
+gate rejects the sightings that would correct them, and it never recovers.
+:class:`DivergenceMonitor` watches the normalised innovations: a run of
+``max_consecutive_gated`` gated sightings, or a windowed mean NIS above the
+χ² quantile at ``nis_probability``, declares divergence
+(:attr:`CentralizedEKF.diverged`, counted); the owner then re-initializes
+the filter (:meth:`CentralizedEKF.reinitialize`) from an independent source
+of initial poses — never silently continues.
 """
 
 from __future__ import annotations
 
+from collections import Counter, deque
+from dataclasses import dataclass, field
+
 import numpy as np
 from numpy.typing import NDArray
+from scipy.stats import chi2
 
 from relloc_filters.geometry import rot_z, rot_z_derivative, wrap_angle
 
@@ -38,6 +58,47 @@ NAV = 0  #: id used for the navigation frame block {L*}
 _EZ = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
 
 
+@dataclass
+class DivergenceMonitor:
+    """Innovation statistics of the sightings (see the module docstring).
+
+    Attributes:
+        max_consecutive_gated: gated sightings in a row that declare divergence.
+        window: sightings in the windowed mean NIS (3 dof each).
+        nis_probability: the windowed mean NIS must stay below the χ²_{3·window}
+            quantile at this probability, divided by ``window``.
+    """
+
+    max_consecutive_gated: int = 5
+    window: int = 20
+    nis_probability: float = 0.9999
+    consecutive_gated: int = 0
+    nis: deque = field(default_factory=deque)
+    counters: Counter = field(default_factory=Counter)
+
+    def __post_init__(self) -> None:
+        self.nis = deque(maxlen=self.window)
+        self._limit = float(chi2.ppf(self.nis_probability, 3 * self.window)) / self.window
+
+    def record(self, d2: float, gated: bool) -> bool:
+        """One sighting's squared Mahalanobis distance; True when divergence is declared."""
+        self.counters["gated" if gated else "fused"] += 1
+        self.consecutive_gated = self.consecutive_gated + 1 if gated else 0
+        self.nis.append(min(d2, 1e3))
+        full = len(self.nis) == self.window
+        if self.consecutive_gated >= self.max_consecutive_gated or (
+            full and float(np.mean(self.nis)) > self._limit
+        ):
+            self.counters["divergence"] += 1
+            self.reset()
+            return True
+        return False
+
+    def reset(self) -> None:
+        self.consecutive_gated = 0
+        self.nis.clear()
+
+
 class CentralizedEKF:
     """Centralized EKF of §5.2 over a team, relative to robot ``local_id``.
 
@@ -45,7 +106,10 @@ class CentralizedEKF:
         local_id: l.
         robot_ids: all team members (including l).
         x0: initial pose (4,) of each robot i ≠ l in {L} (dict id → pose).
-        P0: initial pose covariance (4, 4) of each of them.
+        P0: initial pose covariance: one (4, 4) for all, a dict id → (4, 4),
+            or the joint (4(N−1), 4(N−1)) matrix of the robot blocks in the
+            order of ``robot_ids`` without l.
+        monitor: divergence monitor (default :class:`DivergenceMonitor`).
     """
 
     def __init__(
@@ -53,7 +117,8 @@ class CentralizedEKF:
         local_id: int,
         robot_ids: list[int],
         x0: dict[int, FloatArray],
-        P0: FloatArray,
+        P0: FloatArray | dict[int, FloatArray],
+        monitor: DivergenceMonitor | None = None,
     ) -> None:
         self.l = local_id
         self.order = [NAV] + [r for r in robot_ids if r != local_id]
@@ -61,14 +126,47 @@ class CentralizedEKF:
         n = 4 * len(self.order)
         self.x = np.zeros(n)
         self.P = np.zeros((n, n))
-        self.P[:4, :4] = 1e-10 * np.eye(4)
-        for r in self.order[1:]:
-            k = self.index[r]
-            self.x[k : k + 4] = x0[r]
-            self.P[k : k + 4, k : k + 4] = P0
+        self._set_state(x0, P0)
         self.u: dict[int, FloatArray] = {r: np.zeros(4) for r in robot_ids}
         self.q: dict[int, FloatArray] = {r: np.array([1e-6] * 3 + [1e-8]) for r in robot_ids}
         self.t: float | None = None
+        self.monitor = monitor or DivergenceMonitor()
+        #: divergence declared since the last re-initialization
+        self.diverged = False
+        self.n_reinitializations = 0
+
+    def reinitialize(
+        self, x0: dict[int, FloatArray], P0: FloatArray | dict[int, FloatArray]
+    ) -> None:
+        """Start again from poses x0 (id → (4,)) in {L} with covariance P0 (see the class)."""
+        self._set_state(x0, P0)
+        self.monitor.reset()
+        self.diverged = False
+        self.n_reinitializations += 1
+
+    def _set_state(self, x0: dict[int, FloatArray], P0: FloatArray | dict[int, FloatArray]) -> None:
+        n = len(self.x)
+        self.x = np.zeros(n)
+        self.P = np.zeros((n, n))
+        self.P[:4, :4] = 1e-10 * np.eye(4)
+        robots = self.order[1:]
+        if isinstance(P0, dict):
+            for r in robots:
+                k = self.index[r]
+                self.P[k : k + 4, k : k + 4] = np.asarray(P0[r], float)
+        else:
+            P0 = np.asarray(P0, float)
+            if P0.shape == (4, 4):
+                for r in robots:
+                    k = self.index[r]
+                    self.P[k : k + 4, k : k + 4] = P0
+            elif P0.shape == (n - 4, n - 4):
+                self.P[4:, 4:] = 0.5 * (P0 + P0.T)
+            else:
+                raise ValueError(f"P0 must be (4, 4) or ({n - 4}, {n - 4}), got {P0.shape}")
+        for r in robots:
+            k = self.index[r]
+            self.x[k : k + 4] = np.asarray(x0[r], float).reshape(4)
 
     def set_input(self, robot_id: int, v: FloatArray, omega: float, q: FloatArray) -> None:
         """Odometry u^i = (v [m/s] (3,), ω [rad/s]) of robot i with noise PSD q (4,)."""
@@ -136,7 +234,8 @@ class CentralizedEKF:
         """EKF correction, eq. (5.4), with z^{i,j} (3,) [m] in {I} and covariance R (3, 3).
 
         With ``gate`` (squared Mahalanobis), an innovation beyond it is rejected
-        (real data: camera mis-detections). Returns True if applied.
+        (real data: camera mis-detections). Returns True if applied. Every
+        innovation goes to the divergence monitor (:attr:`diverged`).
         """
         n = len(self.x)
         H = np.zeros((3, n))
@@ -160,8 +259,11 @@ class CentralizedEKF:
             H[:, k + 3] = rot_z_derivative(thi).T @ (pj - pi)
         S = H @ self.P @ H.T + R
         nu = np.asarray(z, float) - y
-        if gate is not None and float(nu @ np.linalg.solve(S, nu)) > gate:
+        d2 = float(nu @ np.linalg.solve(S, nu))
+        if gate is not None and d2 > gate:
+            self.diverged |= self.monitor.record(d2, True)
             return False
+        self.diverged |= self.monitor.record(d2, False)
         K = np.linalg.solve(S, H @ self.P).T
         self.x = self.x + K @ nu
         IKH = np.eye(n) - K @ H

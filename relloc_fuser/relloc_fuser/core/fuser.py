@@ -52,6 +52,13 @@ from .equivalent import (
 from .neighbourhood import Neighbourhood
 from .params import FuserParams
 from .registration import RegPoint, ransac_register
+from .shared_frame import (
+    SharedFrame,
+    SharedFrameParams,
+    identity_register,
+    replace_pose_rows,
+    strip_navigation,
+)
 from .tracks import (
     KIND_NAVIGATION,
     THETA,
@@ -120,6 +127,8 @@ class Fuser:
         team: robot ids known to be in the team (for anonymous births,
             rule 6); extended by every id seen in communicated lists.
         nav_register: enable the navigation frame register of §6.2.1.
+        shared: settings of the neighbours in a shared navigation frame
+            (:mod:`relloc_fuser.core.shared_frame`).
     """
 
     def __init__(
@@ -129,6 +138,7 @@ class Fuser:
         seed: int = 0,
         team: tuple[int, ...] = (),
         nav_register: bool = True,
+        shared: SharedFrameParams | None = None,
     ) -> None:
         if not 1 <= robot_id <= 65535:
             raise ValueError("robot_id must be 1..65535")
@@ -189,6 +199,11 @@ class Fuser:
             p.neighbourhood_slack,
             p.trust_heading_var,
         )
+        #: neighbours self-localized in the same navigation frame (set_navigation_pose)
+        self.shared = SharedFrame(shared, self.params.max_dt)
+        self.shared.accel_psd, self.shared.turn_accel_psd = p.accel_psd, p.turn_accel_psd
+        #: send lists without the navigation track until the first set_navigation_pose
+        self.await_navigation_pose = False
 
     def check_clock(self, t: float) -> bool:
         """Watch the stamps of own inputs; True if time jumped back and the fuser was reset.
@@ -226,13 +241,19 @@ class Fuser:
         keep = (self.rng, set(self.team), self.rejected, self.sequence, self.resets + 1)
         keep2 = (self.quarantines, self.verdicts, self.max_position_std, self._clock)
         keep3 = self._clock_seen
+        keep4 = self.await_navigation_pose
         self.__init__(  # type: ignore[misc]
-            self.id, self.params, team=(), nav_register=self.use_nav_register
+            self.id,
+            self.params,
+            team=(),
+            nav_register=self.use_nav_register,
+            shared=self.shared.params,
         )
         self.rng, self.team, self.rejected, self.sequence, self.resets = keep
         self.quarantines, self.verdicts, self.max_position_std, self._clock = keep2
         self._clock_seen = keep3
         self.t = t
+        self.await_navigation_pose = keep4
 
     # ------------------------------------------------------------------
     # heading initialization with hysteresis (trigger of Algorithm 1, §5.3.5)
@@ -415,6 +436,50 @@ class Fuser:
         )
         return True
 
+    def set_navigation_pose(
+        self, t: float, pose: FloatArray, P_pose: FloatArray, frame: str = ""
+    ) -> bool:
+        """Self-localization pose g = (x, y, θ) (3,), P (3, 3) *replaces* the pose rows of x^{l,l*}.
+
+        The thesis: SLAM "is used as the filter that propagates the
+        navigation frame track" (§6.2.1) — so the pose is not fused into the
+        track as an independent measurement each time (:meth:`self_pose`
+        does that, and counts the same information again at every sample).
+        ``frame`` names the navigation frame when the team shares it (e.g.
+        ``map``, a surveyed map); it goes out with the track lists, and
+        neighbours in the same frame are handled by
+        :mod:`relloc_fuser.core.shared_frame`. "" = the robot's own frame.
+        """
+        self.check_clock(t)
+        pose = np.asarray(pose, dtype=float).reshape(3)
+        P_pose = np.asarray(P_pose, dtype=float).reshape(3, 3)
+        if not is_valid_gaussian(pose, P_pose, 3) or len(frame) > 64:
+            self.rejected["pose_invalid"] += 1
+            return False
+        if not self.advance(t):
+            self.rejected["pose_stale"] += 1
+            return False
+        replace_pose_rows(self.nav, pose, P_pose)
+        if frame != self.shared.frame:
+            # every register entry was relative to the old frame
+            self.register.clear()
+            self.shared.peers.clear()
+            self.shared.frame = frame
+        self.await_navigation_pose = False
+        return True
+
+    def _shared_frame_intake(self, i: int, frame: str, nav_i: Track | None) -> None:
+        """Register neighbour i as localized in our frame (identity entry), or forget that."""
+        sh = self.shared
+        if nav_i is not None and frame and frame == sh.frame:
+            if i not in sh.peers:
+                self.register[i] = identity_register(i)
+            assert self.t is not None
+            sh.receive(i, nav_i, self.t)
+        elif i in sh.peers:
+            sh.forget(i)
+            self.register.pop(i, None)
+
     # ------------------------------------------------------------------
     # local registration and correction, §5.3.1, §5.3.3
     # ------------------------------------------------------------------
@@ -502,6 +567,9 @@ class Fuser:
                 if not absorbed[k]:
                     new.append(self._birth(target, m.z, m.R, mix))
             self.mixtures[target] = prune(mix + new, p.p_k, p.merge_distance2, p.max_components)
+        for m in known:
+            if m.target_id in self.shared.peers:
+                self.shared.sighting(self.nav, m.target_id, m.z, m.R, t)
         if anon:
             self.correct_anonymous(t, anon)
         else:
@@ -662,7 +730,10 @@ class Fuser:
         for rid in sorted(self.mixtures):
             for tr in self.mixtures[rid]:
                 data.append(TrackData.from_track(tr, thr))
-        return TrackList(self.id, self.sequence, float(self.t or 0.0), tuple(data))
+        lst = TrackList(
+            self.id, self.sequence, float(self.t or 0.0), tuple(data), self.shared.frame
+        )
+        return strip_navigation(lst) if self.await_navigation_pose else lst
 
     def _predict_comm(self, lst: TrackList, dt: float) -> tuple[Track | None, list[Track]]:
         """Communicated tracks as local copies, predicted by dt [s] with the sender's velocity.
@@ -808,6 +879,7 @@ class Fuser:
                         i,
                     )
                     self._fuse_equivalent(emv, rep, birth=None)
+        self._shared_frame_intake(i, lst.navigation_frame, nav_i)
         if self.use_nav_register and nav_i is not None:
             self._nav_register(i, nav_i, rep)
         for rid in list(self.mixtures):
@@ -1028,7 +1100,7 @@ class Fuser:
         allowed = known | set(new[: self.params.max_new_robots])
         kept = tuple(d for d in lst.tracks if d.robot_id in allowed)
         self.rejected["new_robots_deferred"] += len(lst.tracks) - len(kept)
-        return TrackList(lst.sender_id, lst.sequence, lst.stamp, kept)
+        return TrackList(lst.sender_id, lst.sequence, lst.stamp, kept, lst.navigation_frame)
 
     def _velocity_consistent(self, i: int, nav_i: Track) -> bool:
         """Does the speed i reports for itself agree with the local track of i? (issue 20)
@@ -1324,17 +1396,32 @@ class Fuser:
     # ------------------------------------------------------------------
 
     def estimates(self) -> dict[int, Estimate]:
-        """The most likely component of every mixture Gm^{l,i}."""
+        """The most likely component of every mixture Gm^{l,i}.
+
+        For a neighbour localized in our shared navigation frame, the
+        composition of the two self-poses refined by our sightings of it
+        (:class:`relloc_fuser.core.shared_frame.SharedFrame`) instead — and
+        only those while we are in (or wait for) a shared frame
+        (``SharedFrameParams.exclusive``).
+        """
         out = {}
         thr = self.params.heading_init_var
+        sh = self.shared
+        exclusive = sh.params.exclusive and (bool(sh.frame) or self.await_navigation_pose)
         for rid, mix in self.mixtures.items():
             mix = [tr for tr in mix if np.all(np.isfinite(tr.x)) and np.all(np.isfinite(tr.P))]
-            if not mix:
+            if not mix or exclusive:
                 continue
             b = max(mix, key=lambda tr: tr.w)
             out[rid] = Estimate(
                 rid, b.x.copy(), b.P.copy(), b.w, len(mix), b.heading_initialized(thr)
             )
+        if self.t is not None:
+            for rid in list(self.shared.peers):
+                est = self.shared.estimate(self.nav, rid, self.t)
+                if est is not None:
+                    n = len(self.mixtures.get(rid, []))
+                    out[rid] = Estimate(rid, est[0], est[1], 1.0, max(n, 1), True)
         return out
 
     def n_tracks(self) -> int:

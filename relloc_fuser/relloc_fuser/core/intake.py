@@ -99,6 +99,8 @@ class SignedList:
     #: the sender's session and the peer sessions it echoes (issue 20, relloc_fuser.auth)
     session: int = 0
     heard: tuple[int, ...] = field(default=())
+    #: shared navigation frame of the navigation track ("" = the sender's own; issue 14)
+    navigation_frame: str = ""
 
     @property
     def stamp(self) -> float:
@@ -113,7 +115,9 @@ class SignedList:
         if self.compact:
             comp = tuple(CompactData.from_fields(m) for m in self.compact)
             tracks += decode_tracks(comp, counters)
-        return TrackList(int(self.sender_id), int(self.sequence), self.stamp, tracks)
+        return TrackList(
+            int(self.sender_id), int(self.sequence), self.stamp, tracks, str(self.navigation_frame)
+        )
 
 
 #: encodings of :func:`seal`: the original float64 Track[] or CompactTrack[] (float32)
@@ -147,7 +151,8 @@ def seal(
     seq = lst.sequence % (1 << 32)
     base = base_sequence % (1 << 32)
     heard = tuple(int(h) for h in heard)
-    fields_ = (lst.sender_id, seq, sec, nsec, tracks, compact, base, session, heard)
+    frame = lst.navigation_frame
+    fields_ = (lst.sender_id, seq, sec, nsec, tracks, compact, base, session, heard, frame)
     if key is None:
         return SignedList(0, b"", *fields_)
     return SignedList(key.key_id, sign(key, *fields_), *fields_)
@@ -352,7 +357,7 @@ class TrackListIntake:
             reason = self.verifier.check(
                 env.key_id, bytes(env.tag), env.sender_id, env.sequence, env.stamp_sec,
                 env.stamp_nanosec, env.tracks, now, env.compact, int(env.base_sequence),
-                int(env.session), tuple(env.heard),
+                int(env.session), tuple(env.heard), str(env.navigation_frame),
             )  # fmt: skip
         except (ValueError, TypeError, OverflowError):
             return "malformed"

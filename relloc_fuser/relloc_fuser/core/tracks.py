@@ -45,6 +45,7 @@ MAX_SPEED = 100.0  # [m/s]
 MAX_TURN_RATE = 100.0  # [rad/s]
 MIN_EIGENVALUE = 1e-14  # of the 8x8 covariance, SI units squared
 MAX_EIGENVALUE = 1e6
+MAX_FRAME_NAME = 64  #: characters of TrackList.navigation_frame
 
 
 def symmetrize(P: FloatArray) -> FloatArray:
@@ -265,12 +266,18 @@ class TrackList:
         stamp: time of validity [s] of every track.
         tracks: the sender's tracks x^{i,j} (KIND_ROBOT) and its navigation
             track x^{i,i*} (KIND_NAVIGATION, robot_id == sender_id).
+        navigation_frame: name of the frame the navigation track is in when
+            the team shares it (e.g. ``map``: self-localized in a surveyed
+            map); "" when it is the sender's own odometry frame. Receivers
+            localized in the same frame register it as the identity
+            (:mod:`relloc_fuser.core.shared_frame`).
     """
 
     sender_id: int
     sequence: int
     stamp: float
     tracks: tuple[TrackData, ...]
+    navigation_frame: str = ""
 
     def navigation_track(self) -> TrackData | None:
         for t in self.tracks:
@@ -296,6 +303,11 @@ class TrackList:
             return "bad_sender"
         if not math.isfinite(self.stamp):
             return "bad_stamp"
+        if (
+            not isinstance(self.navigation_frame, str)
+            or len(self.navigation_frame) > MAX_FRAME_NAME
+        ):
+            return "bad_frame"
         n_nav = 0
         for t in self.tracks:
             if len(t.state) != TRACK_DIM or len(t.covariance) != TRACK_DIM * TRACK_DIM:
@@ -332,6 +344,7 @@ class TrackList:
             "sequence": self.sequence,
             "stamp": self.stamp,
             "tracks": [t.__dict__.copy() for t in self.tracks],
+            "navigation_frame": self.navigation_frame,
         }
 
     @staticmethod
@@ -351,9 +364,11 @@ class TrackList:
                 )
                 for t in d["tracks"]
             ),
+            str(d.get("navigation_frame", "")),
         )
 
     def wire_bytes(self) -> int:
         """Size [B] of the list as relloc_msgs/TrackList in CDR (header ≈ 24 B + frame id)."""
         per_track = 2 + 1 + 8 + 8 * 8 + 64 * 8 + 1 + 4  # fields + alignment
-        return 24 + 24 + 2 + 4 + 4 + 4 + 4 + len(self.tracks) * per_track
+        frame = 4 + len(self.navigation_frame.encode("utf-8")) + 1
+        return 24 + 24 + 2 + 4 + 4 + 4 + 4 + frame + len(self.tracks) * per_track

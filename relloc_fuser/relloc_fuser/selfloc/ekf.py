@@ -26,6 +26,17 @@ barcode read as a landmark's, one landmark read as another, and reflections.
 For the known map, R also carries the survey uncertainty of the landmark,
 H_m Σ_m H_mᵀ.
 
+Health of the known-map filter (our addition, issue 14): a filter whose
+estimate is wrong beyond its covariance (a heading jump after a misread, a
+re-initialization from a bad fix) shows innovations larger than S predicts.
+The mean NIS of the last ``health_window`` sightings (gated ones included,
+capped at 4× the gate) is compared with the χ²_{2n}/n quantile at
+``health_probability``; above it, the reported pose covariance
+(:meth:`LandmarkEKF.pose`, what the fuser and the team receive) is
+multiplied by mean NIS / 2 (at most ``health_max_inflation``) — the wrong
+pose is down-weighted, not passed on as certain. The filter's own P is left
+alone (its gate keeps working as before). :attr:`LandmarkEKF.health_factor`.
+
 SLAM adds a landmark only once two sightings of the same id agree (the
 second inside the first's χ²₂ gate): a single misread first sighting would
 otherwise plant a wrong landmark that rejects every true sighting after it.
@@ -36,7 +47,7 @@ The landmark then enters with the full cross-covariance
 from __future__ import annotations
 
 import math
-from collections import Counter
+from collections import Counter, deque
 from dataclasses import dataclass, field, fields
 from typing import Any
 
@@ -106,6 +117,9 @@ class SelfLocParams:
             MRCLAM's odometry is the *commanded* velocity of an iRobot
             Create, off by 10-20 % (0.2: a documented conservative value).
         scale_psd: [1/s] random-walk spectral density of δ_v, δ_ω (slow drift).
+        health_window: sightings in the known-map filter's health check (0 disables).
+        health_probability: probability of its χ² test of the mean NIS.
+        health_max_inflation: cap on its covariance factor.
         seed: seed of the initial RANSAC.
     """
 
@@ -130,6 +144,9 @@ class SelfLocParams:
     reinit_after: int = 25
     scale_prior_std: float = 0.2
     scale_psd: float = 1e-6
+    health_window: int = 20
+    health_probability: float = 0.99
+    health_max_inflation: float = 10.0
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -382,6 +399,27 @@ class LandmarkEKF(_PlanarFilter):
         self._buffer: list[Sighting] = []
         self._consecutive_rejections = 0
         self.n_initializations = 0
+        n = max(1, self.params.health_window)
+        self._nis: deque[float] = deque(maxlen=n)
+        self._nis_limit = float(chi2.ppf(self.params.health_probability, 2 * n)) / n
+        #: largest health factor reported so far (diagnostics)
+        self.max_health_factor = 1.0
+
+    @property
+    def health_factor(self) -> float:
+        """Factor (≥ 1) on the reported pose covariance (see the module docstring)."""
+        if self.params.health_window <= 0 or len(self._nis) < self._nis.maxlen:  # type: ignore[operator]
+            return 1.0
+        m = float(np.mean(self._nis))
+        if m <= self._nis_limit:
+            return 1.0
+        return min(self.params.health_max_inflation, 0.5 * m)
+
+    def pose(self) -> tuple[FloatArray, FloatArray]:
+        """(g (3,), P_gg (3, 3)) in ``map``; P multiplied by :attr:`health_factor`."""
+        f = self.health_factor
+        self.max_health_factor = max(self.max_health_factor, f)
+        return self.x[:3].copy(), f * self.P[:3, :3]
 
     @property
     def initialized(self) -> bool:
@@ -434,6 +472,7 @@ class LandmarkEKF(_PlanarFilter):
         H[:, :3] = H_g
         S = H @ self.P @ H.T + R
         d2 = float(nu @ np.linalg.solve(S, nu))
+        self._nis.append(min(d2, 4.0 * self.params.gate))
         if d2 > self.params.gate:
             self.rejected["gate"] += 1
             self._consecutive_rejections += 1
@@ -453,6 +492,7 @@ class LandmarkEKF(_PlanarFilter):
         self._Pd = np.zeros((3, 3))
         self._buffer = []
         self._consecutive_rejections = 0
+        self._nis.clear()
         self.rejected["reinitialize"] += 1
 
     def _try_initialize(self, s: Sighting) -> Outcome:
