@@ -203,9 +203,14 @@ class SelfLocNode(Node):
             self.rejected[f"odom_{exc.reason}"] += 1
             return
         # a sample describes the motion ``latency`` later (calibrated): applied when the
-        # data time gets there, so sightings stamped in between are not stale
+        # data time gets there, so sightings stamped in between are not stale (the
+        # first one at once: it starts the filter's time). Checked on arrival.
+        reason = self.filter.odometry_reason(v, w)
+        if reason is not None:
+            self.filter.rejected[reason] += 1
+            return
         self.odom_queue.push(t, (v, w))
-        self._release_odometry(t)
+        self._release_odometry(t if self.filter.t is not None else t + self.latency)
 
     @guarded("landmarks")
     def _on_landmark(self, m: RangeBearing) -> None:

@@ -4,7 +4,9 @@ Five ``SelfLocNode`` + five ``FuserNode`` instances (known map, the shipped
 parameter files' settings plus the evaluation's calibration) are built
 in-process; the test calls their subscription callbacks and timers in data
 time order and hands every published message to its subscribers directly
-(no DDS, no spinning): odometry and landmark sightings to the selfloc nodes,
+(no DDS, no spinning; stamps shifted to just before the wall clock, which the
+nodes check them against, and the fusers' clock is the data time):
+odometry and landmark sightings to the selfloc nodes,
 their ``relloc/self_pose`` to the fuser nodes, robot sightings to the fuser
 nodes, the track lists to the other fusers. The fusers' published relative
 estimates are scored against Vicon and compared with
@@ -18,6 +20,7 @@ Skipped without ../shared/data.
 
 from __future__ import annotations
 
+import time
 from dataclasses import asdict
 from pathlib import Path
 
@@ -89,6 +92,8 @@ def test_nodes_reproduce_the_evaluation():
                     P("sigma_bearing", value=slp.sigma_bearing),
                     P("odom_latency", value=calib.latency),
                     P("seed", value=settings.seed),
+                    P("max_input_rate", value=1e5),  # the replay runs faster than real time
+                    P("max_input_age", value=1e6),
                 ],
             )
             fusers[rid] = FuserNode(
@@ -100,6 +105,7 @@ def test_nodes_reproduce_the_evaluation():
                     P("nonholonomic_var", value=float(fp["nonholonomic_var"])),
                     P("await_self_pose", value=True),
                     P("odom_latency", value=calib.latency),
+                    P("max_input_rate", value=1e5),
                 ],
             )
         # wiring: published messages go straight to their subscribers
@@ -141,8 +147,10 @@ def test_nodes_reproduce_the_evaluation():
         for t in np.arange(t0 + 0.5, t_end, 1.0):
             ev_list += [(float(t), 6, "est", rid, 0) for rid in ids]
         ev_list.sort()
+        off = time.time() - t_end - 5.0  # data stamps just behind the wall clock
         period = 1.0 / settings.fuser_odom_rate
-        for t, _, kind, rid, k in ev_list:
+        for t_data, _, kind, rid, k in ev_list:
+            t = t_data + off
             now[0] = t
             r = ds.robots[rid]
             if kind in ("odom", "fodom"):
@@ -198,7 +206,7 @@ def test_nodes_reproduce_the_evaluation():
     assert sum(c.get("fused", 0) for c in counters.values()) > 0  # sightings refined poses
     err = []
     for rid, _t, msg in published:
-        stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+        stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec - off
         gl = me._truth_pose(ds, rid, stamp)
         for p in msg.poses:
             j = int(p.target_id)

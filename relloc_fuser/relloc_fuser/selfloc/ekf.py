@@ -289,12 +289,9 @@ class _PlanarFilter:
 
         Returns False (and counts the reason) for non-finite or out-of-order input.
         """
-        if not (math.isfinite(t) and math.isfinite(v) and math.isfinite(omega)):
-            self.rejected["odom_non_finite"] += 1
-            return False
-        p = self.params
-        if abs(v) > p.max_speed or abs(omega) > p.max_turn_rate:
-            self.rejected["odom_implausible"] += 1
+        reason = "odom_non_finite" if not math.isfinite(t) else self.odometry_reason(v, omega)
+        if reason is not None:
+            self.rejected[reason] += 1
             return False
         if not self._advance(t):
             self.rejected["odom_stale"] += 1
@@ -302,6 +299,14 @@ class _PlanarFilter:
         self.clock.u = (float(v), float(omega))
         self.n_odometry += 1
         return True
+
+    def odometry_reason(self, v: float, omega: float) -> str | None:
+        """Why an odometry input (v [m/s], ω [rad/s]) would be rejected, or None."""
+        if not (math.isfinite(v) and math.isfinite(omega)):
+            return "odom_non_finite"
+        if abs(v) > self.params.max_speed or abs(omega) > self.params.max_turn_rate:
+            return "odom_implausible"
+        return None
 
     def _check_sighting(self, t: float, landmark_id: int, r: float, alpha: float) -> str | None:
         if not (math.isfinite(t) and math.isfinite(r) and math.isfinite(alpha)):
