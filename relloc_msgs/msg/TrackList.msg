@@ -32,8 +32,12 @@ uint32 base_sequence
 uint64 session                  # sender's session nonce; 0 = none (unsessioned sender)
 uint64[] heard_sessions         # sessions of the peers heard recently (at most 256)
 # Shared navigation frame (added for issue 14): the frame the navigation track
-# (kind KIND_NAVIGATION) is in when the team shares it, e.g. "map" for robots
+# (kind KIND_NAVIGATION) is in when the team shares it, e.g. map for robots
 # self-localized in one surveyed map; empty when it is the sender's own
 # odometry frame. Receivers localized in the same frame take the navigation
 # frame register entry as the identity. Covered by auth_tag.
+# (navigation_frame_reserved: always 0. An 8-byte field after heard_sessions: Fast CDR
+# and rosbags pad an empty uint64[] differently, and a string right after it made the
+# two disagree on the message size; an 8-aligned field puts both at the same offset.)
+float64 navigation_frame_reserved
 string navigation_frame
