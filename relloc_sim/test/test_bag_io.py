@@ -18,6 +18,7 @@ from relloc_sim.core.events import OdomEvent, RangeBearingEvent, TruthEvent, sor
 from relloc_sim.core.world import Simulator
 
 RELLOC_TYPES = {
+    'CompactTrack',
     'RangeBearing',
     'RangeBearingArray',
     'RawSensorFrame',
