@@ -261,8 +261,12 @@ def test_attitude_node_clock_jump_and_odometry_stall() -> None:
         node.destroy_node()
         codes = group.stop_all()
     assert codes[proc.name] == 0, proc.output()[-2000:]
+    # Outputs of the first feed may still be in flight when the jump starts (a loaded
+    # machine queues more than a few): score from the first output on the new time base.
     after = out[n_before:]
-    assert after and all(999.9 < _t(m) < 1006.1 for m in after[5:])
+    first_new = next((i for i, m in enumerate(after) if _t(m) < 1500.0), None)
+    assert first_new is not None, [_t(m) for m in after[:10]]
+    assert all(999.9 < _t(m) < 1006.1 for m in after[first_new:])
     assert int(diags[-1].get("rejected_imu_time_backwards", "0")) <= 3
     assert int(diags[-1]["odom_compensated_samples"]) > 100
     o = out[-1].orientation
