@@ -199,6 +199,54 @@ def relative_pose_setup(
     return params, remaps
 
 
+def attitude_setup(scenario: str, rid: int) -> dict[str, Any]:
+    """attitude_node noise parameters of robot ``rid``'s simulated IMU and magnetometer.
+
+    The node's shipped figures describe BROAD's IMU (chosen by cross-validation,
+    config/attitude_node.yaml); the simulator's sensors are another IMU, and a robot is
+    configured with its own sensor's figures as any user would. Above all the gyro bias
+    walk: the simulated one (1e-4 rad/s/√s by default) is 20x BROAD's, and a filter
+    designed for BROAD tracks it too slowly (roll/pitch off by ~2°, ~0.15 m per 3 m of
+    range after levelling). Densities from per-sample σ: σ/√rate. The Earth field's norm
+    [µT] and dip [°] from the scenario's world field; no magnetometer: ``use_mag`` false.
+    """
+    from relloc_sim.core.scenario import load_scenario
+
+    sensors = load_scenario(scenario).robot(rid).sensors
+    out: dict[str, Any] = {}
+    imu = sensors.get("imu")
+    if imu is not None:
+        out.update(
+            sample_rate=float(imu.rate),
+            gyro_noise_density=imu.sigma_gyro / math.sqrt(imu.rate),
+            gyro_bias_random_walk=float(imu.gyro_bias_walk),
+            acc_noise_density=imu.sigma_accel / math.sqrt(imu.rate),
+        )
+    mag = sensors.get("mag")
+    if mag is None:
+        out["use_mag"] = False
+    else:
+        b = [1e6 * x for x in mag.field_world]  # [µT]
+        horizontal = math.hypot(b[0], b[1])
+        out.update(
+            mag_noise_density=1e6 * mag.sigma / math.sqrt(mag.rate),
+            mag_field_norm=math.hypot(horizontal, b[2]),
+            mag_dip_deg=math.degrees(math.atan2(-b[2], horizontal)),
+        )
+    return out
+
+
+def attitude_params_yaml(scenario: str, robot_ids: Sequence[int]) -> str:
+    """A ROS params file with :func:`attitude_setup` for each robot's attitude_node
+    (keys ``/robot<N>/attitude_node``), for scripts/team.sh."""
+    lines = []
+    for rid in robot_ids:
+        lines += [f"/robot{rid}/attitude_node:", "  ros__parameters:"]
+        for k, v in attitude_setup(scenario, rid).items():
+            lines.append(f"    {k}: {str(v).lower() if isinstance(v, bool) else repr(v)}")
+    return "\n".join(lines) + "\n"
+
+
 def team_relpose_spec(scenario: str) -> str:
     """``"<id>:<MAV ids>"`` per robot, space separated (``"1:3 2:3 3:"``), for
     scripts/team.sh: the holonomic targets of :func:`relative_pose_setup`."""
@@ -280,6 +328,8 @@ class Demo:
                 if exe == "relative_pose_node":
                     extra, remaps = relative_pose_setup(rid, self.robot_types)
                     params.update(extra)
+                elif exe == "attitude_node":
+                    params.update(attitude_setup(cfg.scenario, rid))
                 self._start(
                     package,
                     exe,
@@ -471,8 +521,10 @@ class _OneLineParser(argparse.ArgumentParser):
 
 def _team_parser() -> argparse.ArgumentParser:
     p = _OneLineParser(prog="team.sh", add_help=False)
-    p.add_argument("step", choices=("plan", "finish"))
-    p.add_argument("bag", nargs="?", default=None)
+    p.add_argument("step", choices=("plan", "attitude-params", "finish"))
+    p.add_argument(
+        "path", nargs="?", default=None, help="finish: the bag; attitude-params: the file to write"
+    )
     p.add_argument("--scenario", required=True)
     p.add_argument("--duration", type=float, required=True)
     p.add_argument("--seed", type=int, required=True)
@@ -486,6 +538,7 @@ def team_main(argv: Sequence[str] | None = None) -> int:
     ``plan --scenario S --duration D --seed K --rate X``: check the arguments (one
     line on stderr and exit 2 if wrong, before anything starts) and print the
     shell lines ``IDS=…``, ``SPEC=…`` (:func:`team_relpose_spec`) and ``TOPICS=…``.
+    ``attitude-params --scenario S --out FILE``: write :func:`attitude_params_yaml`.
     ``finish BAG --scenario …``: store the run description beside the bag and
     print the demo's tables (:func:`evaluate`, into the bag's parent folder).
     """
@@ -501,11 +554,16 @@ def team_main(argv: Sequence[str] | None = None) -> int:
         print(f"SPEC='{team_relpose_spec(a.scenario)}'")
         print(f"TOPICS='{' '.join(record_topics(ids))}'")
         return 0
-    if a.bag is None:
+    if a.step == "attitude-params":
+        if a.path is None:
+            p.exit(2, "team.sh: error: attitude-params needs the output file\n")
+        Path(a.path).write_text(attitude_params_yaml(a.scenario, ids))
+        return 0
+    if a.path is None:
         p.exit(2, "team.sh: error: finish needs the bag folder\n")
     from relloc_sim.eval.estimators import write_run_info
 
-    bag = Path(a.bag)
+    bag = Path(a.path)
     cfg = DemoConfig(
         a.scenario, a.duration, None, a.seed, a.rate, False, False, bag.parent, 0, "full"
     )

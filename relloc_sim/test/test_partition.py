@@ -60,6 +60,7 @@ from typing import Any
 import pytest
 
 from relloc_sim import netns
+from relloc_sim.demo import attitude_setup
 from relloc_sim.procs import NodeProcess, ProcessGroup, executable_path, ros_args, wait_for
 
 REASON = netns.unavailable_reason()
@@ -234,16 +235,6 @@ def _node(bed: netns.Testbed, r: int, pkg: str, exe: str, params: dict[str, Any]
 
 @pytest.mark.slow
 @pytest.mark.timeout(150)
-@pytest.mark.xfail(
-    strict=False,
-    reason=(
-        "known failure, open in issue 15 (item E): since the round-2 fuser changes the "
-        "isolated MAV (robot 3) is quarantined by or loses its estimates of its peers "
-        "(phase 1: robot 3 quarantines robot 1 after 3 inconsistent lists; at 78c45df: "
-        "robot 3 stops publishing during the cut). Cause not found this session; the test "
-        "still runs and its assertion text is kept in the report"
-    ),
-)
 def test_partition_isolated_robot_keeps_local_estimates_and_rejoins() -> None:
     others = {r: [j for j in ROBOTS if j != r] for r in ROBOTS}
     t_test = time.monotonic()
@@ -260,7 +251,13 @@ def test_partition_isolated_robot_keeps_local_estimates_and_rejoins() -> None:
             )
             robots[r] = Robot(r, probe, start)
             group.start_command(
-                _node(bed, r, "relloc_filters", "attitude_node", {"robot_id": r}),
+                _node(
+                    bed,
+                    r,
+                    "relloc_filters",
+                    "attitude_node",
+                    {"robot_id": r, **attitude_setup(SCENARIO, r)},
+                ),
                 name=f"attitude{r}",
             )
             group.start_command(
