@@ -51,7 +51,7 @@ def _job(a: tuple[str, int, float, str]) -> tuple[list[Sample], list[Sample], fl
         res = run_scenario(
             "thesis_5_4_3_repeatability",
             seed,
-            Exchange(default_rate=2.0, start=0.5),
+            Exchange(default_rate=2.0, start=0.5, increment_rate=_increment_rate(fusion)),
             FuserParams(fusion=fusion),
             t_end=t_end,
             reference=1,
@@ -61,7 +61,9 @@ def _job(a: tuple[str, int, float, str]) -> tuple[list[Sample], list[Sample], fl
         res = run_scenario(
             "thesis_5_4_2_consistency",
             seed,
-            Exchange(rates={1: 0.5, 2: 1.0, 3: 0.3}, start=1.0),
+            Exchange(
+                rates={1: 0.5, 2: 1.0, 3: 0.3}, start=1.0, increment_rate=_increment_rate(fusion)
+            ),
             FuserParams(fusion=fusion),
             t_end=t_end,
             reference=1,
@@ -106,6 +108,15 @@ def _pair_block(
             "heading": d["rmse_heading_rad"] / c["rmse_heading_rad"],
         }
     return {"distributed": d, "centralized": c, "ratio": ratio}
+
+
+def _increment_rate(fusion: str) -> float:
+    """fusion="relay" streams its increments at 10 Hz (RELAY_RATE) beside the lists."""
+    return RELAY_RATE if fusion == "relay" else 0.0
+
+
+#: increment packets per second per robot with fusion="relay" (fuser_node relay_rate)
+RELAY_RATE = 10.0
 
 
 def study(

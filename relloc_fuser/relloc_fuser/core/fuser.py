@@ -21,6 +21,7 @@ fuser's time are rejected and counted (``rejected``), never applied.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import Counter
 from dataclasses import dataclass, field
@@ -52,6 +53,7 @@ from .equivalent import (
 from .neighbourhood import Neighbourhood
 from .params import FuserParams
 from .registration import RegPoint, ransac_register
+from .relay import Increment, IncrementPacket, RelayFilter
 from .shared_frame import (
     SharedFrame,
     SharedFrameParams,
@@ -204,6 +206,15 @@ class Fuser:
         self.shared.accel_psd, self.shared.turn_accel_psd = p.accel_psd, p.turn_accel_psd
         #: send lists without the navigation track until the first set_navigation_pose
         self.await_navigation_pose = False
+        #: fusion="relay": centralized-equivalent filter on relayed increments (core.relay)
+        self.relay: RelayFilter | None = None
+        if p.fusion == "relay":
+            self.relay = RelayFilter(
+                robot_id, p.relay_window, p.accel_psd, p.turn_accel_psd,
+                max_position_std=self.max_position_std,
+            )  # fmt: skip
+        #: fuser time of the last accepted list per sender, and the peers it says it hears
+        self._peers_of: dict[int, frozenset[int]] = {}
 
     def check_clock(self, t: float) -> bool:
         """Watch the stamps of own inputs; True if time jumped back and the fuser was reset.
@@ -242,6 +253,7 @@ class Fuser:
         keep2 = (self.quarantines, self.verdicts, self.max_position_std, self._clock)
         keep3 = self._clock_seen
         keep4 = self.await_navigation_pose
+        relay = self.relay
         self.__init__(  # type: ignore[misc]
             self.id,
             self.params,
@@ -254,6 +266,9 @@ class Fuser:
         self._clock_seen = keep3
         self.t = t
         self.await_navigation_pose = keep4
+        if relay is not None:
+            relay.reset(t)
+            self.relay = relay
 
     # ------------------------------------------------------------------
     # heading initialization with hysteresis (trigger of Algorithm 1, §5.3.5)
@@ -415,6 +430,8 @@ class Fuser:
         z = self.u.copy()
         R = np.diag([vv] * 3 + [vo])
         self.nav.x, self.nav.P = kalman_update(self.nav.x, self.nav.P, z, R, models.H_VELOCITY)
+        if self.relay is not None:
+            self.relay.own_odometry(t, u_new, np.array([vv] * 3 + [vo]) * self._odom_period)
         return True
 
     def self_pose(self, t: float, pose: FloatArray, P_pose: FloatArray) -> bool:
@@ -532,6 +549,9 @@ class Fuser:
             return False
         anon = [m for m in good if m.target_id == 0]
         known = [m for m in good if m.target_id != 0]
+        if self.relay is not None:
+            for m in known:
+                self.relay.own_sighting(t, m.target_id, m.z, m.R)
         by_target: dict[int, list[Measurement]] = {}
         for m in known:
             by_target.setdefault(m.target_id, []).append(m)
@@ -733,6 +753,10 @@ class Fuser:
         lst = TrackList(
             self.id, self.sequence, float(self.t or 0.0), tuple(data), self.shared.frame
         )
+        if self.relay is not None:
+            lst = dataclasses.replace(
+                lst, increments=self.relay.take_outgoing(), peers=self._peers()
+            )
         return strip_navigation(lst) if self.await_navigation_pose else lst
 
     def _predict_comm(self, lst: TrackList, dt: float) -> tuple[Track | None, list[Track]]:
@@ -825,6 +849,8 @@ class Fuser:
         for rid in (i, *(d.robot_id for d in lst.tracks if d.robot_id != self.id)):
             self._team_add(rid)
         rep = FuseReport(True)
+        if self.relay is not None:
+            self._relay_receive(i, lst.increments, lst.peers)
         trust = p.trust_heading_var
 
         # -- global registration, Algorithm 1 ---------------------------------
@@ -887,7 +913,80 @@ class Fuser:
                 self.mixtures[rid], p.p_k, p.merge_distance2, p.max_components
             )
         self._update_locks()
+        if self.relay is not None:
+            self._relay_enter()
         return rep
+
+    # ------------------------------------------------------------------
+    # measurement relay (fusion="relay", core.relay; issue 16)
+    # ------------------------------------------------------------------
+
+    def increment_packet(self) -> IncrementPacket | None:
+        """The increments queued since the last list or packet (``fusion="relay"``), or None."""
+        if self.relay is None or self.t is None:
+            return None
+        return IncrementPacket(self.id, float(self.t), self.relay.take_outgoing(), self._peers())
+
+    def receive_increments(self, pkt: IncrementPacket) -> int:
+        """Log a peer's increment packet; returns the increments newly logged.
+
+        Only from senders whose track lists this fuser accepts (not
+        quarantined, inside the neighbourhood); duplicates are dropped by
+        (origin, sequence) in :meth:`RelayFilter.add`.
+        """
+        if self.relay is None or self.t is None or pkt.sender_id == self.id:
+            return 0
+        i = pkt.sender_id
+        if self.quarantined_until.get(i, -math.inf) > self.t or not self._admit(i):
+            self.rejected["increments_refused"] += 1
+            return 0
+        n0 = self.relay.counters["increment_fused"]
+        self._relay_receive(i, pkt.increments, pkt.peers)
+        self._relay_enter()
+        return self.relay.counters["increment_fused"] - n0
+
+    def _peers(self) -> tuple[int, ...]:
+        now = float(self.t or 0.0)
+        return tuple(sorted(r for r, s in self.last_exchange.items() if now - s <= 3.0))
+
+    def _relay_receive(
+        self, sender: int, increments: tuple[Increment, ...], peers: tuple[int, ...]
+    ) -> None:
+        """Log the increments of an accepted list; queue for relaying those a peer lacks.
+
+        Origin j's increment is relayed iff a peer p heard within 3 s (p ≠ j)
+        does not list j among the peers it hears itself: two-hop (and, by
+        repetition, multi-hop) delivery without flooding a fully connected team.
+        """
+        assert self.relay is not None and self.t is not None
+        self._peers_of[sender] = frozenset(int(p) for p in peers[:256])
+        near = [
+            p for p, s in self.last_exchange.items() if self.t - s <= 3.0 and p in self._peers_of
+        ]
+        for inc in increments[:20000]:
+            if not isinstance(inc, Increment):
+                self.rejected["increment_invalid"] += 1
+                continue
+            fwd = any(p != inc.origin and inc.origin not in self._peers_of[p] for p in near)
+            self.relay.add(inc, relay=fwd)
+
+    def _relay_enter(self) -> None:
+        """Robots the relay filter can take over: CI estimate converged, odometry relayed."""
+        assert self.relay is not None and self.t is not None
+        inside = set(self.relay.robots)
+        thr = self.params.heading_init_var
+        blocks = {}
+        for rid, mix in self.mixtures.items():
+            if rid in inside or not mix or not self.relay.has_odometry(rid, self.t):
+                continue
+            b = max(mix, key=lambda tr: tr.w)
+            if (
+                b.heading_initialized(thr)
+                and b.w >= 0.9 * sum(tr.w for tr in mix)
+                and float(np.trace(b.P[:3, :3])) < 0.1
+            ):
+                blocks[rid] = (b.x[:4].copy(), b.P[:4, :4].copy())
+        self.relay.enter(self.t, blocks)
 
     # ------------------------------------------------------------------
     # peer consistency check (issue 8 item 2; our addition to the thesis)
@@ -1100,7 +1199,7 @@ class Fuser:
         allowed = known | set(new[: self.params.max_new_robots])
         kept = tuple(d for d in lst.tracks if d.robot_id in allowed)
         self.rejected["new_robots_deferred"] += len(lst.tracks) - len(kept)
-        return TrackList(lst.sender_id, lst.sequence, lst.stamp, kept, lst.navigation_frame)
+        return dataclasses.replace(lst, tracks=kept)
 
     def _velocity_consistent(self, i: int, nav_i: Track) -> bool:
         """Does the speed i reports for itself agree with the local track of i? (issue 20)
@@ -1422,6 +1521,16 @@ class Fuser:
                 if est is not None:
                     n = len(self.mixtures.get(rid, []))
                     out[rid] = Estimate(rid, est[0], est[1], 1.0, max(n, 1), True)
+        if self.relay is not None and self.t is not None and not exclusive:
+            for rid, (x4, P4) in self.relay.estimate(self.t).items():
+                e = out.get(rid)
+                x = np.zeros(8) if e is None else e.x.copy()
+                P = np.diag([0.0] * 4 + [1.0] * 4) if e is None else e.P.copy()
+                x[:4] = x4
+                P[:4, :4] = P4
+                P[:4, 4:] = P[4:, :4] = 0.0  # the relay filter has no velocity states
+                n = 1 if e is None else e.n_components
+                out[rid] = Estimate(rid, x, P, 1.0, n, True)
         return out
 
     def n_tracks(self) -> int:

@@ -60,7 +60,13 @@ class FuserParams:
             intersection, Noack et al. 2017, our addition:
             :func:`relloc_fuser.core.update.ici_update`; velocity-only lists
             that take the ``ci_partial`` path, and the navigation frame
-            register of Algorithm 2, stay CI).
+            register of Algorithm 2, stay CI), or "relay": the CI fuser plus
+            the measurement relay of :mod:`relloc_fuser.core.relay` (each
+            robot's own odometry and sightings travel with its lists, fused
+            once per (origin, sequence) in a centralized-equivalent joint
+            EKF; its estimates replace the CI ones for the robots it covers).
+        relay_window: [s] log the relay filter keeps to merge late increments
+            (≥ the longest interval between lists of any peer, plus relays).
         ci_partial: with ``fusion="ci"``, an equivalent measurement of velocity
             rows only (navigation fusion, eq. 5.8, and the indirect velocity)
             is CI-fused on those rows while the pose rows are consider
@@ -206,6 +212,7 @@ class FuserParams:
     default_var_v: float = 1e-4
     default_var_omega: float = 1e-6
     fusion: str = "ci"
+    relay_window: float = 8.0
     ci_partial: bool = False
     ci_partial_handover: bool = True
     local_update: str = "ekf"
@@ -247,8 +254,10 @@ class FuserParams:
             raise ValueError("p_k must be in [0, 1)")
         if self.clutter_density <= 0.0:
             raise ValueError("clutter_density must be > 0")
-        if self.fusion not in ("ci", "sd", "ici"):
-            raise ValueError("fusion must be 'ci', 'sd' or 'ici'")
+        if self.fusion not in ("ci", "sd", "ici", "relay"):
+            raise ValueError("fusion must be 'ci', 'sd', 'ici' or 'relay'")
+        if not 0.5 <= self.relay_window <= 60.0:
+            raise ValueError("relay_window must be in [0.5, 60] s")
         if not 0.0 < self.consistency_p < 1.0:
             raise ValueError("consistency_p must be in (0, 1)")
         if self.quarantine_after < 1 or self.release_after < 1:

@@ -50,6 +50,8 @@ and the reported covariance says so. λ relaxes to 1 with τ. Counted in
 
 from __future__ import annotations
 
+import dataclasses
+
 import math
 from collections import Counter
 from dataclasses import dataclass, field
@@ -110,12 +112,8 @@ class SharedFrameParams:
 
 def strip_navigation(lst: TrackList) -> TrackList:
     """The list without its navigation track (its pose is not in any frame a peer knows)."""
-    return TrackList(
-        lst.sender_id,
-        lst.sequence,
-        lst.stamp,
-        tuple(t for t in lst.tracks if t.kind != KIND_NAVIGATION),
-        lst.navigation_frame,
+    return dataclasses.replace(
+        lst, tracks=tuple(t for t in lst.tracks if t.kind != KIND_NAVIGATION)
     )
 
 

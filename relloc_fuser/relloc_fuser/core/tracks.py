@@ -271,6 +271,10 @@ class TrackList:
             map); "" when it is the sender's own odometry frame. Receivers
             localized in the same frame register it as the identity
             (:mod:`relloc_fuser.core.shared_frame`).
+        increments: own measurements of the sender and relayed ones of
+            others (``fusion="relay"``, :mod:`relloc_fuser.core.relay`).
+        peers: senders whose lists the sender fused recently (receivers relay
+            increments of origins a peer does not hear).
     """
 
     sender_id: int
@@ -278,6 +282,8 @@ class TrackList:
     stamp: float
     tracks: tuple[TrackData, ...]
     navigation_frame: str = ""
+    increments: tuple[Any, ...] = ()
+    peers: tuple[int, ...] = ()
 
     def navigation_track(self) -> TrackData | None:
         for t in self.tracks:
@@ -371,4 +377,7 @@ class TrackList:
         """Size [B] of the list as relloc_msgs/TrackList in CDR (header ≈ 24 B + frame id)."""
         per_track = 2 + 1 + 8 + 8 * 8 + 64 * 8 + 1 + 4  # fields + alignment
         frame = 4 + len(self.navigation_frame.encode("utf-8")) + 1
-        return 24 + 24 + 2 + 4 + 4 + 4 + 4 + frame + len(self.tracks) * per_track
+        relay = 0
+        if self.increments or self.peers:  # fusion="relay" only (relloc_msgs: not yet on the wire)
+            relay = 8 + sum(inc.wire_bytes() for inc in self.increments) + 2 * len(self.peers)
+        return 24 + 24 + 2 + 4 + 4 + 4 + 4 + frame + len(self.tracks) * per_track + relay

@@ -53,6 +53,8 @@ class Exchange:
     start: float = 1.5
     topology: dict[int, tuple[int, ...]] | None = None
     loss: float = 0.0
+    #: fusion="relay": increment packets per second and sender (0: only in the lists)
+    increment_rate: float = 0.0
 
 
 def _measurement(ev: RangeBearingEvent, q_wxyz: np.ndarray | None) -> Measurement:
@@ -113,11 +115,13 @@ def run_scenario(
         for r in ids
     }
     rng = np.random.default_rng([seed, 99])
+    inc_rng = np.random.default_rng([seed, 98])  # own stream: list losses unchanged by packets
     central: CentralizedEKF | None = None
     q_true: dict[int, np.ndarray] = {}
     g0: dict[int, np.ndarray] = {}
     last_pose_t: dict[int, float] = {}
     next_tx = dict.fromkeys(ids, exchange.start)
+    next_inc = dict.fromkeys(ids, exchange.start)
     bytes_sent = dict.fromkeys(ids, 0)
     samples: list[Sample] = []
     csamples: list[Sample] = []
@@ -143,6 +147,20 @@ def run_scenario(
             for r in rec:
                 if r != s and rng.random() >= exchange.loss:
                     fusers[r].fuse(lst)
+        if exchange.increment_rate > 0.0:
+            for s in ids:
+                if t + 1e-9 < next_inc[s]:
+                    continue
+                while t + 1e-9 >= next_inc[s]:
+                    next_inc[s] += 1.0 / exchange.increment_rate
+                pkt = fusers[s].increment_packet()
+                if pkt is None:
+                    continue
+                bytes_sent[s] += pkt.wire_bytes()
+                rec = ids if exchange.topology is None else exchange.topology.get(s, ())
+                for r in rec:
+                    if r != s and inc_rng.random() >= exchange.loss:
+                        fusers[r].receive_increments(pkt)
         return time.process_time() - c0
 
     pending: list[OdomEvent] = []

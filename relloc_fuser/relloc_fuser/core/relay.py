@@ -1,0 +1,525 @@
+"""Measurement relay of information increments (``fusion = "relay"``, issue 16).
+
+CI (eq. 5.10, §5.3.6) never double-counts but discards the correlation
+structure; measured, it leaves every fuser ≈ 4.7× the RMSE of the centralized
+EKF of §5.2 (``bench/results/fusion_modes.md``), and inverse CI does not
+close the gap (ω at an end point in 87 % of fusions). This module exchanges
+what is *independent* instead of what is fused:
+
+* an **increment** is one of a robot's own measurements — an odometry sample
+  u^j = (v^j, ω^j) with its noise PSD, or an identified sighting z^{j,k}
+  (eq. 5.2) with R — numbered per originating robot j by a sequence s;
+* the increments ride on the track lists; each receiver l fuses every
+  (origin, sequence) **once**, whatever path (direct, relayed over two hops,
+  repeated list) it arrived over: duplicates are dropped by their key;
+* l keeps a joint EKF relative to itself over the robots whose increments it
+  holds — the centralized filter of §5.2 (eq. 5.1-5.4,
+  :class:`~relloc_fuser.core.centralized.CentralizedEKF`) fed with the
+  relayed measurements — and fuses increments in stamp order: one that is
+  older than the filter's time is merged by rewinding to the snapshot before
+  it and replaying the log.
+
+This is the "centralized-equivalent" decentralized estimator of Leung,
+Barfoot and Liu (IEEE T-RO 26(1), 2010: every robot reconstructs the
+centralized estimate from the measurements it has received, with checkpoints
+to absorb delayed ones), i.e. measurement dissemination rather than estimate
+fusion (the channel filter of Grime and Durrant-Whyte, Control Eng. Practice
+2(5), 1994, exchanges the same information in information form). In the
+thesis' relative frames nothing changes in the filter: robot l's filter state
+is x = (x^{l,l*}, x^{l,i}, …) of eq. (5.1), so l's filter *is* the centralized
+EKF relative to l, and with every increment delivered its estimate equals
+that of §5.2 (tested).
+
+Why it stays consistent (and where it falls back):
+
+* every increment is a measurement with independent noise; fusing each once
+  in an EKF cannot double-count, however many paths it took;
+* a lost list (or a sender that never relays it) only removes measurements:
+  the filter stays consistent. Missing odometry of robot j is covered by
+  predicting j past its last known sample with the held input and the noise
+  of the fuser's constant-velocity model, PSD q(τ) = a·τ² for the time τ
+  since that sample (so the position variance grows as a·τ³/3, that of the
+  CV model with ``accel_psd`` a; likewise ``turn_accel_psd`` for ω); when the
+  samples arrive later the log is replayed with them;
+* increments older than the log window (``relay_window``) are dropped and
+  counted (``increment_late``): information lost, not double-counted;
+* a robot enters the filter (peer joining) from l's CI mixture estimate
+  (§5.3, consistent but correlated with the filter through earlier
+  measurements): the stacked covariance of (filter, new blocks) is bounded
+  by CI over the blocks, diag(P_f/w_0, P_1/w_1, …) with Σw = 1, which holds
+  for any cross-covariance; sightings of the robot from before its entry are
+  never fused (they are in the mixture estimate already). A robot whose
+  position σ exceeds ``max_position_std`` (peer left) is marginalized out;
+* whatever the filter does not cover — robots without increments, relayed
+  tracks without provenance, old lists — stays with the CI fuser of §5.3,
+  which keeps running beside it and serves its estimates there; a declared
+  divergence (:class:`~relloc_fuser.core.centralized.DivergenceMonitor`)
+  empties the filter and it starts again from the CI estimates.
+
+Frames and units: z^{j,k} (3,) [m] in the observer's zero-roll-pitch frame
+{J}, R (3, 3) [m²]; u = (v (3,) [m/s] body, ω [rad/s]), PSD q (4,) [m²/s,
+rad²/s]; poses (x, y, z, θ) of eq. (5.1) in {L}. No rclpy.
+"""
+
+from __future__ import annotations
+
+import bisect
+import copy
+import math
+from collections import Counter
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.stats import chi2
+
+from .centralized import CentralizedEKF, DivergenceMonitor
+
+FloatArray = NDArray[np.float64]
+
+ODOM = 0  #: increment kind: odometry sample (values: v (3), ω, q (4))
+SIGHT = 1  #: increment kind: identified sighting (values: z (3), R upper triangle (6))
+#: wire size [B] of one increment as relloc_msgs/RelayIncrement: origin u16, kind u8,
+#: target u16, sequence u32, stamp f64, values float32[] (length u32 + 4 B each)
+WIRE_HEADER = 2 + 1 + 2 + 4 + 8 + 4
+_N_VALUES = {ODOM: 8, SIGHT: 9}
+_IU = np.triu_indices(3)
+
+
+@dataclass(frozen=True)
+class Increment:
+    """One own measurement of robot ``origin`` (see the module docstring).
+
+    ``values``: ODOM (v_x, v_y, v_z, ω, q_v, q_v, q_v, q_ω); SIGHT (z (3),
+    upper triangle of R row-major (6)). ``target``: sighted robot (SIGHT), 0 (ODOM).
+    """
+
+    origin: int
+    sequence: int
+    t: float
+    kind: int
+    target: int
+    values: tuple[float, ...]
+
+    @property
+    def key(self) -> tuple[int, int]:
+        return (self.origin, self.sequence)
+
+    def wire_bytes(self) -> int:
+        return WIRE_HEADER + 4 * len(self.values)
+
+    def valid(self) -> bool:
+        """Well formed and physically plausible (a receiver drops anything else)."""
+        if self.kind not in _N_VALUES or len(self.values) != _N_VALUES[self.kind]:
+            return False
+        if not (1 <= self.origin <= 65535 and self.sequence >= 0 and math.isfinite(self.t)):
+            return False
+        v = np.asarray(self.values, float)
+        if not np.all(np.isfinite(v)):
+            return False
+        if self.kind == ODOM:
+            return bool(np.all(np.abs(v[:3]) < 50.0) and abs(v[3]) < 20.0 and np.all(v[4:] > 0))
+        if not 1 <= self.target <= 65535 or self.target == self.origin:
+            return False
+        if np.linalg.norm(v[:3]) > 1e4:
+            return False
+        try:
+            return bool(np.linalg.eigvalsh(sight_R(self))[0] > 0.0)
+        except np.linalg.LinAlgError:
+            return False
+
+
+def sight_R(inc: Increment) -> FloatArray:
+    """R (3, 3) of a SIGHT increment."""
+    R = np.zeros((3, 3))
+    R[_IU] = inc.values[3:9]
+    return R + np.triu(R, 1).T
+
+
+def odom_increment(origin: int, seq: int, t: float, u: FloatArray, q: FloatArray) -> Increment:
+    vals = tuple(float(a) for a in np.concatenate([np.asarray(u, float), np.asarray(q, float)]))
+    return Increment(origin, seq, float(t), ODOM, 0, vals)
+
+
+def sight_increment(
+    origin: int, seq: int, t: float, target: int, z: FloatArray, R: FloatArray
+) -> Increment:
+    Rs = 0.5 * (np.asarray(R, float) + np.asarray(R, float).T)
+    vals = tuple(float(a) for a in np.concatenate([np.asarray(z, float), Rs[_IU]]))
+    return Increment(origin, seq, float(t), SIGHT, int(target), vals)
+
+
+@dataclass(frozen=True)
+class IncrementPacket:
+    """Increments sent between track lists (``relay_rate``): sender, its time, what it hears.
+
+    Lists at the thesis' throttled rate (2 Hz, 0.3 Hz) would make the
+    increments 0.5-3.3 s old on arrival; the filter then extrapolates the
+    peers' motion over that latency (measured: 3× the centralized RMSE at
+    2 Hz). The increments are small and carry no fused state, so they go on
+    their own at ``relay_rate``; lists still carry what is left in the queue.
+    """
+
+    sender_id: int
+    stamp: float
+    increments: tuple[Increment, ...]
+    peers: tuple[int, ...] = ()
+
+    def wire_bytes(self) -> int:
+        """CDR size [B]: header ≈ 24 + sender 2 + stamp 8 + two sequence lengths."""
+        return 24 + 2 + 8 + 8 + sum(i.wire_bytes() for i in self.increments) + 2 * len(self.peers)
+
+
+@dataclass
+class _Entry:
+    """A robot entering (x, P given) or leaving (x None) the filter at time t."""
+
+    t: float
+    robot: int
+    x: FloatArray | None = None
+    P: FloatArray | None = None
+    w: float = 1.0  # CI weight of the new block (the filter so far: 1 - Σ w of the group)
+
+
+@dataclass
+class _State:
+    """Filter at time ``t`` before the log's events at t, with the odometry bookkeeping."""
+
+    t: float
+    ekf: CentralizedEKF | None
+    last_u: dict[int, tuple[float, FloatArray, FloatArray]]  # robot → (t, u (4,), q (4,))
+
+
+def _copy_state(s: _State) -> _State:
+    ekf = None
+    if s.ekf is not None:
+        ekf = copy.copy(s.ekf)
+        ekf.x, ekf.P = s.ekf.x.copy(), s.ekf.P.copy()
+        ekf.u, ekf.q = dict(s.ekf.u), dict(s.ekf.q)
+        ekf.index = dict(s.ekf.index)
+        ekf.order = list(s.ekf.order)
+    return _State(s.t, ekf, dict(s.last_u))
+
+
+class RelayFilter:
+    """Robot l's centralized-equivalent filter on relayed increments (module docstring).
+
+    Args:
+        local_id: l.
+        window: [s] log kept for replays; increments older than the newest
+            stamp minus this are dropped (``increment_late``).
+        accel_psd, turn_accel_psd: noise of the extrapolation past a robot's
+            last known odometry sample (the fuser's CV model, eq. 5.5).
+        gate_probability: sightings beyond this χ²_3 quantile are not fused.
+        max_position_std: [m] a robot less certain than this leaves the filter.
+    """
+
+    def __init__(
+        self,
+        local_id: int,
+        window: float = 8.0,
+        accel_psd: float = 0.01,
+        turn_accel_psd: float = 0.01,
+        gate_probability: float = 0.99999,
+        max_position_std: float = 1.0,
+        snapshot_spacing: float = 0.04,
+        max_step: float = 0.1,
+    ) -> None:
+        self.l = local_id
+        self.window = window
+        self.accel_psd = accel_psd
+        self.turn_accel_psd = turn_accel_psd
+        self.gate = float(chi2.ppf(gate_probability, 3))
+        self.max_position_std = max_position_std
+        self.snapshot_spacing = snapshot_spacing
+        self.max_step = max_step
+        self.counters: Counter = Counter()
+        self._own_seq = 0
+        self.outbox: list[Increment] = []  # own increments not yet sent
+        self.forward: list[Increment] = []  # received increments to relay in the next list
+        self.reset(None)
+
+    # -- state ---------------------------------------------------------------
+
+    def reset(self, t: float | None) -> None:
+        """Empty filter and log (divergence, fuser reset); own sequence numbers keep counting."""
+        self.seen: set[tuple[int, int]] = set()
+        self.events: list[tuple[tuple[float, int, int, int], Increment]] = []
+        self.entries: list[_Entry] = []
+        self.latest_odom: dict[int, float] = {}
+        self.base = _State(t if t is not None else -math.inf, None, {})
+        self.snapshots: list[_State] = []
+        self.head: _State = _copy_state(self.base)
+        self.dirty_from: float = -math.inf if t is None else t
+        self.newest = -math.inf
+
+    @property
+    def robots(self) -> list[int]:
+        """Robots in the filter at the head."""
+        return [] if self.head.ekf is None else list(self.head.ekf.order[1:])
+
+    # -- inputs ----------------------------------------------------------------
+
+    def _own(self, inc: Increment) -> None:
+        self.outbox.append(inc)
+        self.add(inc)
+
+    def own_odometry(self, t: float, u: FloatArray, q: FloatArray) -> None:
+        """Own odometry sample u = (v (3,), ω) with PSD q (4,) at t."""
+        self._own_seq += 1
+        self._own(odom_increment(self.l, self._own_seq, t, u, q))
+
+    def own_sighting(self, t: float, target: int, z: FloatArray, R: FloatArray) -> None:
+        """Own identified sighting z^{l,target} (3,) with R (3, 3) at t."""
+        self._own_seq += 1
+        self._own(sight_increment(self.l, self._own_seq, t, target, z, R))
+
+    def take_outgoing(self) -> tuple[Increment, ...]:
+        """Own increments since the last list, then those to relay; both queues emptied."""
+        out = tuple(self.outbox) + tuple(self.forward)
+        self.outbox, self.forward = [], []
+        return out
+
+    def add(self, inc: Increment, relay: bool = False) -> bool:
+        """Log one increment (own or received); False if duplicate, invalid or too late."""
+        if inc.key in self.seen:
+            self.counters["increment_duplicate"] += 1
+            return False
+        if not inc.valid():
+            self.counters["increment_invalid"] += 1
+            return False
+        if inc.t < self.base.t:
+            self.counters["increment_late"] += 1
+            return False
+        self.seen.add(inc.key)
+        key = (inc.t, inc.kind, inc.origin, inc.sequence)
+        bisect.insort(self.events, (key, inc), key=lambda e: e[0])
+        if inc.kind == ODOM:
+            self.latest_odom[inc.origin] = max(self.latest_odom.get(inc.origin, -math.inf), inc.t)
+        self.dirty_from = min(self.dirty_from, inc.t)
+        self.newest = max(self.newest, inc.t)
+        self.counters["increment_fused" if inc.origin != self.l else "increment_own"] += 1
+        if relay:
+            self.forward.append(inc)
+        return True
+
+    def enter(self, t: float, blocks: dict[int, tuple[FloatArray, FloatArray]]) -> None:
+        """Robots entering at t with pose (4,) and covariance (4, 4) from the CI fuser."""
+        pending = {e.robot for e in self.entries if e.x is not None}
+        pending -= {e.robot for e in self.entries if e.x is None}
+        blocks = {r: b for r, b in blocks.items() if r not in pending}
+        if not blocks or t < self.base.t:
+            return
+        w_old = 0.9 if self.robots else 0.0
+        w = (1.0 - w_old) / len(blocks)
+        for r, (x, P) in sorted(blocks.items()):
+            self.entries.append(_Entry(t, r, np.asarray(x, float), np.asarray(P, float), w))
+        self.entries.sort(key=lambda e: e.t)
+        self.dirty_from = min(self.dirty_from, t)
+        self.counters["robot_entered"] += len(blocks)
+
+    def has_odometry(self, r: int, t: float, max_age: float = 0.5) -> bool:
+        return t - self.latest_odom.get(r, -math.inf) <= max_age
+
+    # -- filter ------------------------------------------------------------------
+
+    def estimate(self, t: float) -> dict[int, tuple[FloatArray, FloatArray]]:
+        """Pose (4,) and covariance (4, 4) in {L} of every robot in the filter at t."""
+        self._bring_to(t)
+        ekf = self.head.ekf
+        if ekf is None:
+            return {}
+        return {r: ekf.estimate(r) for r in ekf.order[1:]}
+
+    def _bring_to(self, t: float) -> None:
+        if self.dirty_from <= self.head.t:
+            self._rewind(self.dirty_from)
+            self._replay(max(t, self.head.t), from_snapshot=True)
+        elif t > self.head.t:
+            self._replay(t, from_snapshot=False)
+        self.dirty_from = math.inf
+        self._prune(t)
+
+    def _rewind(self, t0: float) -> None:
+        k = bisect.bisect_right([s.t for s in self.snapshots], t0)
+        if k == 0:
+            self.head = _copy_state(self.base)
+            self.snapshots = []
+        else:
+            self.head = _copy_state(self.snapshots[k - 1])
+            del self.snapshots[k:]
+
+    def _replay(self, t_end: float, from_snapshot: bool) -> None:
+        """Process the log from the head to t_end (stamp order; entries before events).
+
+        A snapshot (or the base) holds the state before the events at its
+        time; a replayed head has processed the events at its time already.
+        """
+        h = self.head
+        side = bisect.bisect_left if from_snapshot else bisect.bisect_right
+        i = side(self.events, h.t, key=lambda e: e[0][0])
+        j = side([e.t for e in self.entries], h.t)
+        while True:
+            t_ev = self.events[i][0][0] if i < len(self.events) else math.inf
+            t_en = self.entries[j].t if j < len(self.entries) else math.inf
+            t_next = min(t_ev, t_en)
+            if t_next > t_end:
+                break
+            if not self.snapshots or t_next - self.snapshots[-1].t >= self.snapshot_spacing:
+                self._predict(h, t_next)
+                self.snapshots.append(_copy_state(h))
+            group_en = []
+            while j < len(self.entries) and self.entries[j].t == t_next:
+                group_en.append(self.entries[j])
+                j += 1
+            group = []
+            while i < len(self.events) and self.events[i][0][0] == t_next:
+                group.append(self.events[i][1])
+                i += 1
+            odo = [e for e in group if e.kind == ODOM]
+            # trapezoidal input over the interval ending at a sample (as simrun feeds §5.2)
+            if h.ekf is not None:
+                for e in odo:
+                    if e.origin in h.ekf.u and e.origin in h.last_u:
+                        u_old = h.last_u[e.origin][1]
+                        u_new = np.asarray(e.values[:4])
+                        h.ekf.set_input(
+                            e.origin, 0.5 * (u_old[:3] + u_new[:3]), 0.5 * (u_old[3] + u_new[3]),
+                            np.asarray(e.values[4:]),
+                        )  # fmt: skip
+            self._predict(h, t_next)
+            for e in odo:
+                h.last_u[e.origin] = (e.t, np.asarray(e.values[:4]), np.asarray(e.values[4:]))
+                if h.ekf is not None and e.origin in h.ekf.u:
+                    h.ekf.set_input(e.origin, e.values[:3], e.values[3], np.asarray(e.values[4:]))
+            if group_en:
+                self._apply_entries(h, group_en)
+            for e in group:
+                if e.kind == SIGHT:
+                    self._sight(h, e)
+            if h.ekf is not None and h.ekf.diverged:
+                self.counters["divergence"] += 1
+                self.reset(t_next)
+                return
+        self._predict(h, t_end)
+
+    def _predict(self, h: _State, t: float) -> None:
+        if t <= h.t:
+            return
+        ekf = h.ekf
+        if ekf is None:
+            h.t = t
+            return
+        if ekf.t is None:
+            ekf.t = h.t
+        while t - ekf.t > 1e-12:
+            dt = min(self.max_step, t - ekf.t)
+            mid = ekf.t + 0.5 * dt
+            held = {}
+            for r in ekf.u:
+                last = self.latest_odom.get(r, -math.inf)
+                if last < mid:  # no later sample known: extrapolate with the CV noise
+                    tau = min(mid - last, self.window) if math.isfinite(last) else self.window
+                    q0 = h.last_u[r][2] if r in h.last_u else np.array([1e-4] * 3 + [1e-6])
+                    held[r] = ekf.q[r]
+                    ekf.q[r] = q0 + np.array([self.accel_psd] * 3 + [self.turn_accel_psd]) * tau**2
+            ekf.predict(ekf.t + dt, max_dt=dt + 1e-9)
+            for r, q in held.items():
+                ekf.q[r] = q
+        ekf.t = t
+        h.t = t
+
+    def _sight(self, h: _State, e: Increment) -> None:
+        ekf = h.ekf
+        if ekf is None:
+            return
+        known = set(ekf.order[1:]) | {self.l}
+        if e.origin not in known or e.target not in known:
+            self.counters["sighting_outside_filter"] += 1
+            return
+        ok = ekf.correct(e.origin, e.target, np.asarray(e.values[:3]), sight_R(e), self.gate)
+        if not ok:
+            self.counters["sighting_gated"] += 1
+
+    def _apply_entries(self, h: _State, group: list[_Entry]) -> None:
+        ekf = h.ekf
+        if ekf is None:
+            ekf = CentralizedEKF(self.l, [self.l], {}, np.eye(4), DivergenceMonitor())
+            ekf.t = h.t
+            if self.l in h.last_u:
+                ekf.set_input(self.l, h.last_u[self.l][1][:3], h.last_u[self.l][1][3], h.last_u[self.l][2])
+        new = list({g.robot: g for g in group if g.x is not None and g.robot not in ekf.index}.values())
+        leave = [g.robot for g in group if g.x is None and g.robot in ekf.index]
+        if leave:
+            ekf = _without(ekf, leave)
+        if new:
+            ekf = _with(ekf, new, h.last_u)
+        h.ekf = ekf if len(ekf.order) > 1 else None
+
+    def _prune(self, t: float) -> None:
+        """Marginalize robots lost to the filter; move the base forward to t − window."""
+        ekf = self.head.ekf
+        if ekf is not None:
+            lim = self.max_position_std**2
+            gone = [r for r in ekf.order[1:] if np.trace(ekf.estimate(r)[1][:3, :3]) > lim]
+            if gone:
+                leave = [_Entry(self.head.t, r) for r in gone]
+                self.entries += leave
+                self.entries.sort(key=lambda e: e.t)
+                self.counters["robot_left"] += len(gone)
+                self._apply_entries(self.head, leave)
+        t_base = t - self.window
+        k = bisect.bisect_right([s.t for s in self.snapshots], t_base)
+        if k > 0:
+            self.base = self.snapshots[k - 1]
+            del self.snapshots[: k - 1]
+            cut = bisect.bisect_left(self.events, self.base.t, key=lambda e: e[0][0])
+            for _, inc in self.events[:cut]:
+                self.seen.discard(inc.key)
+            del self.events[:cut]
+            self.entries = [e for e in self.entries if e.t >= self.base.t]
+            # keys below the base stay refused as late (their stamps are older than the base)
+
+
+def _with(
+    ekf: CentralizedEKF, new: list[_Entry], last_u: dict[int, tuple[float, FloatArray, FloatArray]]
+) -> CentralizedEKF:
+    """The filter with robots added, covariance bounded by CI over the blocks (module doc)."""
+    old = ekf.order[1:]
+    ids = [ekf.l, *old, *(g.robot for g in new)]
+    x0 = {r: ekf.estimate(r)[0] for r in old}
+    x0.update({g.robot: g.x for g in new if g.x is not None})
+    out = CentralizedEKF(ekf.l, ids, x0, np.eye(4), ekf.monitor)
+    n = len(ekf.x)
+    w_old = 1.0 - sum(g.w for g in new)
+    out.x[:n] = ekf.x
+    out.P[:] = 0.0
+    out.P[:4, :4] = ekf.P[:4, :4]
+    if old:
+        out.P[4:n, 4:n] = ekf.P[4:n, 4:n] / max(w_old, 1e-3)
+    for g in new:
+        k = out.index[g.robot]
+        assert g.P is not None
+        out.P[k : k + 4, k : k + 4] = 0.5 * (g.P + g.P.T) / g.w
+    out.u = {r: ekf.u.get(r, np.zeros(4)) for r in ids}
+    out.q = {r: ekf.q.get(r, np.array([1e-4] * 3 + [1e-6])) for r in ids}
+    for g in new:
+        if g.robot in last_u:
+            out.u[g.robot] = last_u[g.robot][1].copy()
+            out.q[g.robot] = last_u[g.robot][2].copy()
+    out.t = ekf.t
+    return out
+
+
+def _without(ekf: CentralizedEKF, gone: list[int]) -> CentralizedEKF:
+    """The filter with robots marginalized out (rows and columns deleted: exact)."""
+    keep = [r for r in ekf.order[1:] if r not in gone]
+    ids = [ekf.l, *keep]
+    out = CentralizedEKF(ekf.l, ids, {r: ekf.estimate(r)[0] for r in keep}, np.eye(4), ekf.monitor)
+    idx = np.concatenate([np.arange(ekf.index[r], ekf.index[r] + 4) for r in ekf.order if r not in gone])
+    out.x = ekf.x[idx].copy()
+    out.P = ekf.P[np.ix_(idx, idx)].copy()
+    out.u = {r: ekf.u[r] for r in ids}
+    out.q = {r: ekf.q[r] for r in ids}
+    out.t = ekf.t
+    return out
