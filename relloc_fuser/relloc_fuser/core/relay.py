@@ -391,7 +391,9 @@ class RelayFilter:
             for e in odo:
                 h.last_u[e.origin] = (e.t, np.asarray(e.values[:4]), np.asarray(e.values[4:]))
                 if h.ekf is not None and e.origin in h.ekf.u:
-                    h.ekf.set_input(e.origin, e.values[:3], e.values[3], np.asarray(e.values[4:]))
+                    h.ekf.set_input(
+                        e.origin, np.asarray(e.values[:3]), e.values[3], np.asarray(e.values[4:])
+                    )
             if group_en:
                 self._apply_entries(h, group_en)
             for e in group:
@@ -447,8 +449,12 @@ class RelayFilter:
             ekf = CentralizedEKF(self.l, [self.l], {}, np.eye(4), DivergenceMonitor())
             ekf.t = h.t
             if self.l in h.last_u:
-                ekf.set_input(self.l, h.last_u[self.l][1][:3], h.last_u[self.l][1][3], h.last_u[self.l][2])
-        new = list({g.robot: g for g in group if g.x is not None and g.robot not in ekf.index}.values())
+                ekf.set_input(
+                    self.l, h.last_u[self.l][1][:3], h.last_u[self.l][1][3], h.last_u[self.l][2]
+                )
+        new = list(
+            {g.robot: g for g in group if g.x is not None and g.robot not in ekf.index}.values()
+        )
         leave = [g.robot for g in group if g.x is None and g.robot in ekf.index]
         if leave:
             ekf = _without(ekf, leave)
@@ -516,7 +522,9 @@ def _without(ekf: CentralizedEKF, gone: list[int]) -> CentralizedEKF:
     keep = [r for r in ekf.order[1:] if r not in gone]
     ids = [ekf.l, *keep]
     out = CentralizedEKF(ekf.l, ids, {r: ekf.estimate(r)[0] for r in keep}, np.eye(4), ekf.monitor)
-    idx = np.concatenate([np.arange(ekf.index[r], ekf.index[r] + 4) for r in ekf.order if r not in gone])
+    idx = np.concatenate(
+        [np.arange(ekf.index[r], ekf.index[r] + 4) for r in ekf.order if r not in gone]
+    )
     out.x = ekf.x[idx].copy()
     out.P = ekf.P[np.ix_(idx, idx)].copy()
     out.u = {r: ekf.u[r] for r in ids}

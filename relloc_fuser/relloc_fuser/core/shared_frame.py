@@ -51,7 +51,6 @@ and the reported covariance says so. λ relaxes to 1 with τ. Counted in
 from __future__ import annotations
 
 import dataclasses
-
 import math
 from collections import Counter
 from dataclasses import dataclass, field
