@@ -183,7 +183,7 @@ class _Entry:
 
 @dataclass
 class _State:
-    """Filter at time ``t`` before the log's events at t, with the odometry bookkeeping."""
+    """Filter at time ``t``, every log event stamped ≤ t processed; odometry bookkeeping."""
 
     t: float
     ekf: CentralizedEKF | None
@@ -288,7 +288,7 @@ class RelayFilter:
         if not inc.valid():
             self.counters["increment_invalid"] += 1
             return False
-        if inc.t < self.base.t:
+        if inc.t <= self.base.t:
             self.counters["increment_late"] += 1
             return False
         self.seen.add(inc.key)
@@ -308,7 +308,7 @@ class RelayFilter:
         pending = {e.robot for e in self.entries if e.x is not None}
         pending -= {e.robot for e in self.entries if e.x is None}
         blocks = {r: b for r, b in blocks.items() if r not in pending}
-        if not blocks or t < self.base.t:
+        if not blocks or t <= self.base.t:
             return
         w_old = 0.9 if self.robots else 0.0
         w = (1.0 - w_old) / len(blocks)
@@ -334,14 +334,15 @@ class RelayFilter:
     def _bring_to(self, t: float) -> None:
         if self.dirty_from <= self.head.t:
             self._rewind(self.dirty_from)
-            self._replay(max(t, self.head.t), from_snapshot=True)
+            self._replay(max(t, self.head.t))
         elif t > self.head.t:
-            self._replay(t, from_snapshot=False)
+            self._replay(t)
         self.dirty_from = math.inf
         self._prune(t)
 
     def _rewind(self, t0: float) -> None:
-        k = bisect.bisect_right([s.t for s in self.snapshots], t0)
+        """Head := the last snapshot before t0 (strictly: it has not seen events at t0)."""
+        k = bisect.bisect_left([s.t for s in self.snapshots], t0)
         if k == 0:
             self.head = _copy_state(self.base)
             self.snapshots = []
@@ -349,25 +350,23 @@ class RelayFilter:
             self.head = _copy_state(self.snapshots[k - 1])
             del self.snapshots[k:]
 
-    def _replay(self, t_end: float, from_snapshot: bool) -> None:
-        """Process the log from the head to t_end (stamp order; entries before events).
+    def _replay(self, t_end: float) -> None:
+        """Process the log after the head's time up to t_end (stamp order).
 
-        A snapshot (or the base) holds the state before the events at its
-        time; a replayed head has processed the events at its time already.
+        Per stamp: prediction with the trapezoidal input of the robots whose
+        odometry sample is at that stamp, then their new inputs, robots
+        entering/leaving, sightings; a snapshot after the group every
+        ``snapshot_spacing`` s.
         """
         h = self.head
-        side = bisect.bisect_left if from_snapshot else bisect.bisect_right
-        i = side(self.events, h.t, key=lambda e: e[0][0])
-        j = side([e.t for e in self.entries], h.t)
+        i = bisect.bisect_right(self.events, h.t, key=lambda e: e[0][0])
+        j = bisect.bisect_right([e.t for e in self.entries], h.t)
         while True:
             t_ev = self.events[i][0][0] if i < len(self.events) else math.inf
             t_en = self.entries[j].t if j < len(self.entries) else math.inf
             t_next = min(t_ev, t_en)
             if t_next > t_end:
                 break
-            if not self.snapshots or t_next - self.snapshots[-1].t >= self.snapshot_spacing:
-                self._predict(h, t_next)
-                self.snapshots.append(_copy_state(h))
             group_en = []
             while j < len(self.entries) and self.entries[j].t == t_next:
                 group_en.append(self.entries[j])
@@ -403,6 +402,8 @@ class RelayFilter:
                 self.counters["divergence"] += 1
                 self.reset(t_next)
                 return
+            if not self.snapshots or t_next - self.snapshots[-1].t >= self.snapshot_spacing:
+                self.snapshots.append(_copy_state(h))
         self._predict(h, t_end)
 
     def _predict(self, h: _State, t: float) -> None:
@@ -479,11 +480,11 @@ class RelayFilter:
         if k > 0:
             self.base = self.snapshots[k - 1]
             del self.snapshots[: k - 1]
-            cut = bisect.bisect_left(self.events, self.base.t, key=lambda e: e[0][0])
+            cut = bisect.bisect_right(self.events, self.base.t, key=lambda e: e[0][0])
             for _, inc in self.events[:cut]:
                 self.seen.discard(inc.key)
             del self.events[:cut]
-            self.entries = [e for e in self.entries if e.t >= self.base.t]
+            self.entries = [e for e in self.entries if e.t > self.base.t]
             # keys below the base stay refused as late (their stamps are older than the base)
 
 
