@@ -1,6 +1,6 @@
 from glob import glob
 
-from setuptools import find_packages, setup
+from setuptools import Extension, find_packages, setup
 
 package_name = 'relloc_filters'
 
@@ -13,8 +13,19 @@ setup(
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config', glob('config/*.yaml')),
     ],
+    # The compiled RINCF step (relloc_filters.core.attitude.rincf_fast uses it when built,
+    # else its Python step; optional: a machine without a C compiler still installs).
+    # -ffp-contract=off: no fused multiply-add, the same rounding as the Python step.
+    ext_modules=[
+        Extension(
+            'relloc_filters.core.attitude._rincf_kernel',
+            ['relloc_filters/core/attitude/_rincf_kernel.c'],
+            extra_compile_args=['-O2', '-ffp-contract=off', '-fno-fast-math'],
+            optional=True,
+        )
+    ],
     install_requires=['setuptools'],
-    zip_safe=True,
+    zip_safe=False,
     maintainer='relloc developers',
     maintainer_email='relloc-dev@example.com',
     description='Relative pose and attitude estimation for relloc: 2.5D and SE(3) invariant EKFs, EKF and steady-state baselines, the RINCF attitude filter and its NCF/EKF baselines (thesis ch. 3-4).',

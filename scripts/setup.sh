@@ -113,7 +113,7 @@ for pkg in tf2_msgs; do
     EXTRA_BASES+=("$ROOT/compat/$pkg")
   fi
 done
-BUILD_HASH="$(cd "$ROOT" && { echo "${EXTRA_BASES[*]:-}"; find relloc_* compat colcon.meta -type f \( -name package.xml -o -name setup.py -o -name setup.cfg -o -name CMakeLists.txt -o -name '*.msg' -o -path '*/config/*' -o -path '*/resource/*' -o -name colcon.meta \) -print0 | sort -z | xargs -0 sha256sum; } | sha256sum | cut -c1-16)"
+BUILD_HASH="$(cd "$ROOT" && { echo "${EXTRA_BASES[*]:-}"; find relloc_* compat colcon.meta -type f \( -name package.xml -o -name setup.py -o -name setup.cfg -o -name '*.c' -o -name CMakeLists.txt -o -name '*.msg' -o -path '*/config/*' -o -path '*/resource/*' -o -name colcon.meta \) -print0 | sort -z | xargs -0 sha256sum; } | sha256sum | cut -c1-16)"
 BUILD_STAMP="$ROOT/install/.relloc-build-$BUILD_HASH"
 if [ "$FORCE" = 1 ] || [ ! -f "$BUILD_STAMP" ]; then
   say "colcon build (symlink install)${EXTRA_BASES[*]:+; stand-ins: ${EXTRA_BASES[*]#"$ROOT/"}}"

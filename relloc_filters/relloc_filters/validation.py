@@ -21,6 +21,7 @@ import collections
 import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -89,6 +90,31 @@ def nonzero_vector(value: ArrayLike, name: str, n: int = 3, *, min_norm: float =
     if float(np.max(np.abs(a))) <= min_norm and float(a @ a) <= min_norm * min_norm:
         raise Rejected("zero_vector", f"{name} has zero norm")
     return a
+
+
+def vector3(value: ArrayLike, name: str, limit: float, *, nonzero: bool = False) -> list[float]:
+    """A 3-vector sensor sample checked as :func:`bounded_array` (and, with ``nonzero``,
+    :func:`nonzero_vector` first), on Python floats: the same reasons in the same order
+    (``bad_value``, ``bad_shape``, ``non_finite``, ``zero_vector``, ``implausible``), ~10x
+    cheaper for the common flat list/tuple/(3,)-array input (1 kHz IMUs). Returns the
+    three components as floats."""
+    v: Any = value.tolist() if isinstance(value, np.ndarray) else value
+    x = y = z = math.nan
+    try:
+        v0, v1, v2 = v
+        x, y, z = float(v0), float(v1), float(v2)
+        fast = math.isfinite(x + y + z)
+    except (TypeError, ValueError):
+        fast = False
+    if not fast:  # odd shape or type, or not finite: the general functions give the reason
+        a = nonzero_vector(value, name) if nonzero else finite_array(value, name, (3,))
+        x, y, z = float(a[0]), float(a[1]), float(a[2])
+    m = max(abs(x), abs(y), abs(z))
+    if nonzero and m <= 1e-12 and x * x + y * y + z * z <= 1e-24:
+        raise Rejected("zero_vector", f"{name} has zero norm")
+    if m > limit:
+        raise Rejected("implausible", f"{name} exceeds the plausible magnitude {limit:g}")
+    return [x, y, z]
 
 
 def covariance(

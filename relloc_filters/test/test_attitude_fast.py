@@ -16,7 +16,7 @@ from relloc_filters.core.attitude.evaluate import run_filter
 from relloc_filters.core.attitude.model import AttitudeNoise, mag_reference
 from relloc_filters.core.attitude.rate_cases import RateCaseSensors, simulate_rate_case
 from relloc_filters.core.attitude.rincf import ROBUST_EXTENSIONS, Rincf, RincfExtensions
-from relloc_filters.core.attitude.rincf_fast import MagDisturbance, RincfFast
+from relloc_filters.core.attitude.rincf_fast import COMPILED, MagDisturbance, RincfFast
 from relloc_filters.geometry import quat_wxyz_exp, quat_wxyz_multiply, quat_wxyz_to_rotmat
 
 
@@ -91,6 +91,69 @@ def test_fast_equals_reference_with_odometry_compensation_flag() -> None:
         assert e_f.mag_used == e_r.mag_used and e_f.mag_disturbed == e_r.mag_disturbed
         np.testing.assert_allclose(e_f.covariance, e_r.covariance, rtol=1e-12)
     assert worst < 1e-9
+
+
+@pytest.mark.parametrize("name", list(CONFIGS))
+def test_compiled_step_equals_python_step(name: str) -> None:
+    """The compiled step (_rincf_kernel.c, built with the package) against the Python step
+    on every branch: batch (its C loop) and per call with the odometry-compensation flag
+    toggled. Expected bit-identical (same operations, no fused multiply-add); 1e-12 rad."""
+    assert COMPILED, "relloc_filters' _rincf_kernel was not built (C compiler missing?)"
+    noise, t, gyro, acc, mag = _recording()
+    kw = CONFIGS[name]
+    py, c = RincfFast(noise, compiled=False, **kw), RincfFast(noise, compiled=True, **kw)
+    assert py.kernel is None and c.kernel is not None
+    for f in (py, c):
+        for k in range(len(t)):
+            f.acc_compensated = 800 <= k < 1100
+            try:
+                f.update(t[k], gyro[k], acc[k], mag[k])
+            except InvalidSample:
+                pass
+    assert float(_angle(py.q_wxyz[None], c.q_wxyz[None])[0]) < 1e-12
+    np.testing.assert_allclose(c.gyro_bias, py.gyro_bias, rtol=0.0, atol=1e-14)
+    assert c.rest_duration == py.rest_duration
+    run_py = RincfFast(noise, compiled=False, **kw).run(t, gyro, acc, mag)
+    run_c = RincfFast(noise, compiled=True, **kw).run(t, gyro, acc, mag)
+    assert run_c.rejected == run_py.rejected == 3
+    assert float(_angle(run_c.q_wxyz, run_py.q_wxyz).max()) < 1e-12
+    assert float(np.abs(run_c.gyro_bias - run_py.gyro_bias).max()) < 1e-14
+    assert np.array_equal(run_c.mag_disturbed, run_py.mag_disturbed)
+
+
+def test_compiled_step_rejects_bad_buffers() -> None:
+    """The kernel checks its state/parameter buffers (a layout mismatch is an error)."""
+    from array import array
+
+    from relloc_filters.core.attitude import _rincf_kernel
+
+    f = RincfFast(AttitudeNoise(sample_rate=100.0), compiled=True)
+    with pytest.raises(ValueError, match="state"):
+        _rincf_kernel.step(array("d", [0.0] * 3), f._P, 0.01, [0.0] * 3, [0.0, 0.0, 9.8], None, 0)
+    with pytest.raises(ValueError, match="3-sequence"):
+        _rincf_kernel.step(f._S, f._P, 0.01, [0.0] * 2, [0.0, 0.0, 9.8], None, 0)
+    with pytest.raises(ValueError, match="compiled step unavailable"):
+        RincfFast(AttitudeNoise(), compiled=True, mag_disturbance=MagDisturbance())
+
+
+def test_fast_estimate_is_a_regular_frozen_estimate() -> None:
+    """The estimate built without the dataclass __init__ equals one built with it, is
+    frozen, and owns its arrays (a later update does not change it)."""
+    import dataclasses
+
+    from relloc_filters.core.attitude.model import AttitudeEstimate
+
+    f = RincfFast(AttitudeNoise(sample_rate=100.0))
+    f.update(0.0, [0.0, 0.0, 0.0], [0.0, 0.0, 9.8], [0.0, 20.0, -30.0])
+    est = f.update(0.01, [0.1, 0.0, 0.0], [0.0, 0.0, 9.8], [0.0, 20.0, -30.0])
+    same = AttitudeEstimate(**{k.name: getattr(est, k.name) for k in dataclasses.fields(est)})
+    assert est == same and est.mag_used and not est.mag_disturbed
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        est.t = 1.0  # type: ignore[misc]
+    q = est.q_wxyz.copy()
+    f.update(0.02, [0.5, 0.0, 0.0], [0.0, 0.0, 9.8], [0.0, 20.0, -30.0])
+    assert np.array_equal(est.q_wxyz, q)
+    assert dataclasses.replace(est, covariance=None).covariance is None
 
 
 def test_fast_rejects_like_reference() -> None:
@@ -184,6 +247,11 @@ def test_fast_update_cost() -> None:
     run_filter(Rincf(noise, **kw), t[:500], gyro[:500], acc[:500], mag[:500])
     ref = (time.process_time() - c0) * len(t) / 500
     assert fast < ref / 4.0, (fast, ref)
+    c0 = time.process_time()
+    RincfFast(noise, compiled=False, **kw).run(t, gyro, acc, mag)
+    python_step = time.process_time() - c0
+    # measured: compiled batch ~0.5 µs vs Python step ~12 µs per sample; factor 4 of margin
+    assert fast < python_step / 4.0, (fast, python_step)
 
 
 def test_node_code_defaults_equal_shipped_yaml() -> None:

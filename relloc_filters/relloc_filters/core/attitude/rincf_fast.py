@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 import time
+from array import array
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -40,6 +41,56 @@ from relloc_filters.core.attitude.model import (
     mag_reference,
 )
 from relloc_filters.core.attitude.rincf import RincfExtensions, gain_blocks
+
+try:  # the compiled step (_rincf_kernel.c), built with the package; optional
+    import relloc_filters.core.attitude._rincf_kernel as _rincf_kernel
+except ImportError:  # pragma: no cover - no compiler at build time: the Python step
+    _rincf_kernel = None  # type: ignore[assignment]
+
+# Layout of the state S (float64): q̂, q_I, q_δ (wxyz), ω̂_b, the {I} low-passed specific
+# force, the rest-detection low-passes of ω and a, the rest duration [s].
+S_Q, S_QI, S_QD, S_B, S_AI, S_WLP, S_ALP, S_REST, S_LEN = 0, 4, 8, 12, 15, 18, 21, 24, 25
+# Layout of the parameters P (float64) of the compiled step (see _pack_params).
+(P_KA, P_KACC, P_KB, P_KB_HEADING_ONLY, P_BE_C, P_BE_S, P_DT_NOM, P_LOWPASS, P_TAU) = (
+    0,
+    12,
+    24,
+    42,
+    43,
+    44,
+    45,
+    46,
+    47,
+)
+(P_ACC_GATE_ON, P_ACC_GATE, P_ACC_NORM_REF, P_NORM_GATE_ON, P_NORM_TOL, P_NORM_REF) = (
+    48,
+    49,
+    50,
+    51,
+    52,
+    53,
+)
+(P_DIP_GATE_ON, P_DIP_TOL, P_DIP_REF, P_SELECTIVE, P_REST_BIAS) = (54, 55, 56, 57, 58)
+(P_REST_GYRO_MAX2, P_REST_GYRO_TOL2, P_REST_ACC_TOL2, P_REST_TIME, P_REST_LP_TAU) = (
+    59,
+    60,
+    61,
+    62,
+    63,
+)
+P_REST_BIAS_TAU, P_LEN = 64, 65
+#: whether the compiled step is available (else every RincfFast runs the Python step)
+COMPILED = _rincf_kernel is not None and (_rincf_kernel.S_LEN, _rincf_kernel.P_LEN) == (
+    S_LEN,
+    P_LEN,
+)
+
+
+def _initial_state() -> array:
+    """S at rest: identity attitudes, zero bias, zero low-passes."""
+    s = array("d", bytes(8 * S_LEN))
+    s[S_Q] = s[S_QI] = s[S_QD] = 1.0
+    return s
 
 
 @dataclass(frozen=True)
@@ -121,6 +172,9 @@ class RincfFast(AttitudeFilter):
             ``extensions.mag_norm_tol``/``mag_dip_tol`` (which must then be None).
         redesign_for_dip: recompute the gains at initialisation for the measured dip.
         max_dt: longest prediction step [s].
+        compiled: run the compiled step (``_rincf_kernel``, same equations, same result to
+            rounding); None = when it is available and ``mag_disturbance`` is None (the
+            adaptive detector runs in Python only); False = the Python step.
     """
 
     name = "rincf"
@@ -135,7 +189,11 @@ class RincfFast(AttitudeFilter):
         mag_disturbance: MagDisturbance | None = None,
         redesign_for_dip: bool = True,
         max_dt: float = 0.1,
+        compiled: bool | None = None,
     ) -> None:
+        self._S = _initial_state()  # before the base class sets q̂ and ω̂_b through it
+        self._Sv = np.frombuffer(self._S)  # numpy view of S (cheap copies of q̂, ω̂_b)
+        self._P = array("d", bytes(8 * P_LEN))
         super().__init__(noise, max_dt=max_dt)
         self.selective = selective
         self.acc_heading_compensation = acc_heading_compensation
@@ -146,6 +204,11 @@ class RincfFast(AttitudeFilter):
         ):
             raise ValueError("mag_disturbance replaces the fixed gates: set them to None")
         self.redesign_for_dip = redesign_for_dip
+        if compiled and (not COMPILED or mag_disturbance is not None):
+            raise ValueError("compiled step unavailable (not built, or mag_disturbance given)")
+        use_c = COMPILED and mag_disturbance is None if compiled is None else compiled
+        #: the compiled step function, or None (Python step)
+        self.kernel = _rincf_kernel.step if use_c else None
         self.acc_compensated = False
         e = self.ext
         self._tau = e.acc_lowpass_tau
@@ -157,8 +220,8 @@ class RincfFast(AttitudeFilter):
         self._alpha = 0.0
         #: number of times a new homogeneous field was adopted (MagDisturbance)
         self.new_fields = 0
-        self._set_design(rincf_design(noise, selective=selective))
         self._reset_state()
+        self._set_design(rincf_design(noise, selective=selective))
 
     # -- gains -------------------------------------------------------------------
     def _set_design(self, design: RincfDesign) -> None:
@@ -179,6 +242,39 @@ class RincfFast(AttitudeFilter):
         # corrected by 2 K_b[2, 2] 𝓔_b,z per nominal step (φ = −2 δμ̂)
         k_h = 2.0 * abs(float(K_b[2, 2])) * float(design.b_e[1])
         self._tau_h = design.dt / k_h if k_h > 0.0 else 0.0
+        self._pack_params()
+
+    def _pack_params(self) -> None:
+        """P of the compiled step from the gains, references and extension settings (after
+        every change of any of them: design, initialisation, new magnetic reference)."""
+        e = self.ext
+        P = self._P
+        P[P_KA : P_KA + 12] = array("d", self._Ka)
+        P[P_KACC : P_KACC + 12] = array("d", self._Kacc)
+        P[P_KB : P_KB + 18] = array("d", self._Kb)
+        P[P_KB_HEADING_ONLY] = float(self._kb_heading_only)
+        P[P_BE_C], P[P_BE_S] = self._be_c, self._be_s
+        P[P_DT_NOM] = self.dt_nominal
+        P[P_LOWPASS] = float(self._tau is not None)
+        P[P_TAU] = self._tau if self._tau is not None else 0.0
+        gate_on = self._acc_gate is not None and self.acc_norm_ref is not None
+        P[P_ACC_GATE_ON] = float(gate_on)
+        P[P_ACC_GATE] = self._acc_gate if self._acc_gate is not None else 0.0
+        P[P_ACC_NORM_REF] = self.acc_norm_ref if self.acc_norm_ref is not None else 0.0
+        P[P_NORM_GATE_ON] = float(e.mag_norm_tol is not None and bool(self.mag_norm_ref))
+        P[P_NORM_TOL] = e.mag_norm_tol if e.mag_norm_tol is not None else 0.0
+        P[P_NORM_REF] = self.mag_norm_ref or 0.0
+        P[P_DIP_GATE_ON] = float(e.mag_dip_tol is not None and self.dip_ref is not None)
+        P[P_DIP_TOL] = e.mag_dip_tol if e.mag_dip_tol is not None else 0.0
+        P[P_DIP_REF] = self.dip_ref if self.dip_ref is not None else 0.0
+        P[P_SELECTIVE] = float(self.selective)
+        P[P_REST_BIAS] = float(e.rest_bias)
+        P[P_REST_GYRO_MAX2] = self._rest_gyro_max2
+        P[P_REST_GYRO_TOL2] = self._rest_gyro_tol2
+        P[P_REST_ACC_TOL2] = self._rest_acc_tol2
+        P[P_REST_TIME] = e.rest_time
+        P[P_REST_LP_TAU] = e.rest_lp_tau
+        P[P_REST_BIAS_TAU] = e.rest_bias_tau
 
     def on_initialised(self) -> None:
         if self.redesign_for_dip and self.dip_ref is not None:
@@ -189,28 +285,37 @@ class RincfFast(AttitudeFilter):
     # -- state as numpy views (the AttitudeFilter attributes) -------------------------
     @property  # type: ignore[override]
     def q_wxyz(self) -> FloatArray:
-        return np.array(self._q)
+        return np.array(self._S[S_Q : S_Q + 4])
 
     @q_wxyz.setter
     def q_wxyz(self, q: ArrayLike) -> None:
-        self._q = [float(v) for v in np.asarray(q, dtype=float).reshape(4)]
+        self._S[S_Q : S_Q + 4] = array("d", np.asarray(q, dtype=float).reshape(4).tolist())
 
     @property  # type: ignore[override]
     def gyro_bias(self) -> FloatArray:
-        return np.array(self._b)
+        return np.array(self._S[S_B : S_B + 3])
 
     @gyro_bias.setter
     def gyro_bias(self, b: ArrayLike) -> None:
-        self._b = [float(v) for v in np.asarray(b, dtype=float).reshape(3)]
+        self._S[S_B : S_B + 3] = array("d", np.asarray(b, dtype=float).reshape(3).tolist())
+
+    @property
+    def rest_duration(self) -> float:
+        """[s] time the rest conditions have held (ZARU extension)."""
+        return self._S[S_REST]
+
+    @property
+    def at_rest(self) -> bool:
+        """Whether the ZARU bias update is active."""
+        return self.ext.rest_bias and self._S[S_REST] >= self.ext.rest_time
 
     def _reset_state(self) -> None:
-        self._qi = [1.0, 0.0, 0.0, 0.0]  # q_I: gyro-only strapdown attitude
-        self._qd = [1.0, 0.0, 0.0, 0.0]  # q_δ: all corrections, q̂ = q_δ ⊗ q_I
-        self._ai = [0.0, 0.0, 0.0]  # low-passed specific force in {I}
-        self._wlp = [0.0, 0.0, 0.0]
-        self._alp = [0.0, 0.0, 0.0]
-        self.rest_duration = 0.0
-        self.at_rest = False
+        # q_I (gyro-only strapdown attitude), q_δ (all corrections, q̂ = q_δ ⊗ q_I), the
+        # low-passed specific force in {I}, the rest detection: all in S, reset; q̂, ω̂_b kept
+        q, b = self._S[S_Q : S_Q + 4], self._S[S_B : S_B + 3]
+        self._S = _initial_state()
+        self._Sv = np.frombuffer(self._S)
+        self._S[S_Q : S_Q + 4], self._S[S_B : S_B + 3] = q, b
         self.acc_norm_ref: float | None = None
         self._be_c = 1.0  # b_e = (0, cos δ, −sin δ)
         self._be_s = 0.0
@@ -240,11 +345,13 @@ class RincfFast(AttitudeFilter):
         self._be_s = float(-self.b_e[2])
         a = [float(v) for v in acc]
         self.acc_norm_ref = math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
-        self._qi = list(self._q)
-        self._ai = _rotate(self._qi, a)
-        self._alp = list(a)
+        S = self._S
+        S[S_QI : S_QI + 4] = S[S_Q : S_Q + 4]
+        S[S_AI : S_AI + 3] = array("d", _rotate(S[S_Q : S_Q + 4].tolist(), a))
+        S[S_ALP : S_ALP + 3] = array("d", a)
         self.initialised = True
         self.on_initialised()
+        self._pack_params()
 
     # -- interface ---------------------------------------------------------------------
     def predict(self, gyro: FloatArray, dt: float) -> None:  # pragma: no cover - see step
@@ -281,33 +388,47 @@ class RincfFast(AttitudeFilter):
         assert self.t is not None
         dt = min(t - self.t, self.max_dt)
         self.t = t
-        flags = self.step(dt, g, a, m)
+        kernel = self.kernel
+        if kernel is not None:
+            flags = kernel(self._S, self._P, dt, g, a, m, self.acc_compensated)
+        else:
+            flags = self._step_py(dt, g, a, m)
         return self.estimate(t, mag_used=flags == 1, mag_disturbed=flags == 2)
 
     def run(
         self, t: FloatArray, gyro: FloatArray, acc: FloatArray, mag: FloatArray | None
     ) -> FilterRun:
         """Batch path: the whole recording (t (N,), gyro/acc/mag (N, 3)) in one call, same
-        result as N calls of :meth:`update` (a rejected sample repeats the last estimate)."""
+        result as N calls of :meth:`update` (a rejected sample repeats the last estimate).
+        With the compiled step, the samples after initialisation run in its C loop."""
         n = len(t)
+        ta = np.ascontiguousarray(t, dtype=float).reshape(n)
+        ga = np.ascontiguousarray(gyro, dtype=float).reshape(n, 3)
+        aa_ = np.ascontiguousarray(acc, dtype=float).reshape(n, 3)
+        ma = None if mag is None else np.ascontiguousarray(mag, dtype=float).reshape(n, 3)
         q_out = np.empty((n, 4))
         b_out = np.empty((n, 3))
-        dist = np.zeros(n, dtype=bool)
-        tl = np.asarray(t, dtype=float).tolist()
-        gl = np.asarray(gyro, dtype=float).tolist()
-        al = np.asarray(acc, dtype=float).tolist()
-        ml = None if mag is None else np.asarray(mag, dtype=float).tolist()
-        q_rows: list[list[float]] = [[1.0, 0.0, 0.0, 0.0]] * n
-        b_rows: list[list[float]] = [[0.0, 0.0, 0.0]] * n
+        flags = np.zeros(n, dtype=np.uint8)
+        batch_c = self.kernel is not None and not self.acc_compensated
         rejected = 0
         step = self.step
         isfinite = math.isfinite
+        S = self._S
+        k = 0
         t0 = time.perf_counter()
-        for k in range(n):
-            tk = tl[k]
-            g = gl[k]
-            a = al[k]
-            m = None if ml is None else ml[k]
+        while k < n:
+            if batch_c and self.initialised:
+                assert self.t is not None
+                rej, self.t = _rincf_kernel.run(
+                    self._S, self._P, ta[k:], ga[k:], aa_[k:], None if ma is None else ma[k:],
+                    self.max_dt, self.t, q_out[k:], b_out[k:], flags[k:],
+                )  # fmt: skip
+                rejected += rej
+                break
+            tk = float(ta[k])
+            g = ga[k].tolist()
+            a = aa_[k].tolist()
+            m = None if ma is None else ma[k].tolist()
             prev = self.t
             aa = a[0] * a[0] + a[1] * a[1] + a[2] * a[2]
             ok = isfinite(tk + g[0] * g[0] + g[1] * g[1] + g[2] * g[2] + aa) and aa >= 1e-12
@@ -325,14 +446,39 @@ class RincfFast(AttitudeFilter):
                     dt = tk - prev
                     if dt > self.max_dt:
                         dt = self.max_dt
-                    dist[k] = step(dt, g, a, m) == 2
+                    flags[k] = step(dt, g, a, m)
                 self.t = tk
-            q_rows[k] = self._q
-            b_rows[k] = self._b
+            S = self._S
+            q_out[k] = S[S_Q : S_Q + 4]
+            b_out[k] = S[S_B : S_B + 3]
+            k += 1
         elapsed = time.perf_counter() - t0
-        q_out[:] = q_rows
-        b_out[:] = b_rows
-        return FilterRun(q_out, b_out, dist, rejected, elapsed / max(n, 1))
+        return FilterRun(q_out, b_out, flags == 2, rejected, elapsed / max(n, 1))
+
+    def estimate(
+        self,
+        t: float,
+        *,
+        mag_used: bool = False,
+        mag_disturbed: bool = False,
+        acc_weight: float = 1.0,
+    ) -> AttitudeEstimate:
+        """Snapshot of the current state (as the base class, without its extra copies).
+
+        Built without the frozen dataclass' ``__init__`` (one ``object.__setattr__`` per
+        field, a quarter of a per-call update): the same fields set in its ``__dict__``."""
+        Sv = self._Sv
+        est = _new_estimate(AttitudeEstimate)
+        est.__dict__.update(
+            t=t,
+            q_wxyz=Sv[S_Q : S_Q + 4].copy(),
+            gyro_bias=Sv[S_B : S_B + 3].copy(),
+            covariance=self._cov_9d if self.mag_norm_ref is not None else self._cov_6d,
+            mag_used=mag_used,
+            mag_disturbed=mag_disturbed,
+            acc_weight=acc_weight,
+        )
+        return est
 
     def attitude_covariance(self) -> FloatArray:
         """As :meth:`.rincf.Rincf.attitude_covariance`."""
@@ -342,13 +488,19 @@ class RincfFast(AttitudeFilter):
     def step(self, dt: float, g: list[float], a: list[float], m: list[float] | None) -> int:
         """Prediction over dt [s] with gyro g, correction with accelerometer a and
         magnetometer m (body frame, floats; m None = 6D). Returns 0 (no magnetometer),
-        1 (magnetometer used) or 2 (magnetometer disturbed). Equations: see :mod:`.rincf`;
-        written out on floats (this is the hot path: no helper calls on the common path).
+        1 (magnetometer used) or 2 (magnetometer disturbed). The compiled step when
+        :attr:`kernel` is set, else :meth:`_step_py`."""
+        if self.kernel is not None:
+            return self.kernel(self._S, self._P, dt, g, a, m, self.acc_compensated)
+        return self._step_py(dt, g, a, m)
 
-        State lists are replaced, never mutated in place, so :meth:`run` may keep them.
-        """
+    def _step_py(self, dt: float, g: list[float], a: list[float], m: list[float] | None) -> int:
+        """:meth:`step` in Python. Equations: see :mod:`.rincf`; written out on floats,
+        state in S (this is the hot path: no helper calls on the common path); the
+        compiled step (_rincf_kernel.c) is this function line by line."""
         sqrt = math.sqrt
-        bx, by, bz = self._b
+        S = self._S
+        bx, by, bz = S[S_B], S[S_B + 1], S[S_B + 2]
         gx, gy, gz = g
         # -- prediction, eq. 4.15: q ⊗ exp((ω_m − ω̂_b) Δt) ------------------------------
         ox = (gx - bx) * dt
@@ -364,7 +516,8 @@ class RincfFast(AttitudeFilter):
             s = math.sin(0.5 * ang) / ang
             ex, ey, ez = s * ox, s * oy, s * oz
         lowpass = self._tau is not None
-        pw, px, py, pz = self._qi if lowpass else self._q
+        k0 = S_QI if lowpass else S_Q
+        pw, px, py, pz = S[k0], S[k0 + 1], S[k0 + 2], S[k0 + 3]
         w = pw * ew - px * ex - py * ey - pz * ez
         x = pw * ex + px * ew + py * ez - pz * ey
         y = pw * ey - px * ez + py * ew + pz * ex
@@ -374,8 +527,8 @@ class RincfFast(AttitudeFilter):
         ax, ay, az = a
         a_norm = sqrt(ax * ax + ay * ay + az * az)
         if lowpass:
-            iw, ix, iy, iz = self._qi = [w, x, y, z]
-            dw, dx, dy, dz = self._qd
+            iw, ix, iy, iz = S[S_QI], S[S_QI + 1], S[S_QI + 2], S[S_QI + 3] = w, x, y, z
+            dw, dx, dy, dz = S[S_QD], S[S_QD + 1], S[S_QD + 2], S[S_QD + 3]
             w = dw * iw - dx * ix - dy * iy - dz * iz
             x = dw * ix + dx * iw + dy * iz - dz * iy
             y = dw * iy - dx * iz + dy * iw + dz * ix
@@ -401,7 +554,7 @@ class RincfFast(AttitudeFilter):
         r22 = 1.0 - 2.0 * (x * x + y * y)
         if not lowpass or self.acc_compensated:
             if lowpass:  # compensated sample: restart the {I} low-pass from it
-                self._ai = [aix, aiy, aiz]
+                S[S_AI], S[S_AI + 1], S[S_AI + 2] = aix, aiy, aiz
             aex = (r00 * ax + r01 * ay + r02 * az) / a_norm
             aey = (r10 * ax + r11 * ay + r12 * az) / a_norm
         else:
@@ -410,11 +563,11 @@ class RincfFast(AttitudeFilter):
                 self._alpha_dt = dt
                 self._alpha = 1.0 - math.exp(-dt / self._tau)  # type: ignore[operator]
             alpha = self._alpha
-            Ax, Ay, Az = self._ai
+            Ax, Ay, Az = S[S_AI], S[S_AI + 1], S[S_AI + 2]
             Ax += alpha * (aix - Ax)
             Ay += alpha * (aiy - Ay)
             Az += alpha * (aiz - Az)
-            self._ai = [Ax, Ay, Az]
+            S[S_AI], S[S_AI + 1], S[S_AI + 2] = Ax, Ay, Az
             aex = (1.0 - 2.0 * (dy * dy + dz * dz)) * Ax + 2.0 * (dx * dy - dw * dz) * Ay
             aex += 2.0 * (dx * dz + dw * dy) * Az
             aey = 2.0 * (dx * dy + dw * dz) * Ax + (1.0 - 2.0 * (dx * dx + dz * dz)) * Ay
@@ -504,7 +657,10 @@ class RincfFast(AttitudeFilter):
             ew, ex, ey, ez = fw * ew, fw * ex - fz * ey, fw * ey + fz * ex, fz * ew
         else:
             ew, ex, ey, ez = _exp(p0, p1, p2)
-        tw, tx, ty, tz = self._qd if lowpass else (w, x, y, z)
+        if lowpass:
+            tw, tx, ty, tz = S[S_QD], S[S_QD + 1], S[S_QD + 2], S[S_QD + 3]
+        else:
+            tw, tx, ty, tz = w, x, y, z
         w = ew * tw - ex * tx - ey * ty - ez * tz
         x = ew * tx + ex * tw + ey * tz - ez * ty
         y = ew * ty - ex * tz + ey * tw + ez * tx
@@ -512,7 +668,7 @@ class RincfFast(AttitudeFilter):
         n_q = sqrt(w * w + x * x + y * y + z * z)
         w, x, y, z = w / n_q, x / n_q, y / n_q, z / n_q
         if lowpass:
-            self._qd = [w, x, y, z]
+            S[S_QD], S[S_QD + 1], S[S_QD + 2], S[S_QD + 3] = w, x, y, z
             tw, tx, ty, tz = w, x, y, z
             w = tw * iw - tx * ix - ty * iy - tz * iz
             x = tw * ix + tx * iw + ty * iz - tz * iy
@@ -520,7 +676,7 @@ class RincfFast(AttitudeFilter):
             z = tw * iz + tx * iy - ty * ix + tz * iw
             n_q = sqrt(w * w + x * x + y * y + z * z)
             w, x, y, z = w / n_q, x / n_q, y / n_q, z / n_q
-        self._q = [w, x, y, z]
+        S[S_Q], S[S_Q + 1], S[S_Q + 2], S[S_Q + 3] = w, x, y, z
         # ω̂_b = ω̂_b − R̂ᵀ β̂, β̂ = scale · x̂[3:] = c2/2 · (K 𝓔)[3:]
         hb = 0.5 * c2
         h3 *= hb
@@ -535,16 +691,16 @@ class RincfFast(AttitudeFilter):
             alpha = dt / ext.rest_lp_tau
             if alpha > 1.0:
                 alpha = 1.0
-            wl0, wl1, wl2 = self._wlp
-            al0, al1, al2 = self._alp
+            wl0, wl1, wl2 = S[S_WLP], S[S_WLP + 1], S[S_WLP + 2]
+            al0, al1, al2 = S[S_ALP], S[S_ALP + 1], S[S_ALP + 2]
             wl0 += alpha * (gx - wl0)
             wl1 += alpha * (gy - wl1)
             wl2 += alpha * (gz - wl2)
             al0 += alpha * (ax - al0)
             al1 += alpha * (ay - al1)
             al2 += alpha * (az - al2)
-            self._wlp = [wl0, wl1, wl2]
-            self._alp = [al0, al1, al2]
+            S[S_WLP], S[S_WLP + 1], S[S_WLP + 2] = wl0, wl1, wl2
+            S[S_ALP], S[S_ALP + 1], S[S_ALP + 2] = al0, al1, al2
             d0, d1, d2 = gx - wl0, gy - wl1, gz - wl2
             e0, e1, e2 = ax - al0, ay - al1, az - al2
             if (
@@ -552,18 +708,17 @@ class RincfFast(AttitudeFilter):
                 and d0 * d0 + d1 * d1 + d2 * d2 < self._rest_gyro_tol2
                 and e0 * e0 + e1 * e1 + e2 * e2 < self._rest_acc_tol2
             ):
-                self.rest_duration += dt
+                S[S_REST] += dt
             else:
-                self.rest_duration = 0.0
-            self.at_rest = self.rest_duration >= ext.rest_time
-            if self.at_rest:
+                S[S_REST] = 0.0
+            if S[S_REST] >= ext.rest_time:
                 k = dt / ext.rest_bias_tau
                 if k > 1.0:
                     k = 1.0
                 bx += k * (wl0 - bx)
                 by += k * (wl1 - by)
                 bz += k * (wl2 - bz)
-        self._b = [bx, by, bz]
+        S[S_B], S[S_B + 1], S[S_B + 2] = bx, by, bz
         return flags
 
     def _mag_gates(self, m_norm: float, mez: float) -> bool:
@@ -623,12 +778,21 @@ class RincfFast(AttitudeFilter):
         """New field adopted: b_e for its dip (the gains stay those of the start-up dip)."""
         self._be_c = math.cos(dip)
         self._be_s = math.sin(dip)
+        self._P[P_BE_C], self._P[P_BE_S] = self._be_c, self._be_s
+
+
+_new_estimate = object.__new__
 
 
 def _floats3(v: ArrayLike) -> list[float]:
     """A 3-vector as a list of Python floats (InvalidSample ``bad_shape`` otherwise)."""
-    out = v.tolist() if isinstance(v, np.ndarray) else list(np.asarray(v, dtype=float).ravel())
-    if len(out) != 3 or isinstance(out[0], list):
+    if isinstance(v, np.ndarray):
+        out = v.tolist()
+    elif type(v) in (list, tuple) and len(v) == 3:  # type: ignore[arg-type]
+        out = v  # type: ignore[assignment]
+    else:
+        out = list(np.asarray(v, dtype=float).ravel())
+    if len(out) != 3 or isinstance(out[0], (list, tuple)):
         raise InvalidSample("bad_shape")
     return [float(out[0]), float(out[1]), float(out[2])]
 

@@ -362,10 +362,9 @@ class AttitudeService:
     ) -> AttitudeEstimate | None:
         """Run one filter update with the freshest magnetometer sample (if recent enough)
         and the accelerometer compensated with odometry (if configured and fresh)."""
-        try:
-            w = validation.bounded_array(gyro, "gyro", validation.MAX_ANGULAR_RATE, (3,))
-            a = validation.nonzero_vector(acc, "accelerometer")
-            validation.bounded_array(a, "accelerometer", validation.MAX_ACCELERATION)
+        try:  # on Python floats (validation.vector3): this runs at the IMU rate
+            w = validation.vector3(gyro, "gyro", validation.MAX_ANGULAR_RATE)
+            a = validation.vector3(acc, "accelerometer", validation.MAX_ACCELERATION, nonzero=True)
         except validation.Rejected as e:
             self.rejected[f"imu_{e.reason}"] += 1
             return None
@@ -383,12 +382,13 @@ class AttitudeService:
                 self.waiting_for_mag += 1
                 return None
         compensated = False
-        if self.filter.initialised:
-            a_platform = self.compensator.platform_acceleration(t, w - self.filter.gyro_bias)
+        if self.filter.initialised and self.compensator.t is not None:  # odometry received
+            w_c = np.array(w) - self.filter.gyro_bias
+            a_platform = self.compensator.platform_acceleration(t, w_c)
             if a_platform is not None:
-                a_c = a - a_platform
-                if float(a_c @ a_c) > 1e-6 * float(a @ a):
-                    a, compensated = a_c, True
+                a_c = np.array(a) - a_platform
+                if float(a_c @ a_c) > 1e-6 * (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]):
+                    a, compensated = a_c.tolist(), True
         if isinstance(self.filter, (Rincf, RincfFast)):
             self.filter.acc_compensated = compensated
         mag = self._degenerate_heading_guard(a, mag)
@@ -413,7 +413,7 @@ class AttitudeService:
 
     # -- degenerate magnetometer geometry ------------------------------------------
     def _degenerate_heading_guard(
-        self, acc: FloatArray, mag: FloatArray | None
+        self, acc: ArrayLike, mag: FloatArray | None
     ) -> FloatArray | None:
         """The magnetometer sample to give the filter for this update.
 
@@ -432,7 +432,7 @@ class AttitudeService:
             return None if self.heading_unknown else mag
         if self.heading_unknown and self.filter.initialised:
             bias = self.filter.gyro_bias.copy()
-            self.filter.initialise(acc, mag)
+            self.filter.initialise(np.asarray(acc, dtype=float), mag)
             self.filter.gyro_bias = bias
             self.heading_events["heading_acquired"] += 1
         self.heading_unknown = False

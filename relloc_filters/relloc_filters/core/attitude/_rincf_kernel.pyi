@@ -1,0 +1,30 @@
+"""Type stub of the compiled RincfFast step (_rincf_kernel.c)."""
+
+from collections.abc import Sequence
+from typing import Any
+
+S_LEN: int
+P_LEN: int
+
+def step(
+    S: Any,
+    P: Any,
+    dt: float,
+    g: Sequence[float],
+    a: Sequence[float],
+    m: Sequence[float] | None,
+    compensated: bool,
+) -> int: ...
+def run(
+    S: Any,
+    P: Any,
+    t: Any,
+    g: Any,
+    a: Any,
+    m: Any | None,
+    max_dt: float,
+    t_prev: float,
+    q_out: Any,
+    b_out: Any,
+    flags_out: Any,
+) -> tuple[int, float]: ...
