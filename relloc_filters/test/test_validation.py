@@ -126,3 +126,43 @@ def test_stamp_guard_reset_needs_confirmation():
     assert g.check(0.7) == "reset"
     g.forget()
     assert g.check(1000.0) == "ok"
+
+
+@pytest.mark.parametrize(
+    "value",
+    [
+        [1.0, 2.0, 3.0],
+        (1, 2, 3),
+        np.array([0.5, -0.5, 9.8]),
+        np.array([[0.5, -0.5, 9.8]]),
+        [0.0, 0.0, 0.0],
+        [math.nan, 0.0, 1.0],
+        [math.inf, -math.inf, 1.0],
+        [1e308, 1e308, 0.0],
+        [150.0, 0.0, 0.0],
+        [1.0, 2.0],
+        [1.0, 2.0, 3.0, 4.0],
+        ["a", "b", "c"],
+        "abc",
+        None,
+        [[1.0], [2.0], [3.0]],
+    ],
+)
+@pytest.mark.parametrize("nonzero", [False, True])
+def test_vector3_agrees_with_the_array_checks(value: object, nonzero: bool) -> None:
+    """validation.vector3 (the 1 kHz path) gives the values, or the reason, of
+    nonzero_vector (if asked) followed by bounded_array."""
+
+    def general() -> list[float]:
+        a = v.nonzero_vector(value, "x") if nonzero else v.finite_array(value, "x", (3,))
+        return v.bounded_array(a, "x", 100.0, (3,)).tolist()
+
+    try:
+        expected: object = general()
+    except v.Rejected as e:
+        expected = e.reason
+    try:
+        got: object = v.vector3(value, "x", 100.0, nonzero=nonzero)  # type: ignore[arg-type]
+    except v.Rejected as e:
+        got = e.reason
+    assert got == expected

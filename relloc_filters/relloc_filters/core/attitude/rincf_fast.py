@@ -6,7 +6,13 @@ numpy implementation :class:`.rincf.Rincf` is kept as the readable reference and
 suite checks that both give the same attitude to 1e-9 rad. What changes is only the
 arithmetic: quaternions, rotation matrices and the 6x5 gain product are written out on
 ``float`` scalars with :mod:`math`, so one update is a few hundred float operations
-instead of ~60 small-array numpy calls (each ~1 µs of call overhead).
+instead of ~60 small-array numpy calls (each ~1 µs of call overhead). That step exists
+twice, line for line: :meth:`RincfFast._step_py` (Python) and ``_rincf_kernel.c`` (C, an
+optional extension built with the package, used by default when present; the state S
+and parameters P are float64 buffers both read). Both give bit-identical results (no
+fused multiply-add: ``-ffp-contract=off``); the tests check it. Measured on a loaded
+machine (bench/attitude_cost.py): 8 µs per :meth:`update` call and 0.6 µs per sample in
+:meth:`run` compiled, 27 / 23 µs with the Python step.
 
 Two ways in:
 
