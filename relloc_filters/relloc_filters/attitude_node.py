@@ -2,7 +2,9 @@
 
 In namespace ``/robotN``:
 
-Subscribes (best-effort, sensor-data QoS, REP 2003)
+Subscribes (best-effort, REP 2003; :class:`relloc_filters.rosinputs.InputStreams`:
+queues of rate × 2 s, messages waiting together applied in stamp order, lag and
+losses per topic in the ``<node>: inputs`` diagnostics entry)
     ``imu/data_raw`` (sensor_msgs/Imu) — gyro [rad/s] and accelerometer [m/s²] in the
     IMU frame (its orientation field is ignored); ``imu/mag`` (sensor_msgs/MagneticField)
     — magnetometer [T], same frame. The freshest magnetometer sample within
@@ -55,7 +57,6 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
 from rclpy.node import Node
-from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import Imu, MagneticField
 
 from relloc_filters import validation
@@ -75,6 +76,7 @@ from relloc_filters.geometry import (
 )
 from relloc_filters.node_frames import TfBroadcaster, transform_stamped
 from relloc_filters.rangebearing import DEFAULT_BASE_FRAME, DEFAULT_STABILIZED_FRAME, frame_name
+from relloc_filters.rosinputs import STREAM_RATE_HZ, InputStreams
 from relloc_filters.rosutil import (
     InputBudget,
     callback_guard,
@@ -223,10 +225,12 @@ class AttitudeNode(Node):
         self.stabilized_frame = frame_name(str(p["stabilized_frame"]), rid)
         self.tf = TfBroadcaster(self) if p["publish_tf"] else None
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        qos = qos_profile_sensor_data
-        self.create_subscription(Imu, "imu/data_raw", self._on_imu, qos)
-        self.create_subscription(MagneticField, "imu/mag", self._on_mag, qos)
-        self.create_subscription(Odometry, "odom", self._on_odom, qos)
+        #: monitored inputs, queues of rate × MAX_STALL_S, waiting messages in stamp order
+        self.inputs = InputStreams(self)
+        imu_hz = max(fs, STREAM_RATE_HZ["imu"])
+        self.inputs.subscribe(Imu, "imu/data_raw", self._on_imu, rate_hz=imu_hz)
+        self.inputs.subscribe(MagneticField, "imu/mag", self._on_mag, rate_hz=imu_hz)
+        self.inputs.subscribe(Odometry, "odom", self._on_odom, rate_hz=STREAM_RATE_HZ["odom"])
         self.create_timer(1.0, self._diagnostics)
         self.get_logger().info(
             f"attitude_node: {p['filter_type']} filter, gains designed for {fs:g} Hz"
@@ -321,7 +325,7 @@ class AttitudeNode(Node):
             st.level, st.message = DiagnosticStatus.OK, "ok"
         callback_guard(self).merge_into(values)
         st.values = [KeyValue(key=k, value=v) for k, v in values.items()]
-        publish_diagnostics(self, self.diag_pub, st)
+        publish_diagnostics(self, self.diag_pub, st, self.inputs.status())
 
 
 def main(args: list[str] | None = None) -> None:

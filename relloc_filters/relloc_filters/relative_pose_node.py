@@ -2,7 +2,9 @@
 
 In namespace ``/robotN``:
 
-Subscribes (best-effort, sensor-data QoS, REP 2003)
+Subscribes (best-effort, REP 2003; :class:`relloc_filters.rosinputs.InputStreams`:
+queues of rate × 2 s, messages waiting together applied in stamp order, lag and
+losses per topic in the ``<node>: inputs`` diagnostics entry)
     ``relloc/range_bearing`` (relloc_msgs/RangeBearing) — polar fixes in the
     body frame; ``odom`` (nav_msgs/Odometry) — own body velocity and angular
     rate in ``twist``; ``imu/data`` (sensor_msgs/Imu) — own attitude for
@@ -27,7 +29,8 @@ communicated velocity (Table 3.3: S1/S3), so list them in ``target_odom_ids``
 too. [0] = none (every target a differential drive, the previous behaviour).
 Publishes
     ``relloc/relative_poses`` (relloc_msgs/RelativePoseArray) at
-    ``publish_rate`` in ``robotN/base_stabilized``, stamped with the newest
+    ``publish_rate`` (0: on update, from the executor callback whose batch of inputs
+    accepted a fix, no timer wait) in ``robotN/base_stabilized``, stamped with the newest
     data time, one RelativePose per target (status from the observability
     monitor); beside it ``relloc/relative_poses/robot<M>/odom`` (nav_msgs/Odometry per
     target, child frame ``robotN/relloc_iekf/robotM``) and, with ``publish_tf``, ``/tf``
@@ -37,6 +40,12 @@ Publishes
     (``rejected_<stream>_<reason>``, reasons of :mod:`relloc_filters.validation`),
     the attitude source (``imu/data``, or "assumed level" when none was received or
     the last is older than ``attitude_timeout``: WARN) and ``resets_time_jump``.
+
+Levelling does not depend on which process ran first: fixes, own and target
+odometry wait (:class:`relloc_filters.core.streams.WaitForStream`, at most
+``attitude_timeout`` of data time) until ``imu/data`` (from attitude_node, another
+process) has reached their stamp, so each is levelled with the attitude at its time;
+while no ``imu/data`` is live they pass at once.
 
 Stamps jumping back by more than ``reset_backwards`` (bag loop, simulator restart)
 reset the tracker (logged). Unset (zero) and malformed stamps (nanosec ≥ 1e9) are
@@ -62,6 +71,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -76,7 +86,6 @@ from rcl_interfaces.msg import (
 )
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import Imu
 
 from relloc_filters import validation
@@ -86,6 +95,7 @@ from relloc_filters.core.relpose.tracker import (
     RelPoseTracker,
     TrackerConfig,
 )
+from relloc_filters.core.streams import WaitForStream
 from relloc_filters.geometry import quat_wxyz_to_xyzw, quat_xyzw_to_wxyz
 from relloc_filters.node_frames import (
     RELPOSE_NEIGHBOUR_FRAME,
@@ -95,6 +105,7 @@ from relloc_filters.node_frames import (
     declare_frame_parameters,
 )
 from relloc_filters.rangebearing import SensorMount
+from relloc_filters.rosinputs import STREAM_RATE_HZ, InputStreams, header_stamp
 from relloc_filters.rosutil import (
     InputBudget,
     callback_guard,
@@ -285,8 +296,9 @@ class RelativePoseNode(Node):
             10.0,
             ParameterDescriptor(
                 type=_D,
-                description="[Hz] rate of relloc/relative_poses",
-                floating_point_range=[FloatingPointRange(from_value=0.1, to_value=200.0)],
+                description="[Hz] rate of relloc/relative_poses; 0 = on update: published "
+                "from the callback whose inputs accepted a fix (no timer wait)",
+                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=200.0)],
             ),
         )
         self.declare_parameter(
@@ -358,25 +370,35 @@ class RelativePoseNode(Node):
         self.tracker = RelPoseTracker(TrackerConfig(**cfg), self.frames.converter())
         self.frame_id = self.frames.names.stabilized
 
-        qos = qos_profile_sensor_data
-        self.create_subscription(RangeBearing, "relloc/range_bearing", self._on_rb, qos)
-        self.create_subscription(Odometry, "odom", self._on_odom, qos)
-        self.create_subscription(Imu, "imu/data", self._on_imu, qos)
+        #: monitored inputs, queues of rate × MAX_STALL_S, waiting messages in stamp order
+        self.inputs = InputStreams(self)
+        #: fixes and odometry wait for imu/data at their stamp (module docstring)
+        self._attitude_gate = self._new_attitude_gate()
+        sub = self.inputs.subscribe
+        odom_hz = STREAM_RATE_HZ["odom"]
+        sub(
+            RangeBearing,
+            "relloc/range_bearing",
+            self._levelled(self._on_rb),
+            rate_hz=STREAM_RATE_HZ["range_bearing"],
+        )
+        sub(Odometry, "odom", self._levelled(self._on_odom), rate_hz=odom_hz)
+        sub(Imu, "imu/data", self._on_imu_reference, rate_hz=STREAM_RATE_HZ["imu"])
         for tid in self.get_parameter("target_odom_ids").value:
             if int(tid) > 0:
-                self.create_subscription(
+                sub(
                     Odometry,
                     target_odom_topic(int(tid)),
-                    functools.partial(self._on_target_odom, int(tid)),
-                    qos,
+                    self._levelled(functools.partial(self._on_target_odom, int(tid))),
+                    rate_hz=odom_hz,
                 )
         self.pub = self.create_publisher(RelativePoseArray, "relloc/relative_poses", 10)
         self.outputs = NeighbourOutputs(self, self.frames, RelativePose.STATUS_LOST)
         self.mount_tf = SensorMountFromTf(self, self.frames.names, self._set_mount)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self._publish_timer = self.create_timer(
-            1.0 / float(self.get_parameter("publish_rate").value), self._publish
-        )
+        self._updated = False  # a fix was accepted since the last publish
+        self._publish_timer: Any = None
+        self._set_publish_rate(float(self.get_parameter("publish_rate").value))
         self.create_timer(1.0, self._diagnostics)
         # every parameter is read-only except publish_rate and the tracker's LIVE_FIELDS
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -405,13 +427,27 @@ class RelativePoseNode(Node):
             self.tracker.reconfigure(**changes)
         except ValueError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
+        if "attitude_timeout" in changes:
+            timeout = float(self.tracker.cfg.attitude_timeout)
+            self._attitude_gate.max_wait = self._attitude_gate.live_within = timeout
         if rate is not None:
-            self.destroy_timer(self._publish_timer)
-            self._publish_timer = self.create_timer(1.0 / rate, self._publish)
+            self._set_publish_rate(rate)
         if changes or rate is not None:
             text = ", ".join(f"{p.name}={p.value}" for p in params)
             self.get_logger().info(f"parameters changed: {text}")
         return SetParametersResult(successful=True)
+
+    def _set_publish_rate(self, rate: float) -> None:
+        """A ``publish_rate`` timer, or (0) publishing once per batch of inputs that
+        accepted a fix (:attr:`InputStreams.after_batch`)."""
+        if self._publish_timer is not None:
+            self.destroy_timer(self._publish_timer)
+            self._publish_timer = None
+        if rate > 0.0:
+            self.inputs.after_batch = None
+            self._publish_timer = self.create_timer(1.0 / rate, self._publish)
+        else:
+            self.inputs.after_batch = self._publish_if_updated
 
     def _set_mount(self, mount: SensorMount) -> None:
         """Sensor mounting found on /tf_static: it replaces the parameter one."""
@@ -430,10 +466,52 @@ class RelativePoseNode(Node):
                 f"time jumped back (bag loop / sim restart): tracker reset #{self.tracker.resets}"
             )
 
+    def _new_attitude_gate(self) -> WaitForStream:
+        timeout = float(self.tracker.cfg.attitude_timeout)
+        return WaitForStream(max_wait=timeout, live_within=timeout)
+
+    def _levelled(self, callback: Callable[[Any], None]) -> Callable[[Any], None]:
+        """``callback`` behind the attitude gate (:class:`WaitForStream`, module docstring)."""
+
+        def held(m: Any) -> None:
+            try:
+                t = header_stamp(m)
+            except (AttributeError, TypeError, ValueError):
+                t = math.nan
+            gate = self._attitude_gate
+            if not math.isfinite(t) or t < gate.newest - self.tracker.cfg.reset_backwards:
+                # no usable stamp (the callback rejects it), or time jumped back (bag
+                # loop): what is held goes first, the gate starts afresh
+                for item in gate.flush():
+                    item()  # type: ignore[operator]
+                if math.isfinite(t):
+                    self._attitude_gate = self._new_attitude_gate()
+                callback(m)
+                return
+            for item in gate.offer(t, functools.partial(callback, m)):
+                item()  # type: ignore[operator]
+
+        return held
+
+    def _on_imu_reference(self, m: Imu) -> None:
+        """imu/data: release what waited for an attitude at or before its stamp, then apply it."""
+        o = m.orientation
+        n = math.sqrt(o.x * o.x + o.y * o.y + o.z * o.z + o.w * o.w)
+        if math.isfinite(n) and abs(n - 1.0) < 1e-2:  # an attitude the tracker can use
+            try:
+                t = header_stamp(m)
+            except (AttributeError, TypeError, ValueError):
+                t = math.nan
+            gate = self._attitude_gate
+            if math.isfinite(t) and t >= gate.newest - self.tracker.cfg.reset_backwards:
+                for item in gate.reference(t):
+                    item()  # type: ignore[operator]
+        self._on_imu(m)
+
     @guarded("range_bearing")
     def _on_rb(self, m: RangeBearing) -> None:
         t, now = self._admit("range_bearing", m)
-        self.tracker.on_range_bearing(
+        ok = self.tracker.on_range_bearing(
             t,
             int(m.target_id),
             float(m.range),
@@ -446,6 +524,7 @@ class RelativePoseNode(Node):
             frame_id=m.header.frame_id,
         )
         self._log_reset()
+        self._updated = self._updated or bool(ok)
 
     @guarded("odom")
     def _on_odom(self, m: Odometry) -> None:
@@ -498,8 +577,13 @@ class RelativePoseNode(Node):
         self._log_reset()
 
     # --------------------------------------------------------------- output
+    def _publish_if_updated(self) -> None:
+        if self._updated:
+            self._publish()
+
     @guarded("publish")
     def _publish(self) -> None:
+        self._updated = False
         t = self.tracker.latest_t
         if not self.tracker.tracks or not math.isfinite(t):
             return
@@ -570,8 +654,10 @@ class RelativePoseNode(Node):
             **{k: str(v) for k, v in counters.items()},
         }
         callback_guard(self).merge_into(values)
+        values["attitude_gate_held"] = str(self._attitude_gate.held_total)
+        values["attitude_gate_timeouts"] = str(self._attitude_gate.released_by_timeout)
         st.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
-        publish_diagnostics(self, self.diag_pub, st)
+        publish_diagnostics(self, self.diag_pub, st, self.inputs.status())
 
 
 def main(args: list[str] | None = None) -> None:

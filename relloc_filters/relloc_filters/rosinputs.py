@@ -57,9 +57,24 @@ from relloc_filters.core.streams import StreamMonitor
 #: still lost no input: input queues hold rate × this many messages (README, "Real time")
 MAX_STALL_S = 2.0
 
+#: highest rate [Hz] each kind of input stream is sized for (queue depth = rate ×
+#: :data:`MAX_STALL_S`, :func:`input_qos`): BROAD's IMU runs at 286 Hz and the
+#: simulator's at 100 Hz (``imu`` covers ``imu/data_raw``, ``imu/mag`` and the
+#: attitude output ``imu/data``); MRCLAM odometry ~67 Hz, the simulator's 20 Hz;
+#: range/bearing fixes: one per neighbour per TDMA slot, 100 Hz covers a 10-robot
+#: team at 10 Hz each; scans (``relloc/detections``): one per slot.
+STREAM_RATE_HZ: dict[str, float] = {
+    "imu": 300.0,
+    "odom": 100.0,
+    "range_bearing": 100.0,
+    "detections": 50.0,
+    "self_pose": 100.0,
+    "landmarks": 100.0,
+}
+
 #: most messages taken from one subscription by one drain (bounds the work when
 #: messages keep arriving while it runs)
-DRAIN_MAX = 512
+DRAIN_MAX = 1024
 
 
 def input_qos(rate_hz: float, stall_s: float = MAX_STALL_S) -> QoSProfile:
@@ -118,11 +133,14 @@ class InputStreams:
         *,
         rate_hz: float = 10.0,
         stamp: Callable[[Any], float] | None = header_stamp,
+        raw: bool = False,
     ) -> Subscription:
         """Subscribe ``callback`` to ``topic``; QoS from ``rate_hz`` unless ``qos`` is given.
 
         ``stamp`` gives a message's time [s] (lag and ordering); None: the message
         has no stamp (no lag, applied before stamped ones of the same drain).
+        ``raw``: the callback gets the serialized message (bytes; ``stamp`` must
+        then read bytes or be None).
         """
         entry: _Input | None = None
 
@@ -142,6 +160,7 @@ class InputStreams:
             on_message,  # type: ignore[arg-type]  # rclpy passes MessageInfo to 2-arg callbacks
             qos if qos is not None else input_qos(rate_hz),
             event_callbacks=events,
+            raw=raw,
         )
         entry = _Input(sub, sub.topic_name, callback, stamp)
         self._inputs.append(entry)

@@ -17,7 +17,9 @@ Subscribes (namespace /robotN):
   /relloc/tracks        relloc_msgs/TrackList         the team's lists (reliable, depth 10)
 Publishes:
   /relloc/tracks        its own list at ``broadcast_rate``
-  relloc/estimates      relloc_msgs/RelativePoseArray the most likely track per robot
+  relloc/estimates      relloc_msgs/RelativePoseArray the most likely track per robot, at
+                        ``publish_rate`` (0: on update, once per executor callback whose
+                        inputs applied an own measurement; no timer wait)
   relloc/markers        visualization_msgs/MarkerArray
   relloc/neighbours/robotM/odom  nav_msgs/Odometry per neighbour M (``neighbour_odom_topic``):
                         header robotN/base_stabilized, child robotN/relloc/robotM
@@ -47,9 +49,15 @@ the node had received before the tick. rclpy's executor runs a ready timer befor
 ready subscriptions of the same wait, and takes one message per subscription per wait,
 so on its own a tick that finds inputs queued (the node was busy or descheduled, or a
 burst of fixes arrived) publishes without them and they wait a whole period. The tick
-therefore first takes every queued input message and runs its callback, in reception
-order (``received_timestamp`` of the middleware), then publishes; the count is
-``inputs_applied_at_tick`` in diagnostics.
+therefore first takes every queued input message and runs its callback, in stamp
+order, then publishes; the count is ``inputs_applied_at_tick`` in diagnostics.
+
+Inputs (issue 15): every subscription is a :class:`relloc_filters.rosinputs.InputStreams`
+one: queue depth = the stream's rate × 2 s (``STREAM_RATE_HZ``), so a node stalled that
+long loses no sample; the messages waiting on all inputs are applied together in header
+stamp order (a backlog after a stall is not interleaved by the executor's subscription
+order); received, lost (publication-sequence gaps, middleware message_lost events) and
+lag p50/p99 per topic are the ``<node>: inputs`` entry of ``/diagnostics``.
 """
 
 from __future__ import annotations
@@ -57,7 +65,6 @@ from __future__ import annotations
 import math
 import time
 from collections import Counter
-from collections.abc import Callable
 from dataclasses import replace
 from typing import Any
 
@@ -65,12 +72,10 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange
-from rclpy.exceptions import InvalidHandle
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
-from rclpy.subscription import Subscription
 from sensor_msgs.msg import Imu
 from visualization_msgs.msg import Marker, MarkerArray
 
@@ -92,6 +97,7 @@ from relloc_filters.rangebearing import (
     AttitudeLevel,
     UnknownVariances,
 )
+from relloc_filters.rosinputs import STREAM_RATE_HZ, InputStreams
 from relloc_filters.rosutil import (
     callback_guard,
     declare_read_only,
@@ -129,11 +135,8 @@ _RATE = FloatingPointRange(from_value=0.01, to_value=50.0, step=0.0)
 _POS = FloatingPointRange(from_value=0.0, to_value=1e9, step=0.0)
 _ID = IntegerRange(from_value=1, to_value=65535, step=1)
 _COUNT = IntegerRange(from_value=1, to_value=100000, step=1)
+_RATE0 = FloatingPointRange(from_value=0.0, to_value=50.0, step=0.0)
 _RATE_IN = FloatingPointRange(from_value=1.0, to_value=1e5, step=0.0)
-
-#: most messages taken from one subscription by one tick (bounds the drain when
-#: messages keep arriving while it runs; the QoS depths are 5 and 10)
-_DRAIN_MAX = 64
 
 #: library defaults: the single source of the estimator parameters' defaults
 _LIB = FuserParams()
@@ -152,7 +155,13 @@ _PARAMETERS: list[tuple[str, object, str, object]] = [
     ("p_k", _LIB.p_k, "track kill probability P_K (§5.3.4)", _PROB),
     ("clutter_density", _LIB.clutter_density, "clutter density λ [1/m^3] (eq. 5.7)", _POS),
     ("broadcast_rate", 1.0, "rate [Hz] of the track list on /relloc/tracks", _RATE),
-    ("publish_rate", 10.0, "rate [Hz] of relloc/estimates and relloc/markers", _RATE),
+    (
+        "publish_rate",
+        10.0,
+        "rate [Hz] of relloc/estimates and relloc/markers; 0 = on update: from the "
+        "callback whose inputs applied an own measurement (no timer wait)",
+        _RATE0,
+    ),
     (
         "fusion",
         _LIB.fusion,
@@ -473,21 +482,22 @@ class FuserNode(Node):
         self.schedule: ListScheduler[TrackList] = ListScheduler(self.params.list_budget)
         self.lists_waiting_max_age = 0.0
 
-        sensor = qos_profile_sensor_data
         tq = tracks_qos or QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        sub = self.create_subscription
-        #: every input subscription, drained at each publishing tick (:meth:`_drain_inputs`)
-        self._inputs: list[Subscription] = [
-            sub(RangeBearing, "relloc/range_bearing", self._on_rb, sensor),
-            sub(RangeBearingArray, "relloc/detections", self._on_scan, sensor),
-            sub(Odometry, "odom", self._on_odom, sensor),
-            sub(Odometry, "relloc/self_pose", self._on_self_pose, sensor),
-            sub(Imu, "imu/data", self._on_imu, sensor),
-            # raw: the cheap checks run on the serialized list (core/peek.py)
-            sub(TrackListMsg, "/relloc/tracks", self._on_tracks, tq, raw=True),
-        ]
+        #: every input: monitored, rate × 2 s deep, waiting messages in stamp order;
+        #: drained at each publishing tick (:meth:`_drain_inputs`)
+        self.inputs = InputStreams(self)
+        sub = self.inputs.subscribe
+        hz = STREAM_RATE_HZ
+        sub(RangeBearing, "relloc/range_bearing", self._on_rb, rate_hz=hz["range_bearing"])
+        sub(RangeBearingArray, "relloc/detections", self._on_scan, rate_hz=hz["detections"])
+        sub(Odometry, "odom", self._on_odom, rate_hz=hz["odom"])
+        sub(Odometry, "relloc/self_pose", self._on_self_pose, rate_hz=hz["self_pose"])
+        sub(Imu, "imu/data", self._on_imu, rate_hz=hz["imu"])
+        # raw: the cheap checks run on the serialized list (core/peek.py); no stamp
+        # read (lists never move the fuser's time); reliable, KEEP_LAST 10: a newer
+        # list of a sender supersedes an older one anyway
+        sub(TrackListMsg, "/relloc/tracks", self._on_tracks, tq, stamp=None, raw=True)
         self.inputs_applied_at_tick = 0
-        self._drain_ok = True
         self.tracks_pub = self.create_publisher(TrackListMsg, "/relloc/tracks", tq)
         self.est_pub = self.create_publisher(RelativePoseArray, "relloc/estimates", 10)
         #: nav_msgs/Odometry per neighbour and (publish_tf) /tf, from relloc/estimates
@@ -498,7 +508,12 @@ class FuserNode(Node):
         self.marker_pub = self.create_publisher(MarkerArray, "relloc/markers", 10)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_timer(1.0 / float(g("broadcast_rate").value), self._broadcast)
-        self.create_timer(1.0 / float(g("publish_rate").value), self._publish_estimates)
+        rate = float(g("publish_rate").value)
+        self._updated = False  # an own measurement was applied since the last publish
+        if rate > 0.0:
+            self.create_timer(1.0 / rate, self._publish_estimates)
+        else:  # on update: once per batch of inputs that applied an own measurement
+            self.inputs.after_batch = self._publish_if_updated
         self.create_timer(1.0, self._diagnostics)
 
     # -- time ---------------------------------------------------------------
@@ -595,6 +610,7 @@ class FuserNode(Node):
         if meas is not None:
             self._release_odometry(t)
             self.fuser.correct(t, [meas])
+            self._updated = True
 
     @guarded("detections")
     def _on_scan(self, msg: RangeBearingArray) -> None:
@@ -611,6 +627,7 @@ class FuserNode(Node):
         for m in ms:
             m.target_id = 0
         self.fuser.correct_anonymous(t, ms)
+        self._updated = self._updated or bool(ms)
 
     @guarded("odom")
     def _on_odom(self, msg: Odometry) -> None:
@@ -745,43 +762,20 @@ class FuserNode(Node):
 
     # -- outputs --------------------------------------------------------------
     def _drain_inputs(self) -> int:
-        """Apply every input message already received, in reception order; their number.
+        """Apply every input message already received, in stamp order; their number.
 
         Called at the start of each publishing tick. rclpy's executor handles a
         ready timer before the ready subscriptions of the same wait and takes one
         message per subscription per wait, so without this a tick that finds inputs
         queued publishes without them and they wait a whole period (bench/latency_dds.py
         set-up, 5 fuser_node processes on 2 loaded cores, 50 Hz: this drain applied
-        20-50 % of the fixes). The
-        messages go through the same callbacks as from the executor (same checks,
-        counters, clock-jump watch), ordered by the middleware's reception time
-        (arrival order, as the executor would have seen them; per-subscription FIFO
-        when the middleware gives no time). A handler the executor already yielded
-        for a drained subscription finds nothing to take and does nothing.
+        20-50 % of the fixes). The messages go through the same callbacks as from the
+        executor (same checks, counters, clock-jump watch):
+        :meth:`relloc_filters.rosinputs.InputStreams.drain`.
         """
-        if not self._drain_ok:
-            return 0
-        pending: list[tuple[int, int, Callable[[Any], object], Any]] = []
-        try:
-            for s in self._inputs:
-                with s.handle:
-                    for _ in range(_DRAIN_MAX):
-                        got = s.handle.take_message(s.msg_type, s.raw)
-                        if got is None:
-                            break
-                        msg, info = got
-                        rx = int(info.get("received_timestamp") or 0) if info else 0
-                        pending.append((rx, len(pending), s.callback, msg))
-        except InvalidHandle:  # node being destroyed
-            return 0
-        except (AttributeError, TypeError) as exc:  # take API of another rclpy
-            self._drain_ok = False
-            self.get_logger().warning(f"inputs not drained at ticks (rclpy API: {exc})")
-        pending.sort(key=lambda p: (p[0], p[1]))
-        for _, _, callback, msg in pending:
-            callback(msg)
-        self.inputs_applied_at_tick += len(pending)
-        return len(pending)
+        n = self.inputs.drain()
+        self.inputs_applied_at_tick += n
+        return n
 
     @guarded("broadcast")
     def _broadcast(self) -> None:
@@ -802,9 +796,21 @@ class FuserNode(Node):
         self.bytes_sent += len(serialize_message(msg))
 
     @guarded("publish")
+    def _publish_if_updated(self) -> None:
+        """After a batch of inputs (``publish_rate`` 0): publish if it applied an own
+        measurement (the batch itself was everything waiting: no drain)."""
+        if self._updated:
+            self._emit_estimates()
+
+    @guarded("publish")
     def _publish_estimates(self) -> None:
+        """Publishing tick: apply what is waiting, fuse due lists, publish."""
         self._drain_inputs()
         self._fuse_due()
+        self._emit_estimates()
+
+    def _emit_estimates(self) -> None:
+        self._updated = False
         if self.fuser.t is None:
             return
         est = self.fuser.estimates()
@@ -902,7 +908,7 @@ class FuserNode(Node):
         st.message = f"{len(self.fuser.mixtures)} robots tracked" + (
             f"; fixes not levelled (attitude {attitude})" if stale else ""
         )
-        publish_diagnostics(self, self.diag_pub, st)
+        publish_diagnostics(self, self.diag_pub, st, self.inputs.status())
 
 
 def main(args: list[str] | None = None) -> None:

@@ -36,8 +36,8 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange
 from rclpy.node import Node
-from rclpy.qos import qos_profile_sensor_data
 
+from relloc_filters.rosinputs import STREAM_RATE_HZ, InputStreams
 from relloc_filters.rosutil import (
     callback_guard,
     declare_read_only,
@@ -148,9 +148,13 @@ class SelfLocNode(Node):
         self.n_resets = 0
         self._last_twist = (0.0, 0.0)
 
-        sensor = qos_profile_sensor_data
-        self.create_subscription(Odometry, "odom", self._on_odom, sensor)
-        self.create_subscription(RangeBearing, "relloc/landmarks", self._on_landmark, sensor)
+        #: monitored inputs, queues of rate × MAX_STALL_S, waiting messages in stamp order
+        self.inputs = InputStreams(self)
+        hz = STREAM_RATE_HZ
+        self.inputs.subscribe(Odometry, "odom", self._on_odom, rate_hz=hz["odom"])
+        self.inputs.subscribe(
+            RangeBearing, "relloc/landmarks", self._on_landmark, rate_hz=hz["landmarks"]
+        )
         self.pose_pub = self.create_publisher(Odometry, "relloc/self_pose", 10)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_timer(1.0 / float(g("publish_rate").value), self._publish)
@@ -294,7 +298,7 @@ class SelfLocNode(Node):
         st.values = kv
         st.level = DiagnosticStatus.OK if f.initialized else DiagnosticStatus.WARN
         st.message = f"{self.mode}: " + ("localized" if f.initialized else "not localized yet")
-        publish_diagnostics(self, self.diag_pub, st)
+        publish_diagnostics(self, self.diag_pub, st, self.inputs.status())
 
 
 def main(args: list[str] | None = None) -> None:

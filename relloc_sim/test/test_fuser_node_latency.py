@@ -8,7 +8,8 @@ would wait one whole period (in bench/latency_dds.py's 50 Hz set-up on 2 loaded 
 the start of each tick. Here a FuserNode runs in this process, its executor is not spun
 while inputs are queued, then one ``spin_once`` runs the publish timer: the estimate it
 publishes must contain them. The drained inputs go through the normal callbacks in
-reception order (late inputs clamped, stale ones rejected, as before).
+stamp order (late inputs clamped, stale ones rejected, as before). With ``publish_rate``
+0 an estimate is published from the callback that applied a fix, with no timer.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ pytest.importorskip("rclpy")
 import rclpy
 from nav_msgs.msg import Odometry
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_sensor_data
 
 from relloc_fuser.fuser_node import FuserNode
@@ -36,8 +38,10 @@ DOMAIN = 163
 class Rig:
     """A FuserNode (robot 1, 10 Hz estimates) and a probe node feeding and watching it."""
 
-    def __init__(self) -> None:
-        self.node = FuserNode()
+    def __init__(self, publish_rate: float = 10.0) -> None:
+        self.node = FuserNode(
+            parameter_overrides=[Parameter("publish_rate", Parameter.Type.DOUBLE, publish_rate)]
+        )
         self.ex = SingleThreadedExecutor()
         self.ex.add_node(self.node)
         self.probe = rclpy.create_node("latency_probe")
@@ -99,6 +103,13 @@ class Rig:
         """One executor step of the node: the due publish timer runs first."""
         n = len(self.est)
         self.ex.spin_once(timeout_sec=0.0)
+        for _ in range(10):  # a step that ran another handler (the 1 Hz broadcast tick,
+            # a subscription whose message a drain took): the publish tick is one of the next
+            if procs.spin_until(
+                self.probe, lambda: len(self.est) > n, timeout=0.3, executor=self.pex
+            ):
+                break
+            self.ex.spin_once(timeout_sec=0.2)
         assert procs.spin_until(
             self.probe, lambda: len(self.est) > n, timeout=5.0, executor=self.pex
         ), "no estimate published at the tick"
@@ -145,15 +156,50 @@ def test_tick_includes_inputs_queued_before_it(rig: Rig) -> None:
     assert sum(rig.node.rejected.values()) == 0
 
 
-def test_drained_inputs_keep_reception_order_and_stamp_checks(rig: Rig) -> None:
+def test_drained_inputs_apply_in_stamp_order_and_stamp_checks(rig: Rig) -> None:
     rig.start_at(201.0)
     rig.odom(200.2)
-    rig.fix(200.1, 2)  # received after the odometry: 0.1 s late, applied at 200.2
-    rig.fix(199.0, 3)  # 1.2 s late (> reorder_tolerance 0.2 s): rejected
+    rig.fix(200.1, 2)  # received after the odometry, stamped before it
+    rig.fix(200.05, 3)  # received last, stamped first
     rig.queued(2, 1)
     est = rig.tick()
-    assert [p.target_id for p in est.poses] == [2]
+    # taken together and applied in stamp order: nothing is late, nothing clamped
+    assert sorted(p.target_id for p in est.poses) == [2, 3]
     assert abs(stamp_to_sec(est.header.stamp) - rig.t0 - 200.2) < 1e-5
+    assert rig.node.rejected["late_clamped"] == 0
+    assert rig.node.inputs_applied_at_tick == 3
+    # arriving after the fuser moved on: within reorder_tolerance (0.2 s) applied at
+    # the fuser's time, older ones rejected
+    rig.fix(200.1, 4)
+    rig.fix(199.5, 5)
+    rig.queued(4, 1)
+    est = rig.tick()
+    assert sorted(p.target_id for p in est.poses) == [2, 3, 4]
     assert rig.node.rejected["late_clamped"] == 1
     assert rig.node.rejected["measurement_stale"] == 1
-    assert rig.node.inputs_applied_at_tick == 3
+
+
+def test_publish_rate_zero_publishes_from_the_fix_callback() -> None:
+    rclpy.init(domain_id=DOMAIN)
+    r = Rig(publish_rate=0.0)
+    try:
+        r.start_at(301.0)
+        r.odom(300.0)
+        r.queued(0, 1)
+        r.ex.spin_once(timeout_sec=0.5)  # odometry alone changes no estimate: none
+        assert not procs.spin_until(r.probe, lambda: bool(r.est), timeout=0.3, executor=r.pex)
+        for k, target in enumerate((2, 3)):
+            r.fix(300.05 + 0.01 * k, target)
+            r.queued(k + 1, 1)
+            n = len(r.est)
+            # the subscription callback (not a timer: there is none) publishes
+            deadline = time.monotonic() + 5.0
+            while len(r.est) == n and time.monotonic() < deadline:
+                r.ex.spin_once(timeout_sec=0.05)
+                r.pex.spin_once(timeout_sec=0.0)
+            assert len(r.est) == n + 1
+            assert target in {p.target_id for p in r.est[-1].poses}
+            assert abs(stamp_to_sec(r.est[-1].header.stamp) - r.t0 - 300.05 - 0.01 * k) < 1e-5
+    finally:
+        r.close()
+        rclpy.try_shutdown()

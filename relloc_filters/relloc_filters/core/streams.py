@@ -1,7 +1,7 @@
 """Per-stream input monitor: how late inputs arrive and how many never arrive (no rclpy).
 
 Every relloc node feeds each message it takes to :meth:`StreamMonitor.record`
-(``relloc_filters.rosutil.InputStreams`` does this for every subscription); the
+(``relloc_filters.rosinputs.InputStreams`` does this for every subscription); the
 node's diagnostics report, per input stream (topic),
 
 * ``received`` — messages taken;
