@@ -20,7 +20,8 @@ Configurations (the estimators under test):
   ``relloc/relative_poses`` at ``publish_rate`` 10 Hz (the default). A target gets a
   filter after the 1 s initialisation window (``init_window``); the warm-up covers it.
 
-Both publish on a ``publish_rate`` timer, not per measurement. Measured per configuration:
+Both publish on a ``publish_rate`` timer, or with ``publish_rate`` 0 from the callback of
+every measurement (rows "0 (on update)"). Measured per configuration:
 
 * **end-to-end**: for every measurement of robot l about i (seen by this process' own
   subscriber on ``/robotl/relloc/range_bearing``), the wall time from its publish (its
@@ -42,7 +43,9 @@ Both publish on a ``publish_rate`` timer, not per measurement. Measured per conf
 The timer wait is on [0, 1/publish_rate], so end-to-end ≈ transport + processing + timer
 wait + transport out. At 10 Hz the feeder and the timers keep a nearly fixed phase, so a
 robot's wait is nearly constant and uniform only across robots and runs: p50 of 5 robots
-is noisy, p99 is not. ``--quick`` runs the 10 Hz configurations only. All processes share
+is noisy, p99 is not. With ``publish_rate`` 0 there is no timer wait: end-to-end p99 −
+transport p99 is processing, the executor and transport out (issue 15 asks for ≤ 2 ms).
+``--quick`` runs the 10 Hz and on-update configurations only. All processes share
 the machine's 2 cores with everything else running (load average in the provenance line).
 """
 
@@ -476,11 +479,13 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("use a ROS_DOMAIN_ID in 190-199")
     t_start = time.monotonic()
     duration, warmup = (3.0, 2.0) if a.quick else (25.0, 5.0)
-    # quick: the two nodes at their default 10 Hz only (starting 5 nodes takes 4-9 s)
+    # quick: the two nodes at their default 10 Hz and on update only (starting 5 nodes
+    # takes 4-9 s)
+    # publish_rate 0: estimates published from the callback of each measurement
     plan = (
-        [(FUSER, 10.0), (RELPOSE, 10.0)]
+        [(FUSER, 10.0), (FUSER, 0.0), (RELPOSE, 10.0), (RELPOSE, 0.0)]
         if a.quick
-        else [(FUSER, 10.0), (FUSER, 50.0), (RELPOSE, 10.0)]
+        else [(FUSER, 10.0), (FUSER, 50.0), (FUSER, 0.0), (RELPOSE, 10.0), (RELPOSE, 0.0)]
     )
     configs = []
     for spec, rate in plan:
@@ -498,7 +503,7 @@ def main(argv: list[str] | None = None) -> int:
         rows.append(
             [
                 f"`{c['node']}`",
-                f"{c['publish_rate_hz']:g} Hz",
+                f"{c['publish_rate_hz']:g} Hz" if c["publish_rate_hz"] else "0 (on update)",
                 e.get("n", 0),
                 fmt(e.get("p50_ms")),
                 fmt(e.get("p99_ms")),
@@ -507,6 +512,7 @@ def main(argv: list[str] | None = None) -> int:
                 else "–",
                 fmt(tr.get("p50_ms")),
                 fmt(tr.get("p99_ms")),
+                fmt(e["p99_ms"] - tr["p99_ms"]) if "p99_ms" in e and "p99_ms" in tr else "–",
                 fmt(c["estimate_rate_hz_per_robot"], 1),
                 f"{sum(v > 0 for v in cover)}/{N_ROBOTS * (N_ROBOTS - 1)}"
                 f" (min {fmt(min(cover, default=0.0) * 100, 0)} %)",
@@ -527,8 +533,9 @@ def main(argv: list[str] | None = None) -> int:
             "assuming flat ground). End-to-end = measurement of l about i published → "
             "reception here of the first estimate message of robot l (`relloc/estimates` "
             "resp. `relloc/relative_poses`) that contains target i and has stamp ≥ the "
-            "measurement's. Both nodes publish on a `publish_rate` timer (not per "
-            "measurement), so end-to-end includes a timer wait of up to 1/publish_rate. "
+            "measurement's. With a `publish_rate` timer end-to-end includes a timer wait of "
+            "up to 1/publish_rate; `publish_rate` 0 publishes from the callback of every "
+            "measurement (no wait: end-to-end ≈ transport in + processing + transport out). "
             f"{duration:.0f} s per configuration after {warmup:.0f} s warm-up (covers "
             "the relative_pose_node's 1 s initialisation window).",
             "",
@@ -542,6 +549,7 @@ def main(argv: list[str] | None = None) -> int:
                     "per-robot p50 [ms]",
                     "transport p50 [ms]",
                     "transport p99 [ms]",
+                    "end-to-end p99 − transport p99 [ms]",
                     "estimates/s per robot",
                     "pairs estimated (worst pair's share of estimates)",
                     "nodes alive at end",

@@ -351,9 +351,10 @@ def test_id_flood_is_reported_in_diagnostics(ctx):
             node._on_rb(_rb(t0 + 0.001 * tid, tid=tid))
         assert len(node.tracker._pending) == 4
         node._diagnostics()
-        (st,) = node.diag_pub.msgs[-1].status
+        st, inputs = node.diag_pub.msgs[-1].status  # the node's entry, then its inputs'
         values = {kv.key: kv.value for kv in st.values}
         assert st.level == st.WARN and "id tables full" in st.message
         assert values["accepted_pending_evicted"] == "16"
+        assert inputs.name.endswith(": inputs")
     finally:
         node.destroy_node()

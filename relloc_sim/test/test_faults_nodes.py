@@ -48,7 +48,7 @@ def _t(msg: Any) -> float:
 def _diag_collector(node: Any, name: str, out: list[dict[str, str]]) -> None:
     def on_diag(msg: DiagnosticArray) -> None:
         for st in msg.status:
-            if name in st.name:
+            if name in st.name and not st.name.endswith(": inputs"):  # not the inputs entry
                 out.append({kv.key: kv.value for kv in st.values})
 
     node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)

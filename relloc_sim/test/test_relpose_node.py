@@ -84,7 +84,7 @@ def test_node_publishes_poses_and_survives_malformed_input():
 
         def on_diag(msg):
             for st in msg.status:
-                if "relative_pose_node" in st.name:
+                if "relative_pose_node" in st.name and not st.name.endswith(": inputs"):
                     diags.append({kv.key: kv.value for kv in st.values})
 
         node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
@@ -190,3 +190,67 @@ def test_node_publishes_poses_and_survives_malformed_input():
         node.destroy_node()
         codes = group.stop_all()
     assert codes[proc.name] == 0, proc.output()[-2000:]
+
+
+def test_publish_rate_zero_publishes_once_per_accepted_fix_and_reports_inputs():
+    """publish_rate 0: relloc/relative_poses from the callback whose inputs accepted a
+    fix (none for odometry alone, no timer); the ``inputs`` diagnostics entry counts
+    what was received per topic."""
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+
+    from relloc_filters.relative_pose_node import RelativePoseNode
+
+    rclpy.init(domain_id=DOMAIN + 1)
+    try:
+        node = RelativePoseNode(
+            parameter_overrides=[
+                Parameter("publish_rate", Parameter.Type.DOUBLE, 0.0),
+                Parameter("check_stamps_against_clock", Parameter.Type.BOOL, False),
+                Parameter("init_window", Parameter.Type.DOUBLE, 0.0),
+            ]
+        )
+        probe = rclpy.create_node("probe")
+        ex = SingleThreadedExecutor()
+        ex.add_node(node)
+        ex.add_node(probe)
+        q = qos_profile_sensor_data
+        pub_rb = probe.create_publisher(RangeBearing, "relloc/range_bearing", q)
+        pub_odom = probe.create_publisher(Odometry, "odom", q)
+        got: list[RelativePoseArray] = []
+        probe.create_subscription(RelativePoseArray, "relloc/relative_poses", got.append, 50)
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline and not (
+            pub_rb.get_subscription_count() and pub_odom.get_subscription_count()
+        ):
+            ex.spin_once(timeout_sec=0.05)
+        t0 = 100.0
+        for k in range(5):  # odometry alone: no estimate
+            pub_odom.publish(_odom(t0 + 0.05 * k, [0.3, 0.0, 0.0, 0.0]))
+            ex.spin_once(timeout_sec=0.02)
+        for _ in range(20):
+            ex.spin_once(timeout_sec=0.01)
+        assert not got
+        n_fix = 10
+        for k in range(n_fix):
+            t = t0 + 0.3 + 0.1 * k
+            pub_odom.publish(_odom(t - 0.01, [0.3, 0.0, 0.0, 0.0]))
+            pub_rb.publish(_rb(t, 2, (3.0, 0.2 + 0.001 * k, 0.0)))
+            end = time.monotonic() + 3.0
+            while time.monotonic() < end and len(got) < k + 1:
+                ex.spin_once(timeout_sec=0.02)
+            # one estimate per accepted fix, carrying that fix's data time
+            assert len(got) == k + 1
+            stamp = got[-1].header.stamp.sec + 1e-9 * got[-1].header.stamp.nanosec
+            assert abs(stamp - t) < 1e-6
+        st = node.inputs.status()
+        values = {kv.key: kv.value for kv in st.values}
+        assert st.name.endswith("relative_pose_node: inputs")
+        assert int(values["/relloc/range_bearing/received"]) == n_fix
+        assert int(values["/odom/received"]) == n_fix + 5
+        assert float(values["/odom/lag_p99_s"]) == float(values["/odom/lag_p99_s"])  # finite
+        ex.shutdown()
+        probe.destroy_node()
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown()
