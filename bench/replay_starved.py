@@ -150,6 +150,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--busy", type=int, default=4, help="busy processes beside the starved nodes")
     ap.add_argument("--domain-id", type=int, default=192)
+    ap.add_argument(
+        "--second",
+        choices=("starved", "idle"),
+        default="starved",
+        help="the second run (idle: two idle runs, the scheduling noise without starving)",
+    )
     a = ap.parse_args(argv)
     t_start = time.monotonic()
     duration = 15.0 if a.quick else 30.0
@@ -157,7 +163,7 @@ def main(argv: list[str] | None = None) -> int:
         bag = Path(tmp) / "input"
         counts = write_bag(bag, duration, a.seed)
         runs = {}
-        for name, starved in (("idle", False), ("starved", True)):
+        for name, starved in (("idle", False), ("starved", a.second == "starved")):
             print(f"[replay] {name} ...", flush=True)
             runs[name] = run_once(bag, Path(tmp) / name, a.domain_id, starved, a.busy)
             r = runs[name]
@@ -189,9 +195,12 @@ def main(argv: list[str] | None = None) -> int:
         "# One bag through the nodes: idle vs starved (issue 15)",
         "",
         f"`{SCENARIO}`, seed {a.seed}, {duration:.0f} s of bag played at rate 1 through "
-        "attitude_node, relative_pose_node and fuser_node of each robot (as the demo). "
-        f"Starved: every node process pinned to CPU 0 beside {a.busy} busy processes "
-        "pinned there; player and recorder free.",
+        "attitude_node, relative_pose_node and fuser_node of each robot (as the demo). "(
+            f"Starved: every node process pinned to CPU 0 beside {a.busy} busy processes "
+            "pinned there; player and recorder free."
+            if a.second == "starved"
+            else "Second run ('starved' columns) idle too: the run-to-run variation alone."
+        ),
         "",
         table(
             [
@@ -216,7 +225,7 @@ def main(argv: list[str] | None = None) -> int:
     md = "\n".join(lines)
     print(md, flush=True)
     write_result(
-        "replay_starved",
+        "replay_starved" if a.second == "starved" else "replay_idle_twice",
         {"bag_messages": counts, "runs": runs, "rmse_share": RMSE_SHARE, "ok": ok},
         md,
         seed=a.seed,

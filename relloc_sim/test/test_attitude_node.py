@@ -101,7 +101,7 @@ def test_attitude_node_process_publishes_and_survives_malformed_input() -> None:
                 DiagnosticArray,
                 "/diagnostics",
                 lambda m: got["diag"].extend(
-                    s for s in m.status if "attitude" in s.name and "robot7" in s.name
+                    s for s in m.status if s.name.endswith(": attitude") and "robot7" in s.name
                 ),
                 10,
             )
