@@ -19,6 +19,9 @@ Equality: the largest rotation angle [rad] between the compiled, Python and nump
 reference outputs over the whole recording (required ≤ 1e-9 rad by issue 18).
 
 Data: §4.4.3 rate case 1 (relloc_filters.core.attitude.rate_cases), 100 Hz, seeded.
+With ``--broad DIR`` also every readable BROAD trial there: compiled against Python step
+(batch), largest angle [rad], and the node default's official / heading-aligned total
+RMSE (mean of per-trial, as bench/attitude_peers.py) from the compiled run.
 """
 
 from __future__ import annotations
@@ -29,9 +32,10 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-from common import fmt, table, write_result
+from common import DATA, fmt, table, write_result
 
-from relloc_filters.core.attitude.evaluate import run_filter
+from relloc_filters.core.attitude.broad import list_trials, try_load_trial
+from relloc_filters.core.attitude.evaluate import attitude_errors, run_filter
 from relloc_filters.core.attitude.rate_cases import RateCaseSensors, simulate_rate_case
 from relloc_filters.core.attitude.rincf import ROBUST_EXTENSIONS, Rincf
 from relloc_filters.core.attitude.rincf_fast import COMPILED, RincfFast
@@ -68,6 +72,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--quick", action="store_true", help="5000 samples, 3 repeats")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--broad", type=str, default="", help=f"BROAD folder (e.g. {DATA / 'broad'})")
     a = ap.parse_args(argv)
     t_start = time.monotonic()
     n = 5000 if a.quick else a.samples
@@ -155,7 +160,32 @@ def main(argv: list[str] | None = None) -> int:
         mag,
     ).q_wxyz
     equal = {k: _angle(v, q_ref) for k, v in outputs.items()}  # every path against the reference
+    broad: dict[str, Any] = {}
+    if a.broad:
+        worst, off, hc, n_s, cpu = 0.0, [], [], 0, 0.0
+        for p in list_trials(a.broad):
+            tr = try_load_trial(p)
+            if tr is None:
+                continue
+            c0 = time.process_time()
+            q_c = node_filter(COMPILED).run(tr.t, tr.gyro, tr.acc, tr.mag).q_wxyz
+            cpu += time.process_time() - c0
+            q_p = node_filter(False).run(tr.t, tr.gyro, tr.acc, tr.mag).q_wxyz
+            worst = max(worst, _angle(q_c, q_p))
+            n_s += len(tr.t)
+            for out, aligned in ((off, False), (hc, True)):
+                m = attitude_errors(q_c, tr.q_ref, tr.movement, compensate_heading=aligned)
+                out.append(m["total_rmse_deg"])
+        broad = {
+            "trials": len(off),
+            "samples": n_s,
+            "max_angle_compiled_vs_python_rad": worst,
+            "node_default_total_rmse_deg": float(np.mean(off)) if off else None,
+            "node_default_total_hc_rmse_deg": float(np.mean(hc)) if hc else None,
+            "compiled_batch_cpu_us_per_sample": cpu / max(n_s, 1) * 1e6,
+        }
     res = {
+        "broad": broad,
         "samples": n,
         "rate_hz": sensors.rate,
         "compiled_available": COMPILED,
@@ -179,6 +209,19 @@ def main(argv: list[str] | None = None) -> int:
             + ", ".join(f"{k} {v:.1e}" for k, v in equal.items())
             + " (required ≤ 1e-9).",
         ]
+        + (
+            [
+                "",
+                f"BROAD ({broad['trials']} trials, {broad['samples']} samples): compiled vs"
+                f" Python step largest angle {broad['max_angle_compiled_vs_python_rad']:.1e}"
+                " rad; node default (compiled) total RMSE official / heading-aligned"
+                f" {fmt(broad['node_default_total_rmse_deg'])}° /"
+                f" {fmt(broad['node_default_total_hc_rmse_deg'])}°; compiled batch"
+                f" {fmt(broad['compiled_batch_cpu_us_per_sample'])} µs CPU per sample.",
+            ]
+            if broad
+            else []
+        )
     )
     write_result("attitude_cost", res, md, seed=a.seed, quick=a.quick, t_start=t_start)
     print(md)

@@ -32,6 +32,7 @@ import math
 import time
 from array import array
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -791,16 +792,15 @@ _new_estimate = object.__new__
 
 
 def _floats3(v: ArrayLike) -> list[float]:
-    """A 3-vector as a list of Python floats (InvalidSample ``bad_shape`` otherwise)."""
-    if isinstance(v, np.ndarray):
-        out = v.tolist()
-    elif type(v) in (list, tuple) and len(v) == 3:  # type: ignore[arg-type]
-        out = v  # type: ignore[assignment]
-    else:
-        out = list(np.asarray(v, dtype=float).ravel())
-    if len(out) != 3 or isinstance(out[0], (list, tuple)):
+    """A 3-vector as a flat list of numbers (InvalidSample ``bad_shape`` otherwise): a
+    float64 array's ``tolist()`` or the caller's own flat list/tuple (not copied, never
+    mutated; ints and numpy scalars are numbers the step accepts)."""
+    out: Any = v.tolist() if type(v) is np.ndarray else v
+    if type(out) is not list and type(out) is not tuple:
+        out = np.asarray(v, dtype=float).ravel().tolist()
+    if len(out) != 3 or type(out[0]) in (list, tuple):
         raise InvalidSample("bad_shape")
-    return [float(out[0]), float(out[1]), float(out[2])]
+    return out  # type: ignore[no-any-return]
 
 
 def _rotate(q: list[float], v: list[float]) -> list[float]:
