@@ -14,6 +14,16 @@ the errors are 0.04-0.16° RMS in tilt and 0.1-1.1° in heading (UGVs: turning,
 magnetometer); NEES per robot 5-114 (seed 0, 25 s, as here: 204, 97, 5.5). Kept as
 a strict xfail: it turns into a failure the day the covariance becomes consistent,
 and then the mark goes.
+
+Where the errors come from (seed 0, 60 s, RMS [deg] roll / pitch / heading per window;
+reported σ 0.036 / 0.037 / 0.11 throughout): 8-20 s 0.08/0.05/1.79, 0.22/0.13/1.07,
+0.08/0.04/0.09 (robots 1-3; heading means +1.7° and +1.0°); 20-40 s 0.04/0.03/0.31,
+0.04/0.08/0.42, 0.03/0.03/0.21; 40-60 s 0.03/0.03/0.18, 0.04/0.08/0.47, 0.04/0.07/0.15.
+Most of the NEES is the start-up transient (heading initialised from one magnetometer
+sample, ~1° of noise at these figures, decaying with the heading time constant of the
+fixed gain), which a covariance propagated with the gain actually used (P⁺ = Φ P Φᵀ + W,
+Φ = (I − KC)F, from an initial P of one sample's noise) would report; after it heading
+is still 1.5-4x σ (moving robots), which needs more than propagation.
 """
 
 from __future__ import annotations
