@@ -15,6 +15,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/Track.msg"
   "msg/CompactTrack.msg"
   "msg/TrackList.msg"
+  "msg/RelayIncrements.msg"
   DEPENDENCIES std_msgs geometry_msgs
 )
 

@@ -120,12 +120,15 @@ from relloc_fuser.core.tracks import TrackList
 from relloc_fuser.latency import LatencyQueue
 from relloc_fuser.msg_conv import (
     estimates_to_msg,
+    increments_from_msg,
+    increments_to_msg,
     sec_to_stamp,
     signed_list_from_msg,
     signed_list_to_msg,
     stamp_to_sec,
 )
 from relloc_msgs.msg import RangeBearing, RangeBearingArray, RelativePose, RelativePoseArray
+from relloc_msgs.msg import RelayIncrements as RelayIncrementsMsg
 from relloc_msgs.msg import TrackList as TrackListMsg
 
 _PROB = FloatingPointRange(from_value=0.0, to_value=1.0, step=0.0)
@@ -165,8 +168,15 @@ _PARAMETERS: list[tuple[str, object, str, object]] = [
     (
         "fusion",
         _LIB.fusion,
-        "fusion of peer tracks: 'ci' (eq. 5.10), 'sd' (eq. 5.9) or 'ici' (inverse CI)",
+        "fusion of peer tracks: 'ci' (eq. 5.10), 'sd' (eq. 5.9), 'ici' (inverse CI) or "
+        "'relay' (CI plus the measurement relay on /relloc/increments, issue 16)",
         None,
+    ),
+    (
+        "relay_rate",
+        10.0,
+        "rate [Hz] of the increment packets on /relloc/increments (fusion 'relay')",
+        _RATE,
     ),
     (
         "local_update",
@@ -514,6 +524,17 @@ class FuserNode(Node):
             self.create_timer(1.0 / rate, self._publish_estimates)
         else:  # on update: once per batch of inputs that applied an own measurement
             self.inputs.after_batch = self._publish_if_updated
+        #: fusion="relay": increment packets on /relloc/increments (core/relay.py, issue 16)
+        self.increments_sent = 0
+        if self.params.fusion == "relay":
+            relay_rate = float(g("relay_rate").value)
+            self._limits["increments"] = RateLimiter(
+                relay_rate * 16.0, burst=max(10.0, 2.0 * relay_rate)
+            )
+            self.inc_pub = self.create_publisher(RelayIncrementsMsg, "/relloc/increments", tq)
+            # increments never move the fuser's time: no stamp (as the lists)
+            sub(RelayIncrementsMsg, "/relloc/increments", self._on_increments, tq, stamp=None)
+            self.create_timer(1.0 / relay_rate, self._send_increments)
         self.create_timer(1.0, self._diagnostics)
 
     # -- time ---------------------------------------------------------------
@@ -794,6 +815,38 @@ class FuserNode(Node):
             return
         self.lists_sent += 1
         self.bytes_sent += len(serialize_message(msg))
+
+    @guarded("increments")
+    def _on_increments(self, msg: RelayIncrementsMsg) -> None:
+        """A peer's increment packet (fusion="relay"): authenticated, unpacked, logged.
+
+        Refusals are counted with the list intake's (``increments_<reason>``);
+        duplicates and late increments are the relay filter's counters.
+        """
+        if msg.sender_id == self.robot_id:
+            return  # own packet, echoed by DDS
+        try:
+            self._budget("increments")
+        except Rejected:
+            self.intake.count("increments_rate_exceeded")
+            return
+        k = self.key
+        got = increments_from_msg(msg, k.secret if k else None, k.key_id if k else 0)
+        if isinstance(got, str):
+            self.intake.count(f"increments_{got}")
+            return
+        self.fuser.receive_increments(got)
+
+    @guarded("increments")
+    def _send_increments(self) -> None:
+        self._drain_inputs()
+        pkt = self.fuser.increment_packet()
+        if pkt is None or not pkt.increments:
+            return
+        k = self.key
+        msg = increments_to_msg(pkt, self.frame, k.secret if k else None, k.key_id if k else 0)
+        if publish_finite(self, self.inc_pub, msg, "increments_out"):
+            self.increments_sent += len(pkt.increments)
 
     @guarded("publish")
     def _publish_if_updated(self) -> None:

@@ -16,9 +16,11 @@ from geometry_msgs.msg import Point, Quaternion
 
 from relloc_fuser.core.fuser import Estimate
 from relloc_fuser.core.intake import SignedList, seal, split_stamp
+from relloc_fuser.core.relay import IncrementPacket, PackedIncrements, pack, unpack
 from relloc_fuser.core.tracks import TrackList
 from relloc_msgs.msg import CompactTrack as CompactTrackMsg
 from relloc_msgs.msg import RelativePose, RelativePoseArray
+from relloc_msgs.msg import RelayIncrements as RelayIncrementsMsg
 from relloc_msgs.msg import Track as TrackMsg
 from relloc_msgs.msg import TrackList as TrackListMsg
 
@@ -49,6 +51,57 @@ def track_list_from_msg(msg: TrackListMsg) -> TrackList:
     (``base_sequence`` > 0) gives only the tracks it carries.
     """
     return signed_list_from_msg(msg).to_track_list()
+
+
+def increments_to_msg(
+    pkt: IncrementPacket, frame_id: str, secret: bytes | None = None, key_id: int = 0
+) -> RelayIncrementsMsg:
+    """Increment packet (fusion="relay") → relloc_msgs/RelayIncrements, signed with secret."""
+    p = pack(pkt)
+    msg = RelayIncrementsMsg()
+    msg.header.stamp = sec_to_stamp(max(p.stamp, 0.0))
+    msg.header.frame_id = frame_id
+    msg.sender_id = p.sender_id
+    msg.origin, msg.sequence, msg.stamp = p.origin, p.sequence, p.stamps
+    msg.kind, msg.target, msg.values, msg.peers = p.kind, p.target, p.values, p.peers
+    if secret is not None:
+        msg.key_id = key_id
+        msg.auth_tag = list(_packed(msg).sign(secret))
+    return msg
+
+
+def _packed(msg: RelayIncrementsMsg) -> PackedIncrements:
+    return PackedIncrements(
+        int(msg.sender_id),
+        stamp_to_sec(msg.header.stamp),
+        np.asarray(msg.origin, np.uint16),
+        np.asarray(msg.sequence, np.uint32),
+        np.asarray(msg.stamp, np.float64),
+        np.asarray(msg.kind, np.uint8),
+        np.asarray(msg.target, np.uint16),
+        np.asarray(msg.values, np.float32),
+        np.asarray(msg.peers, np.uint16),
+    )
+
+
+def increments_from_msg(
+    msg: RelayIncrementsMsg, secret: bytes | None = None, key_id: int = 0
+) -> IncrementPacket | str:
+    """relloc_msgs/RelayIncrements → IncrementPacket, or the reason it is refused.
+
+    With a team key: ``unsigned``, ``wrong_key`` or ``forged`` unless the tag
+    verifies. Replays need no session check: every increment is fused once by
+    (origin, sequence), and one older than the relay log is refused as late.
+    """
+    p = _packed(msg)
+    if secret is not None:
+        if msg.key_id == 0 or len(msg.auth_tag) == 0:
+            return "unsigned"
+        if int(msg.key_id) != key_id:
+            return "wrong_key"
+        if not p.verify(secret, bytes(msg.auth_tag)):
+            return "forged"
+    return unpack(p)
 
 
 def signed_list_to_msg(env: SignedList, frame_id: str) -> TrackListMsg:

@@ -24,6 +24,7 @@ RELLOC_TYPES = {
     'RawSensorFrame',
     'RelativePose',
     'RelativePoseArray',
+    'RelayIncrements',
     'Track',
     'TrackList',
 }

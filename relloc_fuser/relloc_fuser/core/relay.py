@@ -65,6 +65,8 @@ from __future__ import annotations
 
 import bisect
 import copy
+import hashlib
+import hmac
 import math
 from collections import Counter
 from dataclasses import dataclass
@@ -532,3 +534,100 @@ def _without(ekf: CentralizedEKF, gone: list[int]) -> CentralizedEKF:
     out.q = {r: ekf.q[r] for r in ids}
     out.t = ekf.t
     return out
+
+
+# ----------------------------------------------------------------------------- wire form
+#: the most increments one packet may carry (a receiver refuses more: ``too_many``)
+MAX_PACKET_INCREMENTS = 20000
+
+
+@dataclass(frozen=True)
+class PackedIncrements:
+    """The arrays of relloc_msgs/RelayIncrements (see the .msg for units)."""
+
+    sender_id: int
+    stamp: float
+    origin: NDArray[np.uint16]
+    sequence: NDArray[np.uint32]
+    stamps: NDArray[np.float64]
+    kind: NDArray[np.uint8]
+    target: NDArray[np.uint16]
+    values: NDArray[np.float32]
+    peers: NDArray[np.uint16]
+
+    def canonical_bytes(self) -> bytes:
+        """What the HMAC covers: a domain tag, the sender, its stamp and every array."""
+        parts = [
+            b"relloc RelayIncrements v1",
+            int(self.sender_id).to_bytes(2, "big"),
+            np.float64(self.stamp).tobytes(),
+        ]
+        for a, dt in (
+            (self.origin, "<u2"),
+            (self.sequence, "<u4"),
+            (self.stamps, "<f8"),
+            (self.kind, "u1"),
+            (self.target, "<u2"),
+            (self.values, "<f4"),
+            (self.peers, "<u2"),
+        ):
+            b = np.asarray(a, dtype=dt).tobytes()
+            parts += [len(b).to_bytes(4, "big"), b]
+        return b"".join(parts)
+
+    def sign(self, secret: bytes) -> bytes:
+        return hmac.new(secret, self.canonical_bytes(), hashlib.sha256).digest()
+
+    def verify(self, secret: bytes, tag: bytes) -> bool:
+        return hmac.compare_digest(self.sign(secret), bytes(tag))
+
+
+def pack(pkt: IncrementPacket) -> PackedIncrements:
+    """IncrementPacket → the message's arrays (values as float32)."""
+    incs = pkt.increments
+    return PackedIncrements(
+        int(pkt.sender_id),
+        float(pkt.stamp),
+        np.array([i.origin for i in incs], np.uint16),
+        np.array([i.sequence for i in incs], np.uint32),
+        np.array([i.t for i in incs], np.float64),
+        np.array([i.kind for i in incs], np.uint8),
+        np.array([i.target for i in incs], np.uint16),
+        np.array([v for i in incs for v in i.values], np.float32),
+        np.array(pkt.peers, np.uint16),
+    )
+
+
+def unpack(p: PackedIncrements) -> IncrementPacket | str:
+    """The message's arrays → IncrementPacket, or the reason it is malformed.
+
+    Lengths must agree (one entry per increment, 8 or 9 values by kind); each
+    increment is checked again (:meth:`Increment.valid`) when the filter logs it.
+    """
+    n = len(p.origin)
+    if n > MAX_PACKET_INCREMENTS or len(p.peers) > 256:
+        return "too_many"
+    if not (len(p.sequence) == len(p.stamps) == len(p.kind) == len(p.target) == n):
+        return "bad_shape"
+    if not (1 <= int(p.sender_id) <= 65535 and math.isfinite(float(p.stamp))):
+        return "bad_sender"
+    kinds = np.asarray(p.kind, int)
+    if np.any((kinds != ODOM) & (kinds != SIGHT)):
+        return "bad_kind"
+    sizes = np.where(kinds == ODOM, _N_VALUES[ODOM], _N_VALUES[SIGHT])
+    if int(sizes.sum()) != len(p.values):
+        return "bad_shape"
+    ends = np.cumsum(sizes)
+    vals = np.asarray(p.values, np.float64)
+    incs = tuple(
+        Increment(
+            int(p.origin[k]),
+            int(p.sequence[k]),
+            float(p.stamps[k]),
+            int(kinds[k]),
+            int(p.target[k]),
+            tuple(float(v) for v in vals[ends[k] - sizes[k] : ends[k]]),
+        )
+        for k in range(n)
+    )
+    return IncrementPacket(int(p.sender_id), float(p.stamp), incs, tuple(int(x) for x in p.peers))
