@@ -103,6 +103,12 @@ def registry(seed: int) -> list[Bench]:
             ["--quick"],
         ),
         Bench(
+            "relay_bandwidth",
+            "fusion=relay bytes/s per robot for 5-100 robots (increment packets + compact "
+            "list) beside the raw relay of all measurements (reads scale.json: after scale)",
+            [py, f"{b}/relay_bandwidth.py"],
+        ),
+        Bench(
             "team_dds",
             "12 fuser_node processes over DDS: convergence, list backlog, CPU per node",
             [py, f"{b}/team_dds.py", "--domain-id", "193", *s],
@@ -199,6 +205,14 @@ def registry(seed: int) -> list[Bench]:
             "distributed fuser vs centralized EKF: thesis §5.4.3 MC, §5.4.2, §6.3.2, MRCLAM 6",
             [py, f"{b}/accuracy.py", "--workers", "1", *s],
             ["--quick"],
+        ),
+        Bench(
+            "fusion_modes",
+            "issue 16: CI, SD, ICI and the measurement relay vs the centralized EKF "
+            "(§5.4.3 MC, §5.4.2 multi-rate): RMSE ratios, ANEES in band",
+            [py, f"{b}/fusion_modes.py", "--workers", "1", "--modes", "ci,sd,ici,relay", *s],
+            ["--quick"],
+            timeout_s=3300.0,
         ),
     ]
 

@@ -804,7 +804,7 @@ class FuserNode(Node):
         self._fuse_due()
         if self.fuser.t is None:
             return
-        lst = self.fuser.track_list()
+        lst = self.fuser.track_list(increments=False)  # fusion=relay: in RelayIncrements
         tracks, base = self.delta.encode(lst)
         if tracks is not lst.tracks:
             lst = replace(lst, tracks=tracks)

@@ -53,6 +53,7 @@ def test_relay_packets_out_and_in(node: FuserNode) -> None:
         o.twist.twist.linear.x = 0.2
         node._on_odom(o)
     node._release_odometry(t0 + 10.0)
+    node._broadcast()  # the list must not take the queued increments (TrackList has no field)
     node._send_increments()
     assert sent, "no increment packet published"
     out = increments_from_msg(sent[-1], SECRET, KEY.key_id)

@@ -740,8 +740,13 @@ class Fuser:
     # communication
     # ------------------------------------------------------------------
 
-    def track_list(self, t: float | None = None) -> TrackList:
-        """The list F^l broadcasts (its tracks x^{l,j} and x^{l,l*}) at t (default: now)."""
+    def track_list(self, t: float | None = None, increments: bool = True) -> TrackList:
+        """The list F^l broadcasts (its tracks x^{l,j} and x^{l,l*}) at t (default: now).
+
+        ``fusion="relay"``: with ``increments`` the list also carries the queued
+        increments (library exchange); a sender whose lists cannot carry them
+        (relloc_msgs/TrackList: fuser_node sends them in RelayIncrements) passes False.
+        """
         if t is not None:
             self.advance(t)
         self.sequence += 1
@@ -753,7 +758,7 @@ class Fuser:
         lst = TrackList(
             self.id, self.sequence, float(self.t or 0.0), tuple(data), self.shared.frame
         )
-        if self.relay is not None:
+        if self.relay is not None and increments:
             lst = dataclasses.replace(
                 lst, increments=self.relay.take_outgoing(), peers=self._peers()
             )

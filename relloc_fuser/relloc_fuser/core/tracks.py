@@ -378,6 +378,7 @@ class TrackList:
         per_track = 2 + 1 + 8 + 8 * 8 + 64 * 8 + 1 + 4  # fields + alignment
         frame = 4 + len(self.navigation_frame.encode("utf-8")) + 1
         relay = 0
-        if self.increments or self.peers:  # fusion="relay" only (relloc_msgs: not yet on the wire)
+        # fusion="relay", library exchange (fuser_node sends increments in RelayIncrements)
+        if self.increments or self.peers:
             relay = 8 + sum(inc.wire_bytes() for inc in self.increments) + 2 * len(self.peers)
         return 24 + 24 + 2 + 4 + 4 + 4 + 4 + frame + len(self.tracks) * per_track + relay
