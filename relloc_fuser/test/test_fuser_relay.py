@@ -244,3 +244,39 @@ def test_fuser_relay_mode_packets() -> None:
     assert lst.increments == () and lst.wire_bytes() > 0  # the packet emptied the queue
     with pytest.raises(ValueError):
         FuserParams(fusion="bogus")
+
+
+def test_fuser_relays_to_a_peer_that_does_not_hear_the_origin() -> None:
+    """Chain 3 - 2 - 1: robot 2 relays 3's increments to 1 (1 is not among 3's peers)
+    and does not relay 1's own back to 1; a fully connected pair relays nothing."""
+    p = FuserParams(fusion="relay")
+    f = {r: Fuser(r, p) for r in (1, 2, 3)}
+    links = {(1, 2), (2, 1), (2, 3), (3, 2)}
+    for k in range(30):
+        t = k * DT
+        for r in f.values():
+            r.odometry(t, np.array([0.1, 0.0, 0.0]), 0.0)
+        if k % 5 == 4:
+            lists = {r: f[r].track_list() for r in f}
+            for s, d in links:
+                f[d].fuse(lists[s])
+            pkts = {r: f[r].increment_packet() for r in f}
+            for s, d in links:
+                pkt = pkts[s]
+                assert pkt is not None
+                f[d].receive_increments(pkt)
+    relay1 = f[1].relay
+    relay3 = f[3].relay
+    assert relay1 is not None and relay3 is not None
+    origins1 = {inc.origin for _, inc in relay1.events}
+    origins3 = {inc.origin for _, inc in relay3.events}
+    assert origins1 == {1, 2, 3} and origins3 == {1, 2, 3}
+    # every one of 3's 30 increments reached 1 through 2, except the last batch still
+    # queued at 2 for its next packet; 2's broadcast also echoes 1's own ones (for 3) back
+    # to 1, where they are duplicates
+    relay2 = f[2].relay
+    assert relay2 is not None
+    n3 = sum(1 for _, inc in relay1.events if inc.origin == 3)
+    assert n3 + sum(1 for inc in relay2.forward if inc.origin == 3) == 30, n3
+    own1 = sum(1 for _, inc in relay1.events if inc.origin == 1)
+    assert 0 < relay1.counters["increment_duplicate"] <= own1

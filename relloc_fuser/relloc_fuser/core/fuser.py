@@ -760,7 +760,7 @@ class Fuser:
         )
         if self.relay is not None and increments:
             lst = dataclasses.replace(
-                lst, increments=self.relay.take_outgoing(), peers=self._peers()
+                lst, increments=self.relay.take_outgoing(self._relay_wanted), peers=self._peers()
             )
         return strip_navigation(lst) if self.await_navigation_pose else lst
 
@@ -930,7 +930,8 @@ class Fuser:
         """The increments queued since the last list or packet (``fusion="relay"``), or None."""
         if self.relay is None or self.t is None:
             return None
-        return IncrementPacket(self.id, float(self.t), self.relay.take_outgoing(), self._peers())
+        incs = self.relay.take_outgoing(self._relay_wanted)
+        return IncrementPacket(self.id, float(self.t), incs, self._peers())
 
     def receive_increments(self, pkt: IncrementPacket) -> int:
         """Log a peer's increment packet; returns the increments newly logged.
@@ -957,23 +958,29 @@ class Fuser:
     def _relay_receive(
         self, sender: int, increments: tuple[Increment, ...], peers: tuple[int, ...]
     ) -> None:
-        """Log the increments of an accepted list; queue for relaying those a peer lacks.
+        """Log the increments of an accepted list or packet; keep them for relaying.
 
-        Origin j's increment is relayed iff a peer p heard within 3 s (p ≠ j)
-        does not list j among the peers it hears itself: two-hop (and, by
-        repetition, multi-hop) delivery without flooding a fully connected team.
+        Which are relayed is decided when the next packet or list is built
+        (:meth:`_relay_wanted`).
         """
         assert self.relay is not None and self.t is not None
         self._peers_of[sender] = frozenset(int(p) for p in peers[:256])
-        near = [
-            p for p, s in self.last_exchange.items() if self.t - s <= 3.0 and p in self._peers_of
-        ]
         for inc in increments[:20000]:
             if not isinstance(inc, Increment):
                 self.rejected["increment_invalid"] += 1
                 continue
-            fwd = any(p != inc.origin and inc.origin not in self._peers_of[p] for p in near)
-            self.relay.add(inc, relay=fwd)
+            self.relay.add(inc, relay=True)
+
+    def _relay_wanted(self, origin: int) -> bool:
+        """Relay origin j's increments iff a peer p heard within 3 s (p ≠ j) does not list
+        j among the peers it hears itself: two-hop (and, by repetition, multi-hop)
+        delivery without flooding a fully connected team."""
+        now = float(self.t or 0.0)
+        return any(
+            p != origin and p in self._peers_of and origin not in self._peers_of[p]
+            for p, s in self.last_exchange.items()
+            if now - s <= 3.0
+        )
 
     def _relay_enter(self) -> None:
         """Robots the relay filter can take over: CI estimate converged, odometry relayed."""

@@ -69,6 +69,7 @@ import hashlib
 import hmac
 import math
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -276,9 +277,12 @@ class RelayFilter:
         self._own_seq += 1
         self._own(sight_increment(self.l, self._own_seq, t, target, z, R))
 
-    def take_outgoing(self) -> tuple[Increment, ...]:
-        """Own increments since the last list, then those to relay; both queues emptied."""
-        out = tuple(self.outbox) + tuple(self.forward)
+    def take_outgoing(self, relay: Callable[[int], bool] | None = None) -> tuple[Increment, ...]:
+        """Own increments since the last list, then the received ones ``relay(origin)``
+        says a peer lacks (None: all); both queues emptied. Deciding at send time uses
+        the newest knowledge of who hears whom."""
+        fwd = [i for i in self.forward if relay is None or relay(i.origin)]
+        out = tuple(self.outbox) + tuple(fwd)
         self.outbox, self.forward = [], []
         return out
 
