@@ -163,3 +163,38 @@ def test_every_filter_type_tracks_case_1(kind):
     assert e.report.configuration == "S1-Star"
     assert np.all(np.linalg.eigvalsh(e.pose_cov6) >= -1e-12) and e.pose_cov6[5, 5] > 0.0
     np.testing.assert_allclose(np.linalg.norm(e.q_wxyz), 1.0)
+
+
+def test_slow_start_gets_its_heading_from_the_fixes_that_follow():
+    """A target still over its first window starts at θ = 0 (uniform variance); once it
+    drives, a fit over the following fixes restarts it with its heading (issue 14)."""
+
+    def still_then_drive(t):
+        return (np.zeros(3) if t < 2.0 else np.array([0.4, 0.0, 0.0])), 0.0
+
+    data = generate_case(0, 8.0, target=still_then_drive, target_start=(3.0, 1.0, 0.0, 2.5))
+    tr = RelPoseTracker()
+    _feed(tr, data, until=1.9)
+    (e,) = tr.estimates()
+    assert tr.accepted["lemma3_initialisations"] == 0
+    assert e.P[3, 3] == pytest.approx(np.pi**2 / 3.0, rel=0.2) and e.status != STATUS_TRACKING
+    _feed(tr, data, seed=1)
+    (e,) = tr.estimates()
+    assert tr.accepted["heading_reinitialisations"] == 1
+    err = abs((e.x[3] - data.x[-1, 3] + np.pi) % (2 * np.pi) - np.pi)
+    assert err < 3.0 * np.sqrt(e.P[3, 3]) and err < 0.3
+    assert e.status == STATUS_TRACKING
+
+
+def test_tracking_needs_a_forward_speed_beyond_its_uncertainty():
+    """S2-Star (no target velocity) counts as observable only when the estimated forward
+    speed exceeds twice its σ: an unknown speed does not make the heading observable."""
+    data = generate_case(1, 0.0)  # one fix: the prior speed 0.5 ± 1 m/s
+    tr = RelPoseTracker(TrackerConfig(init_window=0.0, initial_speed=0.5))
+    _feed(tr, data)
+    (e,) = tr.estimates()
+    # forward speed above speed_eps (the unshrunk estimate counted as observable before)
+    # but within twice its σ
+    assert 0.05 < e.x[4] < 2.0 * np.sqrt(e.P[4, 4])
+    assert e.status == STATUS_UNOBSERVABLE
+    assert any("v_ix = 0" in r for r in e.report.reasons)

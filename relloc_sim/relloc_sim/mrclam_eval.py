@@ -1038,6 +1038,34 @@ def markdown(summary: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def relpose_section(
+    ds: Any, calib: Calibration, settings: Settings, target_velocities: str, log: Any = None
+) -> dict[str, Any]:
+    """relative_pose_node (one tracker per robot, shipped YAML) on the same data, scored at
+    the same 1 Hz samples as the fusers (:mod:`relloc_sim.mrclam_relpose`)."""
+    from relloc_sim.mrclam_relpose import run_relpose, summarize_relpose
+
+    t_end = ds.end_time if settings.duration is None else ds.start_time + settings.duration
+    t0 = min(float(r.odom_t[0]) for r in ds.robots.values())
+    ts = np.arange(t0 + 0.5 / settings.sample_rate, t_end, 1.0 / settings.sample_rate)
+    if settings.score_window is not None:
+        w0, w1 = settings.score_window
+        ts = ts[(ts >= ds.start_time + w0) & (ts < ds.start_time + w1)]
+    if log is not None:
+        log(f"relative_pose_node: target velocities {target_velocities}")
+    res = run_relpose(
+        ds,
+        calib,
+        t_end,
+        ts,
+        target_velocities=target_velocities,
+        exchange_rate=settings.exchange_rate,
+    )
+    out = summarize_relpose(res)
+    out["target_velocities"] = target_velocities
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("dataset", help="MRCLAM sub-dataset directory (e.g. .../MRCLAM_Dataset6)")
@@ -1065,6 +1093,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--max-position-std", type=float, default=1.0, help="[m] fuser track-drop σ")
     ap.add_argument(
         "--exchange-rate", type=float, default=1.0, help="[Hz] track lists between the fusers"
+    )
+    ap.add_argument(
+        "--relpose-target-velocities",
+        choices=("none", "track_lists", "off"),
+        default="none",
+        help="relative_pose_node section: the node's default, no neighbour velocities "
+        "(default); track_lists: neighbour velocities as the fusers exchange them (dataset 6 "
+        "first half: TRACKING on 4 %% of samples at 0.77 rad heading RMSE, ANEES 10.9 there, "
+        "so not the default); off: section not run",
     )
     ap.add_argument(
         "--shared",
@@ -1107,10 +1144,18 @@ def main(argv: list[str] | None = None) -> int:
 
     res = run(ds, calib, settings, log)
     summary = summarize(res, calib, settings)
+    if args.relpose_target_velocities != "off":
+        summary["relative_pose_node"] = relpose_section(
+            ds, calib, settings, args.relpose_target_velocities, log
+        )
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     write_json(out.with_suffix(".json"), summary)
     md = markdown(summary)
+    if "relative_pose_node" in summary:
+        from relloc_sim.mrclam_relpose import markdown_relpose
+
+        md += "\n".join(markdown_relpose(summary["relative_pose_node"])) + "\n"
     out.with_suffix(".md").write_text(md)
     print(md)
     return 0

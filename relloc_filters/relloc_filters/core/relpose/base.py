@@ -132,6 +132,17 @@ class RelPoseFilter(ABC):
 
     #: short name used by the node's ``filter_type`` parameter.
     kind: str = ""
+    #: Schmidt (consider) update of the heading: while True no correction changes θ̂
+    #: (its row of the gain is zero), so θ keeps its prior and the process noise. Set by
+    #: the tracker while a target's heading is uninitialised (started at θ̂ = 0 with the
+    #: uniform variance π²/3): linearised at a heading that may be π off, a correction
+    #: reads heading information from velocity estimates that are themselves
+    #: insignificant, and the variance collapses without the heading being known
+    #: (a still target of the §4.4.1 simulation started at θ̂ = 0, 2.45 rad off: σ_θ
+    #: 1.8 → 0.8 rad within 0.25 s of its fixes).
+    #: Honoured by the 2.5D EKF/IEKF (:class:`Kalman25Filter`); the ssIEKF and the SE(3)
+    #: IEKF ignore it.
+    consider_heading: bool = False
 
     def __init__(self, t0: float) -> None:
         self.t = float(t0)
@@ -289,6 +300,10 @@ class Kalman25Filter(RelPoseFilter):
             raise GateRejected(nis, self.gate)
         # K = P Cᵀ (C P Cᵀ + N R Nᵀ)⁻¹  (thesis §3.3.7 / §4.3.2 filter summary)
         K = np.linalg.solve(S, C @ self.P).T
+        if self.consider_heading:
+            # Schmidt (consider) update: θ is not corrected; the Joseph form below is
+            # the exact covariance for any gain, so P stays that of this estimator
+            K[ITH, :] = 0.0
         self._inject(K @ z)
         I_KC = np.eye(STATE_DIM) - K @ C
         P = I_KC @ self.P @ I_KC.T + K @ NRNt @ K.T

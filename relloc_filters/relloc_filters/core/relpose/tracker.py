@@ -40,7 +40,17 @@ detection and dropped after ``drop_after`` seconds without a fix. It
   a start only uses sightings that the observer's own motion history covers; no
   filter is predicted over more than ``max_prediction_gap`` (its target is dropped);
 * classifies observability per target (:mod:`relloc_filters.core.observability`,
-  ``Availability.nonholonomic`` per target) and derives the published status.
+  ``Availability.nonholonomic`` per target) and derives the published status:
+  TRACKING needs the heading σ below ``converged_heading_std`` *and* Table 3.3's
+  condition met, read on the estimate with its uncertainty (without a communicated
+  velocity, S2-Star needs the forward speed beyond twice its σ);
+* starts a target's heading only from motion its fixes show (issue 14): a Lemma-3
+  line fit gives a heading only when the fitted speed is significant (twice its σ,
+  which comes from the fixes' covariances as well as the residuals); otherwise the
+  track starts at θ̂ = 0 with the uniform variance π²/3 as a *consider* state (no
+  correction changes it, so its variance cannot collapse on linearisation artefacts;
+  communicated velocities are held), and the heading comes from a fit over the
+  fixes that follow (``heading_reinitialisations``) once the target moves.
 
 All times are data times [s] (message stamps). Events may arrive out of
 order within ``buffer_horizon`` (rewind and replay,
@@ -236,6 +246,46 @@ _IDX6 = [0, 1, 2, 5]
 _MAX_U_HIST = 4096
 
 
+#: a window's fitted speed must exceed this many of its standard deviations to give a
+#: heading (Lemma 3 needs v_ix ≠ 0; a speed within the fit noise gives a random chord
+#: direction), and the target's estimated forward speed must exceed its σ this many times
+#: for S2-Star to count as observable when the status is derived
+_SPEED_SIGMAS = 2.0
+#: [rad²/s²] prior variance of a new target's turn rate (initial_state's default)
+_VAR_OMEGA0 = 0.25
+
+
+def _line_fit(
+    ts: FloatArray,
+    q: FloatArray,
+    Rs: list[FloatArray],
+    poses: list[tuple[FloatArray, float]],
+) -> tuple[FloatArray, FloatArray, float]:
+    """Least-squares velocity ``w`` (3,) [m/s] of fixes ``q`` (n, 3) at ``ts`` (n,), all in
+    {L*}(ts[0]); its horizontal covariance Σ_w (2, 2) [m²/s²]; horizontal speed [m/s].
+
+    Σ_w = Σ_k tc_k² R_k / (Σ_k tc_k²)² from the fixes' own covariances ``Rs`` (3, 3), rotated
+    into {L*}(ts[0]) with the observer yaw of ``poses`` (a camera's range and bearing
+    errors differ by an order of magnitude: a target crossing the line of sight shows its
+    direction far better than one moving along it), scaled up by the variance of unit
+    weight of the residuals (χ² / 2(n − 2)) when they scatter more than the R_k say.
+    """
+    tc = ts - ts.mean()
+    stt = float(tc @ tc)
+    w = (tc @ (q - q.mean(axis=0))) / stt  # least-squares slope [m/s]
+    res = q - q.mean(axis=0) - np.outer(tc, w)
+    Sigma = np.zeros((2, 2))
+    chi2 = 0.0
+    for k, ((_, psi), Rk) in enumerate(zip(poses, Rs)):
+        Rl = (rot_z(psi) @ Rk @ rot_z(psi).T)[:2, :2]
+        Sigma += tc[k] ** 2 * Rl
+        chi2 += float(res[k, :2] @ np.linalg.solve(Rl, res[k, :2]))
+    Sigma /= stt**2
+    if len(ts) > 2:
+        Sigma *= max(1.0, chi2 / (2.0 * (len(ts) - 2)))
+    return w, Sigma, math.hypot(float(w[0]), float(w[1]))
+
+
 def make_filter(cfg: TrackerConfig, t: float, x0: FloatArray, P0: FloatArray) -> RelPoseFilter:
     """The filter selected by ``cfg.filter_type`` initialised at (x0, P0)."""
     noise = NoiseModel(q=np.array(cfg.process_noise))
@@ -299,6 +349,8 @@ class RelPoseTracker:
         self.w_l3 = np.zeros(3)
         self.latest_t = -math.inf
         self._pending: dict[int, list[tuple[float, FloatArray, FloatArray]]] = {}
+        # fixes of tracks started without a heading, for its later fit (_reinit_heading)
+        self._heading_windows: dict[int, list[tuple[float, FloatArray, FloatArray]]] = {}
         self._u_hist: deque[tuple[float, FloatArray]] = deque(maxlen=_MAX_U_HIST)
         # communicated velocities (t, v (3) in {I*}, ω, var of v along x, y) of
         # holonomic targets, kept for their initialisation (also before their first fix)
@@ -464,6 +516,8 @@ class RelPoseTracker:
         for tid in [k for k, pend in self._pending.items() if pend and pend[-1][0] < horizon]:
             del self._pending[tid]
             self.accepted["pending_expired"] += 1
+        for tid in [k for k in self._heading_windows if k not in self.tracks]:
+            del self._heading_windows[tid]
 
     def _room_for_target(self, t: float) -> bool:
         """True if a new target may get a filter (or a pending window): below
@@ -568,6 +622,8 @@ class RelPoseTracker:
             tr.buf.add_nonholonomic(t, self.cfg.nonholonomic_variance)
         tr.last_fix = max(tr.last_fix, t)
         self.accepted["range_bearing"] += 1
+        if target_id in self._heading_windows:
+            self._reinit_heading(t, target_id, y, R)
         return True
 
     # ------------------------------------------------------ initialisation
@@ -614,23 +670,89 @@ class RelPoseTracker:
         ts = np.array([e[0] for e in pend])
         poses = self._own_poses(ts)
         q = np.array([pl + rot_z(psi) @ yk for (pl, psi), (_, yk, _) in zip(poses, pend)])
-        tc = ts - ts.mean()
-        w = (tc @ (q - q.mean(axis=0))) / float(tc @ tc)  # least-squares slope [m/s]
-        res = q - q.mean(axis=0) - np.outer(tc, w)
-        var_w = float(np.sum(res[:, :2] ** 2)) / max(len(ts) - 2, 1) / float(tc @ tc)
-        speed = math.hypot(float(w[0]), float(w[1]))
+        w, Sigma_w, speed = _line_fit(ts, q, [e[2] for e in pend], poses)
         if not nonhol:
+            var_w = 0.5 * float(np.trace(Sigma_w))
             self._start_holonomic(t, tid, y, R, ts, poses[-1][1], w, var_w, speed)
             return
-        if speed < self.cfg.init_min_speed:
+        fit = self._forward_heading(ts, w, Sigma_w, speed, poses[-1][1])
+        if fit is None:
+            # no heading yet: position (and speed) tracked, θ a consider state until the
+            # fixes that follow give it (_reinit_heading)
             self._create(t, tid, y, R, 0.0, math.pi**2 / 3.0, self.cfg.initial_speed, None)
+            if self.cfg.filter_type in ("iekf", "ekf"):  # the ones that honour it
+                self.tracks[tid].buf.filter.consider_heading = True
+            self._heading_windows[tid] = []
             return
-        # heading of the chord (≈ mid-window heading) in the observer frame at t
-        theta = math.atan2(float(w[1]), float(w[0])) - poses[-1][1]
-        # variance: fit noise plus a turn of up to 1 rad/s over half the window
-        var_th = var_w / speed**2 + (0.5 * self.cfg.init_window) ** 2
+        theta, var_th = fit
         self._create(t, tid, y, R, theta, var_th, speed, float(w[2]))
         self.accepted["lemma3_initialisations"] += 1
+
+    def _forward_heading(
+        self, ts: FloatArray, w: FloatArray, Sigma_w: FloatArray, speed: float, psi_obs: float
+    ) -> tuple[float, float] | None:
+        """(θ, var θ) at ts[-1] in {L*}(ts[-1]) from a window's fitted velocity ``w`` (3,)
+        and its covariance ``Sigma_w`` (2, 2), both in {L*}(ts[0]), assuming forward motion
+        (Lemma 3, v_ix > 0); None when the target is slower than ``init_min_speed`` or its
+        speed is not significant (below :data:`_SPEED_SIGMAS` standard deviations of the
+        fit along its direction)."""
+        if speed <= 0.0:
+            return None
+        d = np.array([w[0], w[1]]) / speed
+        n = np.array([-d[1], d[0]])
+        if speed < max(self.cfg.init_min_speed, _SPEED_SIGMAS * math.sqrt(float(d @ Sigma_w @ d))):
+            return None
+        # heading of the chord (≈ mid-window heading) in the observer frame at ts[-1]
+        theta = math.atan2(float(w[1]), float(w[0])) - psi_obs
+        # variance: the fit's across-track noise, plus the turn over half the window at
+        # the new filter's prior turn-rate σ (initial_state's var_omega, 0.5 rad/s)
+        span = float(ts[-1] - ts[0])
+        return theta, float(n @ Sigma_w @ n) / speed**2 + _VAR_OMEGA0 * (0.5 * span) ** 2
+
+    def _reinit_heading(self, t: float, tid: int, y: FloatArray, R: FloatArray) -> None:
+        """Heading of a track started without one (slow over its first window), from
+        the fixes that follow (Lemma 3, forward motion, as :meth:`_start_track`).
+
+        While the track's heading σ is above ``converged_heading_std`` its fixes are kept
+        (the own-motion history window, like a pending window); once they span
+        ``init_window`` and the fitted forward speed is significant, the filter restarts
+        at the newest fix with the fitted heading and speed if that heading variance is
+        below the track's (``heading_reinitialisations``). The window is dropped once the
+        heading has converged. This replaces a start at θ = 0 (a uniform heading that a
+        Gaussian filter linearised at 0 does not represent) as soon as the target's motion
+        gives its heading.
+        """
+        win = self._heading_windows.get(tid)
+        tr = self.tracks.get(tid)
+        if win is None or tr is None:
+            return
+        P = tr.buf.filter.covariance()
+        if math.sqrt(max(P[3, 3], 0.0)) <= self.cfg.converged_heading_std:
+            del self._heading_windows[tid]
+            return
+        cutoff = t - self.cfg.history_window
+        if self._u_hist:
+            cutoff = max(cutoff, self._u_hist[0][0])
+        while win and win[0][0] < cutoff:
+            win.pop(0)
+        if win and t < win[-1][0]:
+            return
+        win.append((t, y.copy(), R.copy()))
+        if len(win) > self.cfg.max_pending_fixes:
+            del win[1::2]
+        if t - win[0][0] < self.cfg.init_window or len(win) < 3:
+            return
+        ts = np.array([e[0] for e in win])
+        poses = self._own_poses(ts)
+        q = np.array([pl + rot_z(psi) @ yk for (pl, psi), (_, yk, _) in zip(poses, win)])
+        w, Sigma_w, speed = _line_fit(ts, q, [e[2] for e in win], poses)
+        fit = self._forward_heading(ts, w, Sigma_w, speed, poses[-1][1])
+        if fit is None or fit[1] >= P[3, 3]:
+            return
+        del self.tracks[tid]
+        del self._heading_windows[tid]
+        self._create(t, tid, y, R, fit[0], fit[1], speed, float(w[2]))
+        self.accepted["heading_reinitialisations"] += 1
 
     def _pending_window(self, tid: int, t: float) -> list[tuple[float, FloatArray, FloatArray]]:
         """The initialisation window of ``tid`` to which a sighting at ``t`` is added.
@@ -745,6 +867,7 @@ class RelPoseTracker:
         f = make_filter(self.cfg, t, x0, P0)
         f.set_input(self._input())
         self.tracks[tid] = _Track(TimeOrderedFilter(f, self.cfg.buffer_horizon), t)
+        self._heading_windows.pop(tid, None)
 
     def _own_poses(self, ts: FloatArray) -> list[tuple[FloatArray, float]]:
         """Observer (position, yaw) at ``ts`` in its {L*} at ts[0], from the input history."""
@@ -848,6 +971,13 @@ class RelPoseTracker:
                 self.accepted["target_velocity_held"] += 1
                 return True
             return self._reject("target_velocity_unknown_target")
+        if tr.buf.filter.consider_heading:
+            # heading uninitialised (a consider state): a velocity in {I*} would move the
+            # predicted position along a heading that may be π off; held until the
+            # heading comes from the fixes (_reinit_heading)
+            tr.last_velocity = max(tr.last_velocity, t)
+            self.accepted["target_velocity_held_heading_unknown"] += 1
+            return True
         if not tr.buf.add_velocity(t, vv, Rv):
             return self._reject("target_velocity_refused")
         tr.buf.add_turn_rate(t, w, var_w)
@@ -872,7 +1002,7 @@ class RelPoseTracker:
             # predicted over the gap (a stamp far ahead would cost gap/max_step steps)
             f = tr.buf.predicted(t) if silence <= self.cfg.drop_limit else tr.buf.filter
             x, P = f.state(), f.covariance()
-            report = self._observability(tid, tr, x, t)
+            report = self._observability(tid, tr, x, t, P)
             if silence > self.cfg.lost_after:
                 status = STATUS_LOST
             elif not report.observable:
@@ -899,7 +1029,18 @@ class RelPoseTracker:
                 del self.tracks[tid]
         return out
 
-    def _observability(self, tid: int, tr: _Track, x: FloatArray, t: float) -> ObservabilityReport:
+    def _observability(
+        self, tid: int, tr: _Track, x: FloatArray, t: float, P: FloatArray | None = None
+    ) -> ObservabilityReport:
+        """Table 3.3 for ``tid`` now. Without a communicated velocity the conditions are
+        read on the *estimated* target velocity, so its forward speed counts only beyond
+        :data:`_SPEED_SIGMAS` of its standard deviation (from ``P`` (8, 8)): an estimate
+        indistinguishable from v_ix = 0 leaves S2-Star unobservable (Lemma 3)."""
+        v_i = np.array(x[4:7], dtype=float)
+        known = (t - tr.last_velocity) <= self.cfg.target_velocity_timeout
+        if P is not None and not known:
+            sd = np.sqrt(np.maximum(np.diag(P)[4:7], 0.0))
+            v_i = np.sign(v_i) * np.maximum(np.abs(v_i) - _SPEED_SIGMAS * sd, 0.0)
         avail = Availability(
             position=(t - tr.last_fix) <= self.cfg.lost_after,
             mesh=False,
@@ -920,7 +1061,7 @@ class RelPoseTracker:
             x[:3],
             self.u[:3],
             float(self.u[3]),
-            x[4:7],
+            v_i,
             self.cfg.speed_eps,
             self.cfg.distance_eps,
         )
