@@ -1,6 +1,6 @@
-"""Fusion modes side by side: CI (eq. 5.10), SD (eq. 5.9), ICI against the centralized EKF.
+"""Fusion modes side by side: CI (eq. 5.10), SD (eq. 5.9), ICI, relay against the centralized EKF.
 
-    python bench/fusion_modes.py [--quick] [--seed K] [--workers 2] [--modes ci,sd,ici]
+    python bench/fusion_modes.py [--quick] [--seed K] [--workers 2] [--modes ci,sd,ici,relay]
     python bench/fusion_modes.py --omega   # only: where ICI's ω falls in one §5.4.3 run
 
 The §5.4.3 Monte Carlo and §5.4.2 multi-rate studies of ``accuracy.py`` (same
@@ -83,7 +83,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--modes", default="ci,sd,ici")
+    ap.add_argument("--modes", default="ci,sd,ici,relay")
     ap.add_argument("--omega", action="store_true", help="only print omega_shares")
     a = ap.parse_args(argv)
     if a.omega:
@@ -96,7 +96,7 @@ def main(argv: list[str] | None = None) -> int:
     runs542, t542 = (2, 30.0) if q else (6, 60.0)
     data: dict[str, Any] = {}
     lines = [
-        "# Fusion modes: CI, SD, ICI vs the centralized EKF",
+        "# Fusion modes vs the centralized EKF",
         "",
         "Robot 1's estimates, distributed / centralized RMSE ratio and Monte Carlo ANEES "
         "(ideal 4, 95 % band) as in `accuracy.md`; library defaults for every mode.",
