@@ -68,7 +68,7 @@ import copy
 import hashlib
 import hmac
 import math
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -173,6 +173,61 @@ class IncrementPacket:
         return 24 + 2 + 8 + 8 + sum(i.wire_bytes() for i in self.increments) + 2 * len(self.peers)
 
 
+class MotionPsd:
+    """Spectral density of the change of one robot's odometry input, from its own samples.
+
+    The extrapolation past a peer's last received sample (module docstring)
+    needs how fast its input changes. The fuser's CV model (``accel_psd``) is a
+    bound for any robot; the peer's own odometry says how fast *it* changes:
+    for samples ``lag`` s apart, E[(u(t+L) − u(t))²] = a·L + σ²(t) + σ²(t+L)
+    for a random-walk input of PSD a (a deterministic acceleration b gives
+    b²L, which also bounds its extrapolation error b²τ⁴/4 by a·τ³/3 for
+    τ ≤ 4L/3). An exponential average over the newest samples (weight
+    ``alpha``) of that estimate, per component, minus the samples' own noise
+    (q / period), times ``margin``, clipped to [``floor``·bound, bound], is
+    the PSD used; the largest of the three velocity components for all three.
+    """
+
+    def __init__(
+        self, lag: float = 1.0, alpha: float = 0.02, margin: float = 3.0, floor: float = 0.01
+    ) -> None:
+        self.lag, self.alpha, self.margin, self.floor = lag, alpha, margin, floor
+        self.samples: deque[tuple[float, FloatArray, FloatArray]] = deque(maxlen=100)
+        self.est: FloatArray | None = None
+        self.n = 0
+
+    def add(self, t: float, u: FloatArray, q: FloatArray) -> None:
+        """A sample u (4,) with noise PSD q (4,) at t; only samples newer than the last count."""
+        if self.samples and t <= self.samples[-1][0]:
+            return
+        prev_t = self.samples[-1][0] if self.samples else None
+        self.samples.append((t, np.asarray(u, float), np.asarray(q, float)))
+        if prev_t is None:
+            return
+        period = t - prev_t
+        old = None
+        for s in self.samples:
+            if s[0] <= t - self.lag:
+                old = s
+            else:
+                break
+        if old is None or period <= 0.0:
+            return
+        L = t - old[0]
+        noise = (np.asarray(q, float) + old[2]) / period  # variances of the two samples
+        x = ((np.asarray(u, float) - old[1]) ** 2 - noise) / L
+        self.est = x if self.est is None else (1.0 - self.alpha) * self.est + self.alpha * x
+        self.n += 1
+
+    def psd(self, bound: FloatArray) -> FloatArray:
+        """PSD (4,) of the input change for the extrapolation, within the bound (4,)."""
+        if self.est is None or self.n < 1.0 / self.alpha:
+            return bound
+        e = self.margin * np.maximum(self.est, 0.0)
+        e = np.array([e[:3].max()] * 3 + [e[3]])
+        return np.clip(e, self.floor * bound, bound)
+
+
 @dataclass
 class _Entry:
     """A robot entering (x, P given) or leaving (x None) the filter at time t."""
@@ -250,6 +305,8 @@ class RelayFilter:
         self.events: list[tuple[tuple[float, int, int, int], Increment]] = []
         self.entries: list[_Entry] = []
         self.latest_odom: dict[int, float] = {}
+        #: per robot: how fast its odometry input changes (extrapolation noise)
+        self.motion: dict[int, MotionPsd] = {}
         self.base = _State(t if t is not None else -math.inf, None, {})
         self.snapshots: list[_State] = []
         self.head: _State = _copy_state(self.base)
@@ -302,6 +359,10 @@ class RelayFilter:
         bisect.insort(self.events, (key, inc), key=lambda e: e[0])
         if inc.kind == ODOM:
             self.latest_odom[inc.origin] = max(self.latest_odom.get(inc.origin, -math.inf), inc.t)
+            v = inc.values
+            self.motion.setdefault(inc.origin, MotionPsd()).add(
+                inc.t, np.asarray(v[:4]), np.asarray(v[4:])
+            )
         self.dirty_from = min(self.dirty_from, inc.t)
         self.newest = max(self.newest, inc.t)
         self.counters["increment_fused" if inc.origin != self.l else "increment_own"] += 1
@@ -431,7 +492,10 @@ class RelayFilter:
                     tau = min(mid - last, self.window) if math.isfinite(last) else self.window
                     q0 = h.last_u[r][2] if r in h.last_u else np.array([1e-4] * 3 + [1e-6])
                     held[r] = ekf.q[r]
-                    ekf.q[r] = q0 + np.array([self.accel_psd] * 3 + [self.turn_accel_psd]) * tau**2
+                    bound = np.array([self.accel_psd] * 3 + [self.turn_accel_psd])
+                    m = self.motion.get(r)
+                    a = bound if m is None else m.psd(bound)
+                    ekf.q[r] = q0 + a * tau**2
             ekf.predict(ekf.t + dt, max_dt=dt + 1e-9)
             for r, q in held.items():
                 ekf.q[r] = q
