@@ -280,3 +280,22 @@ def test_fuser_relays_to_a_peer_that_does_not_hear_the_origin() -> None:
     assert n3 + sum(1 for inc in relay2.forward if inc.origin == 3) == 30, n3
     own1 = sum(1 for _, inc in relay1.events if inc.origin == 1)
     assert 0 < relay1.counters["increment_duplicate"] <= own1
+
+
+def test_motion_psd_from_the_peers_odometry() -> None:
+    """A random-walk input of PSD a is estimated as ≈ 3a (the margin), a constant one
+    at the floor; never above the bound."""
+    from relloc_fuser.core.relay import MotionPsd
+
+    rng = np.random.default_rng(5)
+    bound = np.array([0.01] * 3 + [0.01])
+    for a, expect in ((1e-3, 3e-3), (0.0, 1e-4)):
+        m = MotionPsd()
+        u = np.zeros(4)
+        for k in range(400):
+            u = u + rng.normal(0.0, math.sqrt(a * DT), 4) if a > 0 else u
+            meas = u + rng.normal(0.0, 1.0, 4) * np.sqrt([1e-4, 1e-4, 1e-4, 1e-6])
+            m.add(k * DT, meas, Q_ODOM)
+        psd = m.psd(bound)
+        assert np.all(psd <= bound)
+        assert expect / 2.5 <= psd[3] <= expect * 2.5, psd
