@@ -36,10 +36,11 @@ Why it stays consistent (and where it falls back):
   in an EKF cannot double-count, however many paths it took;
 * a lost list (or a sender that never relays it) only removes measurements:
   the filter stays consistent. Missing odometry of robot j is covered by
-  predicting j past its last known sample with the held input and the noise
-  of the fuser's constant-velocity model, PSD q(τ) = a·τ² for the time τ
-  since that sample (so the position variance grows as a·τ³/3, that of the
-  CV model with ``accel_psd`` a; likewise ``turn_accel_psd`` for ω); when the
+  predicting j past its last known sample with the held input and input
+  noise of PSD q(τ) = a·τ² for the time τ since that sample (so the position
+  variance grows as a·τ³/3, that of a constant-velocity model with PSD a); a
+  is estimated from j's own odometry (:class:`MotionPsd`), bounded by the
+  fuser's CV model (``accel_psd``; ``turn_accel_psd`` for ω); when the
   samples arrive later the log is replayed with them;
 * increments older than the log window (``relay_window``) are dropped and
   counted (``increment_late``): information lost, not double-counted;
