@@ -138,6 +138,10 @@ _RATE = FloatingPointRange(from_value=0.01, to_value=50.0, step=0.0)
 _POS = FloatingPointRange(from_value=0.0, to_value=1e9, step=0.0)
 _ID = IntegerRange(from_value=1, to_value=65535, step=1)
 _COUNT = IntegerRange(from_value=1, to_value=100000, step=1)
+#: [s] on update (``publish_rate`` 0) relloc/markers go out at most this often (wall
+#: time): visualization, and two thirds of the cost of an on-update publish
+MARKER_PERIOD_S = 0.1
+
 _RATE0 = FloatingPointRange(from_value=0.0, to_value=50.0, step=0.0)
 _RATE_IN = FloatingPointRange(from_value=1.0, to_value=1e5, step=0.0)
 
@@ -524,6 +528,7 @@ class FuserNode(Node):
             self.create_timer(1.0 / rate, self._publish_estimates)
         else:  # on update: once per batch of inputs that applied an own measurement
             self.inputs.after_batch = self._publish_if_updated
+        self._markers_at = -math.inf  # wall time of the last markers published on update
         #: fusion="relay": increment packets on /relloc/increments (core/relay.py, issue 16)
         self.increments_sent = 0
         if self.params.fusion == "relay":
@@ -853,7 +858,11 @@ class FuserNode(Node):
         """After a batch of inputs (``publish_rate`` 0): publish if it applied an own
         measurement (the batch itself was everything waiting: no drain)."""
         if self._updated:
-            self._emit_estimates()
+            now = time.monotonic()
+            markers = now - self._markers_at >= MARKER_PERIOD_S
+            self._emit_estimates(markers)
+            if markers:
+                self._markers_at = now
 
     @guarded("publish")
     def _publish_estimates(self) -> None:
@@ -862,7 +871,8 @@ class FuserNode(Node):
         self._fuse_due()
         self._emit_estimates()
 
-    def _emit_estimates(self) -> None:
+    def _emit_estimates(self, markers: bool = True) -> None:
+        """relloc/estimates and the neighbour outputs; relloc/markers if ``markers``."""
         self._updated = False
         if self.fuser.t is None:
             return
@@ -872,6 +882,8 @@ class FuserNode(Node):
         if not publish_finite(self, self.est_pub, est_msg, "estimates"):
             return
         self.outputs.publish(est_msg)
+        if not markers:
+            return
         ma = MarkerArray()
         for rid, e in sorted(est.items()):
             for k, typ in enumerate((Marker.ARROW, Marker.SPHERE)):
