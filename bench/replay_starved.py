@@ -195,7 +195,8 @@ def main(argv: list[str] | None = None) -> int:
         "# One bag through the nodes: idle vs starved (issue 15)",
         "",
         f"`{SCENARIO}`, seed {a.seed}, {duration:.0f} s of bag played at rate 1 through "
-        "attitude_node, relative_pose_node and fuser_node of each robot (as the demo). "(
+        "attitude_node, relative_pose_node and fuser_node of each robot (as the demo). "
+        + (
             f"Starved: every node process pinned to CPU 0 beside {a.busy} busy processes "
             "pinned there; player and recorder free."
             if a.second == "starved"
