@@ -286,6 +286,27 @@ def _line_fit(
     return w, Sigma, math.hypot(float(w[0]), float(w[1]))
 
 
+def _cap_unknown_heading(f: RelPoseFilter) -> None:
+    """Bound the variance of a consider heading (``f.consider_heading``) at π²/3.
+
+    Nothing corrects a consider heading, so the process noise and the turn-rate
+    uncertainty make its variance grow without bound (5–6 rad σ on MRCLAM after a
+    minute), while the error of a wrapped angle about which nothing is known has the
+    second moment of the uniform distribution on (−π, π], π²/3. Row and column θ of the
+    covariance are scaled by √(π²/3 / P_θθ) (a congruence: P stays positive
+    semi-definite, correlations are kept); in the filters' native coordinates the θ row
+    is the same as in the Euclidean ones (``model.euclidean_from_invariant``).
+    """
+    P = getattr(f, "P", None)
+    if not f.consider_heading or P is None:
+        return
+    cap = math.pi**2 / 3.0
+    if P[3, 3] > cap:
+        s = math.sqrt(cap / P[3, 3])
+        P[3, :] *= s
+        P[:, 3] *= s
+
+
 def make_filter(cfg: TrackerConfig, t: float, x0: FloatArray, P0: FloatArray) -> RelPoseFilter:
     """The filter selected by ``cfg.filter_type`` initialised at (x0, P0)."""
     noise = NoiseModel(q=np.array(cfg.process_noise))
@@ -622,6 +643,7 @@ class RelPoseTracker:
             tr.buf.add_nonholonomic(t, self.cfg.nonholonomic_variance)
         tr.last_fix = max(tr.last_fix, t)
         self.accepted["range_bearing"] += 1
+        _cap_unknown_heading(tr.buf.filter)
         if target_id in self._heading_windows:
             self._reinit_heading(t, target_id, y, R)
         return True
@@ -1000,7 +1022,8 @@ class RelPoseTracker:
             silence = t - tr.last_fix
             # a track past drop_after is reported once more at its own time, not
             # predicted over the gap (a stamp far ahead would cost gap/max_step steps)
-            f = tr.buf.predicted(t) if silence <= self.cfg.drop_limit else tr.buf.filter
+            f = tr.buf.predicted(t) if silence <= self.cfg.drop_limit else tr.buf.filter.copy()
+            _cap_unknown_heading(f)
             x, P = f.state(), f.covariance()
             report = self._observability(tid, tr, x, t, P)
             if silence > self.cfg.lost_after:
