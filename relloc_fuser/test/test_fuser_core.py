@@ -260,11 +260,53 @@ def test_weight_rules_and_birth() -> None:
         assert w_out / (w_in + w_out) < p.p_k
     else:
         assert ws[1] / ws[0] == pytest.approx(w_out / w_in, rel=1e-6)
-    # an unabsorbed measurement gives birth with P_B * max w, random heading, uniform-like var
-    f.correct(0.0, [Measurement(2, np.array([-4.0, -4.0, 0.0]), R)])
+    # an unabsorbed measurement of a new scan gives birth with P_B * max w (the weights
+    # before the scan), random heading, uniform-like variance
+    w_before = max(t.w for t in f.mixtures[2])
+    f.correct(0.1, [Measurement(2, np.array([-4.0, -4.0, 0.0]), R)])
     born = [t for t in f.mixtures[2] if t.x[0] < -3.0]
     assert len(born) == 1
     assert born[0].P[3, 3] == pytest.approx(math.pi**2 / 3)
+    kept = [t for t in f.mixtures[2] if t is not born[0]]
+    w_kept = sum(t.w for t in kept)  # all missed in this scan: (1 - P_D P_G) each
+    assert born[0].w / w_kept == pytest.approx(p.p_b * w_before / (1 - p.p_d * p.p_g), rel=1e-6)
+
+
+@pytest.mark.parametrize("clutter_first", [False, True])
+def test_clutter_fix_in_the_same_scan_as_the_true_fix_is_not_born_heavy(
+    clutter_first: bool,
+) -> None:
+    """Fixes of one target with one stamp are one scan (§5.3.3), whether they come in
+    one call or one call each (the sensor publishes each fix as its own message).
+
+    Demo (robot 2, t = 2.46 s): the true fix of robot 1 at 4 m and a clutter fix
+    attributed to robot 1 at 8 m in the same slot. Processed as two scans the clutter
+    took the miss factor off the confirmed track and was born with 83 % of the weight,
+    then published 2.8 m off. As one scan its birth weight is P_B / (P_D N / λ): pruned.
+    """
+    R = np.eye(3) * 1e-4
+    true_z, clutter_z = np.array([4.0, 0.0, 0.0]), np.array([-3.0, -6.0, -4.5])
+    results = []
+    for split in (False, True):
+        f = Fuser(1, seed=0)
+        f.advance(0.0)
+        f.correct(0.0, [Measurement(2, true_z, R)])
+        f.correct(0.3, [Measurement(2, true_z + 0.002, R)])
+        ms = [Measurement(2, true_z + 0.001, R), Measurement(2, clutter_z, R)]
+        if clutter_first:
+            ms.reverse()
+        if split:
+            for m in ms:
+                f.correct(0.6, [m])
+        else:
+            f.correct(0.6, ms)
+        results.append(f.mixtures[2])
+    for mix in results:
+        assert len(mix) == 1, [(t.x[:3], t.w) for t in mix]
+        assert np.linalg.norm(mix[0].x[:3] - true_z) < 0.01
+    # a clutter fix in a later scan is a hypothesis again (P_B * max w)
+    f.correct(0.9, [Measurement(2, clutter_z, R)])
+    assert len(f.mixtures[2]) == 2
 
 
 def test_fuser_rejects_bad_inputs_and_peer_lists() -> None:
@@ -455,3 +497,24 @@ def test_anonymous_rejects_invalid_detections() -> None:
     assert f.rejected["measurement_invalid"] == 1
     assert set(f.mixtures) == {2, 3}  # rule 6: one track per team member for the good one
     assert all(np.all(np.isfinite(t.x)) for m in f.mixtures.values() for t in m)
+
+
+def test_a_tentative_birth_is_not_published_over_a_confirmed_track() -> None:
+    """A clutter fix attributed to robot 2 in a slot where its true fix was missed is
+    born heavier than the confirmed track (P_B against 1 - P_D P_G, §5.3.1/eq. 5.6);
+    the estimate stays on the confirmed track until the newcomer is seen again."""
+    R = np.eye(3) * 1e-4
+    true_z, clutter_z = np.array([4.0, 0.0, 0.0]), np.array([-3.0, -6.0, -4.5])
+    f = Fuser(1, seed=0)
+    f.advance(0.0)
+    f.correct(0.0, [Measurement(2, true_z, R)])
+    assert 2 not in f.estimates()  # one fix, maybe clutter: not yet published
+    f.correct(0.3, [Measurement(2, true_z, R)])
+    assert f.estimates()[2].x[0] == pytest.approx(4.0, abs=0.01)
+    f.correct(0.6, [Measurement(2, clutter_z, R)])  # true fix missed, clutter instead
+    mix = f.mixtures[2]
+    assert len(mix) == 2 and max(mix, key=lambda t: t.w).x[0] < 0.0  # heavier newcomer
+    assert np.linalg.norm(f.estimates()[2].x[:3] - true_z) < 0.05
+    # seen again in a later scan, it is confirmed and may win
+    f.correct(0.9, [Measurement(2, clutter_z, R)])
+    assert f.estimates()[2].x[0] < 0.0

@@ -23,7 +23,8 @@ from relloc_fuser.msg_conv import (
 def _fuser() -> Fuser:
     f = Fuser(4, seed=0)
     f.odometry(12.25, np.array([0.2, 0.0, 0.0]), 0.1)
-    f.correct(12.5, [Measurement(2, np.array([1.0, 2.0, 0.1]), np.eye(3) * 1e-3)])
+    f.correct(12.4, [Measurement(2, np.array([1.0, 2.0, 0.1]), np.eye(3) * 1e-3)])
+    f.correct(12.5, [Measurement(2, np.array([1.0, 2.0, 0.1]), np.eye(3) * 1e-3)])  # confirmed
     return f
 
 

@@ -78,15 +78,12 @@ def test_short_demo_prints_finite_table_and_cleans_up(tmp_path: Path) -> None:
     # Measured on the loaded 2-core machine at --rate 2 (20 s, seed 1): whole-run
     # position RMSE 0.04-0.20 m per pair, median 0.07 m (README: ~0.05 m at rate 1).
     # Margins 2.5x (per pair) and 2x (median): a diverged or biased fuser fails.
-    # KNOWN REGRESSION (end of session 3, open in issue 15, not bisected): after the
-    # round-2 changes both estimators' demo figures got worse, on an idle machine too
-    # (fuser 0.15-1.00 m per pair, median 0.30 m, ANEES 55-286; IEKF 0.12-0.28 m,
-    # ANEES 39-299; both affected, so the cause is upstream of the filters: the shared
-    # range/bearing conversion, stamps or the simulator). Until it is found the bounds
-    # are those of session 1 (1 m, here 2 m per pair) and a 0.6 m median: they still
-    # fail a diverged fuser, not this regression. Restore 0.5 m / 0.15 m with the fix.
-    assert max(whole_run_rmse) < 2.0, fuser
-    assert sorted(whole_run_rmse)[len(whole_run_rmse) // 2] < 0.6, fuser
+    # (The round-2 regression to 0.15-1.00 m was the attitude node running with BROAD's
+    # IMU figures on the simulator's IMU, whose gyro bias walks 20x faster: roll/pitch
+    # 2 deg off. The demo now configures each attitude_node for the simulated IMU,
+    # relloc_sim.demo.attitude_setup.)
+    assert max(whole_run_rmse) < 0.5, fuser
+    assert sorted(whole_run_rmse)[len(whole_run_rmse) // 2] < 0.15, fuser
     bag = next(tmp_path.glob("*/bag"))
     _evaluate_gives_the_demo_tables(bag, out, tmp_path)
     from relloc_sim.bag.reader import BagReader

@@ -192,6 +192,8 @@ class Fuser:
         self._clock_seen: float | None = None
         #: uids of the local tracks whose heading counts as registered (:meth:`_registered`)
         self._heading_locked: set[int] = set()
+        #: per target, the scan (measurement stamp) of the last correction: see correct()
+        self._scans: dict[int, _Scan] = {}
         #: the robots this fuser works on (bounded work per robot, issue 19)
         self.hood = Neighbourhood(
             robot_id,
@@ -501,10 +503,17 @@ class Fuser:
     # local registration and correction, §5.3.1, §5.3.3
     # ------------------------------------------------------------------
 
-    def _birth(self, target: int, z: FloatArray, R: FloatArray, mix: list[Track]) -> Track:
+    def _birth(self, target: int, z: FloatArray, R: FloatArray, w_max: float) -> Track:
         """Local registration, §5.3.1: a track at the measured position, random heading.
 
-        Weight P_B · max(w ∈ Gm^{l,i}) (P_B for the first track); heading drawn
+        Weight P_B · w_max, w_max = max(w ∈ Gm^{l,i}) (1 for the first track) of the
+        mixture as it was before this scan's correction (normalised weights): a
+        fix that a component did not absorb is a hypothesis as good as P_B times
+        the best *prior* one, not times the best one after eq. (5.7) has multiplied
+        it by P_D N/λ (~10⁶ for a centimetre fix). Taken after the update, a clutter
+        fix of an identified robot (same id, metres away, in the same scan as its
+        true fix) was born with P_B/(1 + P_B) = 47 % of the weight and could be
+        published (demo, robot 2 → 1: 2.8 m off for 0.6 s). Heading drawn
         uniformly with variance π²/3 (that of the uniform distribution), unknown
         velocity and turn rate zero-mean with the birth variances.
         """
@@ -517,8 +526,7 @@ class Fuser:
         P[3, 3] = p.birth_heading_var
         P[4:7, 4:7] = p.birth_speed_var * np.eye(3)
         P[7, 7] = p.birth_turn_var
-        w = p.p_b * (max(tr.w for tr in mix) if mix else 1.0)
-        tr = Track(target, x, P, w)
+        tr = Track(target, x, P, p.p_b * w_max, confirmed=False)
         tr.last_update = self.t if self.t is not None else 0.0
         return tr
 
@@ -563,6 +571,10 @@ class Fuser:
                 continue
             self._team_add(target)
             mix = self.mixtures.get(target, [])
+            scan = self._scans.get(target)
+            if scan is None or scan.t != t:  # a new scan of this target
+                scan = _Scan(t, max((tr.w for tr in mix), default=1.0))
+                self._scans[target] = scan
             absorbed = [False] * len(ms)
             new: list[Track] = []
             for tr in mix:
@@ -574,7 +586,8 @@ class Fuser:
                     if inn.d2 < gate and (best is None or inn.d2 < best[1].d2):
                         best = (k, inn)
                 if best is None:
-                    tr.w *= 1.0 - p.p_d * p.p_g  # eq. (5.6)
+                    if id(tr) not in scan.detected:  # detected earlier in this scan: no miss
+                        tr.w *= 1.0 - p.p_d * p.p_g  # eq. (5.6)
                     continue
                 k, inn = best
                 m = ms[k]
@@ -582,11 +595,18 @@ class Fuser:
                     t, tr.x, tr.P, m.z, m.R, self._velocity_known(tr, t)
                 )
                 tr.w *= p.p_d * math.exp(inn.log_likelihood) / p.clutter_density  # eq. (5.7)
+                tr.confirmed = tr.confirmed or t > tr.last_update  # seen in a second scan
                 tr.last_update = t
+                scan.detected.add(id(tr))
             for k, m in enumerate(ms):
                 if not absorbed[k]:
-                    new.append(self._birth(target, m.z, m.R, mix))
+                    new.append(self._birth(target, m.z, m.R, scan.w_max / scan.scale))
+            total = sum(tr.w for tr in mix + new)
             self.mixtures[target] = prune(mix + new, p.p_k, p.merge_distance2, p.max_components)
+            if total > 0.0 and math.isfinite(total):
+                scan.scale *= total  # prune normalised by it: later fixes of the scan see it
+            kept = {id(tr) for tr in self.mixtures[target]}
+            scan.detected &= kept
         for m in known:
             if m.target_id in self.shared.peers:
                 self.shared.sighting(self.nav, m.target_id, m.z, m.R, t)
@@ -711,6 +731,7 @@ class Fuser:
                         t, prior.x, prior.P, m.z, m.R, self._velocity_known(prior, t)
                     )
                     br.w = prior.w * p.p_d * math.exp(inn.log_likelihood) / p.clutter_density
+                    br.confirmed = prior.confirmed or t > prior.last_update
                     br.last_update = t
                     out.append(br)  # rules 2 and 3
                     claimed.add(k)  # rule 5
@@ -729,7 +750,8 @@ class Fuser:
                 if not self._admit(rid):
                     continue
                 mix = self.mixtures.get(rid, [])
-                mix = [*mix, self._birth(rid, m.z, m.R, mix)]
+                w_max = max((tr.w for tr in mix), default=1.0)
+                mix = [*mix, self._birth(rid, m.z, m.R, w_max)]
                 self.mixtures[rid] = prune(
                     mix, p.p_k, p.merge_distance2, min(p.max_components, p.max_hypotheses)
                 )
@@ -1418,6 +1440,7 @@ class Fuser:
                 tr.w *= (
                     em.source_weight * math.exp(min(inn.log_likelihood, 700.0)) / p.clutter_density
                 )
+                tr.confirmed = True  # a peer's estimate agrees with it
             tr.last_update = self.t or 0.0
             if em.H[:, 4:].any():
                 tr.velocity_stamp = tr.last_update
@@ -1507,7 +1530,18 @@ class Fuser:
     # ------------------------------------------------------------------
 
     def estimates(self) -> dict[int, Estimate]:
-        """The most likely component of every mixture Gm^{l,i}.
+        """The most likely confirmed component of every mixture Gm^{l,i}.
+
+        Confirmed (:class:`~relloc_fuser.core.tracks.Track`): not a component born
+        from a single local fix that nothing has seen again (the tentative/confirmed
+        track logic of target tracking, e.g. Blackman & Popoli 1999, §6; the thesis
+        publishes the heaviest component). Under the birth rule P_B · max w
+        (§5.3.1), a clutter fix attributed to robot i in a slot where i's true fix was
+        missed is born with P_B/(P_B + 1 − P_D P_G) = 83 % of the weight; published, it
+        put the demo's estimates 5-7 m off for a few tenths of a second about twice
+        a run. A robot whose mixture has no confirmed component yet (its first fix
+        only, possibly clutter: 3.8 m off at the start of one demo) has no estimate:
+        it appears one scan (a TDMA cycle) later.
 
         For a neighbour localized in our shared navigation frame, the
         composition of the two self-poses refined by our sightings of it
@@ -1520,7 +1554,11 @@ class Fuser:
         sh = self.shared
         exclusive = sh.params.exclusive and (bool(sh.frame) or self.await_navigation_pose)
         for rid, mix in self.mixtures.items():
-            mix = [tr for tr in mix if np.all(np.isfinite(tr.x)) and np.all(np.isfinite(tr.P))]
+            mix = [
+                tr
+                for tr in mix
+                if tr.confirmed and np.all(np.isfinite(tr.x)) and np.all(np.isfinite(tr.P))
+            ]
             if not mix or exclusive:
                 continue
             b = max(mix, key=lambda tr: tr.w)
@@ -1552,6 +1590,31 @@ class Fuser:
 #: bounds of a Cartesian measurement (issue 20): |z| [m], eigenvalues of R [m²]
 _MAX_Z = 1e4
 _R_EIG = (1e-14, 1e6)
+
+
+@dataclass
+class _Scan:
+    """One scan of one target robot in :meth:`Fuser.correct`: its fixes with one stamp.
+
+    The sensor publishes every fix of a TDMA slot as its own message, so one
+    scan (all fixes of robot i taken at time t: the true one and clutter
+    attributed to i) reaches :meth:`Fuser.correct` in several calls. Handled one
+    call at a time, a clutter fix would find the component the true fix just
+    updated outside its gate, multiply that component's weight by the miss factor
+    1 − P_D P_G (eq. 5.6) and be born with P_B/(1 + P_B·0.19) ≈ 83 % of the
+    weight. Together (the thesis' scan, §5.3.3) the true fix multiplies its
+    component's weight by P_D N/λ (~10⁶) before the mixture is normalised and the
+    clutter birth, P_B · max w (§5.3.1), is pruned. This record makes the calls
+    of one scan equal to that: components ``detected`` in the scan take no miss
+    factor, and births are weighted P_B · ``w_max`` / ``scale``, with ``w_max`` the
+    largest weight before the scan and ``scale`` the product of the
+    normalisations (:func:`prune`) applied since.
+    """
+
+    t: float
+    w_max: float
+    scale: float = 1.0
+    detected: set[int] = field(default_factory=set)
 
 
 def _plausible_measurement(m: Measurement) -> bool:

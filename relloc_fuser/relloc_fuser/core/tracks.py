@@ -88,6 +88,7 @@ class Track:
     common: dict[tuple[int, str], tuple[FloatArray, FloatArray]] = field(default_factory=dict)
     last_update: float = -math.inf
     velocity_stamp: float = -math.inf
+    confirmed: bool = True
 
     def __post_init__(self) -> None:
         self.x = np.array(self.x, dtype=float).reshape(TRACK_DIM)
@@ -114,6 +115,7 @@ class Track:
             common={k: (a.copy(), b.copy()) for k, (a, b) in self.common.items()},
             last_update=self.last_update,
             velocity_stamp=self.velocity_stamp,
+            confirmed=self.confirmed,
         )
 
 
@@ -168,6 +170,7 @@ def merge(tracks: list[Track]) -> Track:
     out.P = symmetrize(P / W)
     out.w = W
     out.uid = best.uid
+    out.confirmed = any(t.confirmed for t in tracks)
     return out
 
 
