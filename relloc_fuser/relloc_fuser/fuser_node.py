@@ -33,8 +33,10 @@ against the node clock (issue 20, :func:`relloc_fuser.core.guard.check_stamp`:
 unset, invalid, more than ``max_input_future`` ahead or ``max_input_age`` behind
 are rejected and counted), after its magnitudes (:class:`~relloc_fuser.core.guard.
 Plausibility`). Inputs stamped up to ``reorder_tolerance`` seconds before the
-fuser's time are applied at the fuser's time (counted as ``late_clamped``);
-older ones are rejected and counted. Peer lists never move the fuser's time.
+fuser's time are applied at the fuser's time (counted as ``late_clamped``), except
+identified fixes, which the fuser applies as out-of-sequence measurements at their
+own stamp (counted as ``measurement_late``); older ones are rejected and counted.
+Peer lists never move the fuser's time.
 
 Robustness (issue 20): every callback and timer runs under
 :func:`relloc_filters.rosutil.guarded` (an exception no check foresaw rejects
@@ -543,11 +545,13 @@ class FuserNode(Node):
         self.create_timer(1.0, self._diagnostics)
 
     # -- time ---------------------------------------------------------------
-    def _time(self, stamp: Any, what: str) -> float | None:
+    def _time(self, stamp: Any, what: str, late_ok: bool = False) -> float | None:
         """The input time [s] to apply, or None (counted as ``<what>_<reason>``).
 
         Checked against the node clock first (:func:`relloc_fuser.core.guard.check_stamp`:
-        unset, invalid, future, far past), then against the fuser's time.
+        unset, invalid, future, far past), then against the fuser's time: up to
+        ``reorder_tolerance`` behind it, ``late_ok`` inputs (identified fixes: the
+        fuser's out-of-sequence update) keep their stamp, others are clamped to it.
         """
         reason = check_stamp(
             stamp.sec, stamp.nanosec, self._now(), self.max_input_future, self.max_input_age
@@ -567,6 +571,8 @@ class FuserNode(Node):
             if t < ft - self.tol:
                 self.rejected[f"{what}_stale"] += 1
                 return None
+            if late_ok:
+                return t
             self.rejected["late_clamped"] += 1
             return ft
         return t
@@ -629,7 +635,7 @@ class FuserNode(Node):
         if m.observer_id not in (0, self.robot_id):
             self.rejected["measurement_foreign"] += 1
             return
-        t = self._time(m.header.stamp, "measurement")
+        t = self._time(m.header.stamp, "measurement", late_ok=True)
         if t is None:
             return
         meas = self._measurement(m, t)

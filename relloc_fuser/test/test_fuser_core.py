@@ -518,3 +518,48 @@ def test_a_tentative_birth_is_not_published_over_a_confirmed_track() -> None:
     # seen again in a later scan, it is confirmed and may win
     f.correct(0.9, [Measurement(2, clutter_z, R)])
     assert f.estimates()[2].x[0] < 0.0
+
+
+def test_a_late_fix_is_applied_at_its_own_stamp() -> None:
+    """An identified fix that arrives after odometry stamped 0.2 s later (a loaded
+    computer) updates the track as the fix at its stamp would (out-of-sequence update,
+    Fuser._late_model). Robot 2 moves at 0.8 m/s: applied as a fix of its position
+    now (what fuser_node did), the fix is 16 cm off a track known to 2 cm, falls out
+    of the gate, counts as a miss and starts a clutter-like component."""
+    rng = np.random.default_rng(3)
+    R = np.eye(3) * 1e-4
+    v = np.array([0.0, 0.8, 0.0])  # robot 2's velocity in robot 1's (static) frame
+
+    def truth(t: float) -> np.ndarray:
+        return np.array([3.0, -4.0, 0.0]) + v * t
+
+    fixes = [(0.1 * k, truth(0.1 * k) + rng.normal(0.0, 0.01, 3)) for k in range(101)]
+    # velocity learned from the fixes themselves (no consider states) so that the
+    # track knows where robot 2 goes
+    params = FuserParams(consider_heading=False)
+    in_order, late, clamped = (Fuser(1, params, seed=0) for _ in range(3))
+    for t, z in fixes[:-1]:  # 10 s at 10 Hz
+        for f in (in_order, late, clamped):
+            f.odometry(t, np.zeros(3), 0.0)
+            f.correct(t, [Measurement(2, z, R)])
+    t_fix, z = fixes[-1]
+    t_now = t_fix + 0.2
+    in_order.odometry(t_fix, np.zeros(3), 0.0)
+    in_order.correct(t_fix, [Measurement(2, z, R)])
+    in_order.odometry(t_now, np.zeros(3), 0.0)
+    late.odometry(t_now, np.zeros(3), 0.0)  # odometry first, then the fix of t_fix
+    assert late.correct(t_fix, [Measurement(2, z, R)])
+    assert late.rejected["measurement_late"] == 1
+    clamped.odometry(t_now, np.zeros(3), 0.0)
+    clamped.correct(t_now, [Measurement(2, z, R)])
+    assert len(in_order.mixtures[2]) == len(late.mixtures[2]) == 1
+    assert len(clamped.mixtures[2]) == 2  # gated out: a miss and a birth
+    e_in, e_late = in_order.estimates()[2], late.estimates()[2]
+    sd = np.sqrt(np.diag(e_in.P)[:3])
+    assert np.all(np.abs(e_late.x[:3] - e_in.x[:3]) < 0.2 * sd)
+    for e in (e_in, e_late):
+        err = e.x[:3] - truth(t_now)
+        assert float(err @ np.linalg.solve(e.P[:3, :3], err)) < 16.3  # χ²_3, 0.999
+    # beyond max_list_age it is refused
+    assert not late.correct(t_now - 3.0, [Measurement(2, z, R)])
+    assert late.rejected["measurement_stale"] == 1

@@ -552,9 +552,18 @@ class Fuser:
                 self.rejected["measurement_self"] += 1
                 continue
             good.append(m)
-        if not self.advance(t):
+        p = self.params
+        lag = 0.0 if self.t is None else self.t - t
+        if lag > 1e-9:  # out of sequence: applied at the fuser's time (see _late_model)
+            if lag > p.max_list_age or any(m.target_id == 0 for m in good):
+                self.rejected["measurement_stale"] += len(good)
+                return False
+            self.rejected["measurement_late"] += len(good)  # counted, not refused
+        elif not self.advance(t):
             self.rejected["measurement_stale"] += len(good)
             return False
+        else:
+            lag = 0.0
         anon = [m for m in good if m.target_id == 0]
         known = [m for m in good if m.target_id != 0]
         if self.relay is not None:
@@ -563,9 +572,9 @@ class Fuser:
         by_target: dict[int, list[Measurement]] = {}
         for m in known:
             by_target.setdefault(m.target_id, []).append(m)
-        p = self.params
         gate = p.gate(3)
         birth_gate = p.gate_birth(3)
+        t_now = self.t if self.t is not None else t
         for target, ms in by_target.items():
             if not self._admit(target):
                 continue
@@ -579,8 +588,9 @@ class Fuser:
             new: list[Track] = []
             for tr in mix:
                 best = None
+                H, shift, R_add = self._late_model(tr, lag)
                 for k, m in enumerate(ms):
-                    inn = innovation(tr.x, tr.P, m.z, m.R, models.H_POSITION)
+                    inn = innovation(tr.x, tr.P, m.z - shift, m.R + R_add, H)
                     if inn.d2 < birth_gate:
                         absorbed[k] = True  # plausibly from this track: no birth
                     if inn.d2 < gate and (best is None or inn.d2 < best[1].d2):
@@ -592,29 +602,61 @@ class Fuser:
                 k, inn = best
                 m = ms[k]
                 tr.x, tr.P = self._position_update(
-                    t, tr.x, tr.P, m.z, m.R, self._velocity_known(tr, t)
+                    t_now,
+                    tr.x,
+                    tr.P,
+                    m.z - shift,
+                    m.R + R_add,
+                    self._velocity_known(tr, t_now),
+                    H if lag > 0.0 else None,
                 )
                 tr.w *= p.p_d * math.exp(inn.log_likelihood) / p.clutter_density  # eq. (5.7)
-                tr.confirmed = tr.confirmed or t > tr.last_update  # seen in a second scan
-                tr.last_update = t
+                tr.confirmed = tr.confirmed or id(tr) not in scan.born  # seen in a 2nd scan
+                tr.last_update = t_now
                 scan.detected.add(id(tr))
             for k, m in enumerate(ms):
                 if not absorbed[k]:
-                    new.append(self._birth(target, m.z, m.R, scan.w_max / scan.scale))
+                    # a late fix is where the robot was lag seconds ago: its unknown
+                    # velocity (birth variance) spreads it over lag·σ_v now
+                    R_b = m.R + p.birth_speed_var * lag**2 * np.eye(3)
+                    born = self._birth(target, m.z, R_b, scan.w_max / scan.scale)
+                    scan.born.add(id(born))
+                    new.append(born)
             total = sum(tr.w for tr in mix + new)
             self.mixtures[target] = prune(mix + new, p.p_k, p.merge_distance2, p.max_components)
             if total > 0.0 and math.isfinite(total):
                 scan.scale *= total  # prune normalised by it: later fixes of the scan see it
             kept = {id(tr) for tr in self.mixtures[target]}
             scan.detected &= kept
+            scan.born &= kept
         for m in known:
             if m.target_id in self.shared.peers:
-                self.shared.sighting(self.nav, m.target_id, m.z, m.R, t)
+                self.shared.sighting(self.nav, m.target_id, m.z, m.R, t_now)
         if anon:
             self.correct_anonymous(t, anon)
         else:
             self._update_locks()
         return True
+
+    def _late_model(self, tr: Track, lag: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """(H, shift, R_add) of a position fix taken ``lag`` seconds before the fuser's time.
+
+        Out-of-sequence update (Bar-Shalom 2002, algorithm B1; our addition: the thesis
+        processes inputs in arrival order): the fix observes the track's state at
+        t − lag, x_d ≈ x̂_d + Φ (x − x̂) + w (:func:`~relloc_fuser.core.models.retrodiction`),
+        so z = H_p x_d + v is, against the current state, a linear measurement with
+        H = H_p Φ, z − shift with shift = H_p x̂_d − H x̂, and noise R + H_p Q_d H_pᵀ.
+        Before this the node applied fixes up to ``reorder_tolerance`` (0.2 s) late at
+        the fuser's time as if current: 8–16 cm of target motion against a σ of 1–2 cm
+        (``late_clamped``, 11–24 per robot in a loaded 20 s demo). ``lag`` 0: the plain
+        H_p, no shift, no added noise.
+        """
+        H_p = models.H_POSITION
+        if lag <= 0.0:
+            return H_p, np.zeros(3), np.zeros((3, 3))
+        x_d, Phi, Q_d = models.retrodiction(tr.x, self.u, self._Q(), lag, self.params.max_dt)
+        H = H_p @ Phi
+        return H, H_p @ x_d - H @ tr.x, H_p @ Q_d @ H_p.T
 
     def _velocity_known(self, tr: Track, t: float) -> bool:
         """Has tr's robot told its own velocity within ``velocity_info_age``?"""
@@ -628,8 +670,12 @@ class Fuser:
         z: FloatArray,
         R: FloatArray,
         velocity_known: bool = False,
+        H: FloatArray | None = None,
     ) -> tuple[FloatArray, FloatArray]:
         """Local position correction of one track: EKF (eq. 5.4) or the IEKF of §4.3.2.
+
+        ``H``: the measurement matrix when it is not H_p = [I_3 0] (an out-of-sequence
+        fix, :meth:`_late_model`); such a fix takes the EKF form.
 
         Heading and body velocity as consider states (our correction to eq. 5.4,
         ``consider_heading``): the track's velocity is in the tracked robot's body
@@ -647,7 +693,7 @@ class Fuser:
         motion and disables this.
         """
         p = self.params
-        if p.local_update == "iekf":
+        if p.local_update == "iekf" and H is None:
             from relloc_filters.core.relpose.iekf import Iekf25
 
             f = Iekf25(t, x, P)
@@ -662,7 +708,8 @@ class Fuser:
                 and P[THETA, THETA] >= p.heading_init_var
             ):
                 consider = (THETA, 4, 5, 6, 7)
-            x, P = kalman_update(x, P, z, R, models.H_POSITION, consider=consider)
+            H = models.H_POSITION if H is None else H
+            x, P = kalman_update(x, P, z, R, H, consider=consider)
         if self.params.nonholonomic_var > 0.0:
             H = np.zeros((2, 8))
             H[0, 5] = H[1, 6] = 1.0
@@ -1608,13 +1655,15 @@ class _Scan:
     of one scan equal to that: components ``detected`` in the scan take no miss
     factor, and births are weighted P_B · ``w_max`` / ``scale``, with ``w_max`` the
     largest weight before the scan and ``scale`` the product of the
-    normalisations (:func:`prune`) applied since.
+    normalisations (:func:`prune`) applied since. Components ``born`` in the scan
+    are not confirmed by another fix of it.
     """
 
     t: float
     w_max: float
     scale: float = 1.0
     detected: set[int] = field(default_factory=set)
+    born: set[int] = field(default_factory=set)
 
 
 def _plausible_measurement(m: Measurement) -> bool:

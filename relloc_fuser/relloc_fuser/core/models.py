@@ -36,6 +36,8 @@ update here; :func:`relloc_fuser.core.update.kalman_update` accepts any H.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -132,20 +134,50 @@ def retrodict(
     return _propagate(x, P, u, Q, -dt)
 
 
-def _propagate(
-    x: FloatArray, P: FloatArray, u: FloatArray, Q: FloatArray, h: float
+def _step_terms(
+    x: FloatArray, u: FloatArray, Q: FloatArray, h: float
 ) -> tuple[FloatArray, FloatArray]:
-    """One step of signed length h [s] (h < 0: backwards).
-
-    Φ = I + F h + F² h²/2, Q_d = Q_c|h| + (F Q_c + Q_c Fᵀ) h|h|/2 + F Q_c Fᵀ |h|³/3.
-    """
+    """(Φ, Q_d) of one step of signed length h [s] linearised at x:
+    Φ = I + F h + F² h²/2, Q_d = Q_c|h| + (F Q_c + Q_c Fᵀ) h|h|/2 + F Q_c Fᵀ |h|³/3."""
     F, G = jacobians(x, u)
-    Fdt = F * h
-    Phi = np.eye(8) + Fdt + 0.5 * Fdt @ Fdt
+    Fh = F * h
+    Phi = np.eye(8) + Fh + 0.5 * Fh @ Fh
     Qc = G @ Q @ G.T
     FQ = F @ Qc
     a = abs(h)
-    Qd = Qc * a + 0.5 * (FQ + FQ.T) * h * a + (F @ Qc @ F.T) * a**3 / 3.0
+    return Phi, Qc * a + 0.5 * (FQ + FQ.T) * h * a + (F @ Qc @ F.T) * a**3 / 3.0
+
+
+def retrodiction(
+    x: FloatArray, u: FloatArray, Q: FloatArray, dt: float, max_dt: float
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """(x_d, Φ, Q_d): the state dt ≥ 0 seconds back from x, the Jacobian Φ = ∂x_d/∂x
+    and the process noise Q_d of the interval, for an out-of-sequence measurement.
+
+    Steps of at most ``max_dt`` of :func:`_propagate`'s discretisation backwards; with
+    these, x_d ≈ x̂_d + Φ (x − x̂) + w, w ~ N(0, Q_d) (Bar-Shalom, "Update with
+    out-of-sequence measurements in tracking: exact solution", IEEE TAES 38(3), 2002:
+    the retrodiction of its algorithm B1, with the noise of the interval kept as an
+    independent term, which is conservative).
+    """
+    n = max(1, math.ceil(dt / max_dt))
+    h = -dt / n
+    x_d = np.array(x, dtype=float)
+    Phi = np.eye(8)
+    Qd = np.zeros((8, 8))
+    for _ in range(n):
+        Phi_k, Qk = _step_terms(x_d, u, Q, h)
+        x_d = rk4(x_d, u, h)
+        Phi = Phi_k @ Phi
+        Qd = Phi_k @ Qd @ Phi_k.T + Qk
+    return x_d, Phi, 0.5 * (Qd + Qd.T)
+
+
+def _propagate(
+    x: FloatArray, P: FloatArray, u: FloatArray, Q: FloatArray, h: float
+) -> tuple[FloatArray, FloatArray]:
+    """One step of signed length h [s] (h < 0: backwards)."""
+    Phi, Qd = _step_terms(x, u, Q, h)
     x_new = rk4(x, u, h)
     P_new = Phi @ P @ Phi.T + Qd
     return x_new, 0.5 * (P_new + P_new.T)
