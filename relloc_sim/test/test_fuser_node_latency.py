@@ -8,7 +8,8 @@ would wait one whole period (in bench/latency_dds.py's 50 Hz set-up on 2 loaded 
 the start of each tick. Here a FuserNode runs in this process, its executor is not spun
 while inputs are queued, then one ``spin_once`` runs the publish timer: the estimate it
 publishes must contain them. The drained inputs go through the normal callbacks in
-stamp order (late inputs clamped, stale ones rejected, as before). With ``publish_rate``
+stamp order (late fixes applied at their stamp by the fuser, late odometry clamped,
+stale inputs rejected). With ``publish_rate``
 0 an estimate is published from the callback that applied a fix, with no timer.
 """
 
@@ -136,17 +137,20 @@ def rig() -> Iterator[Rig]:
 def test_tick_includes_inputs_queued_before_it(rig: Rig) -> None:
     rig.start_at(101.0)
     rig.odom(100.0)
-    rig.fix(100.05, 2)
-    rig.fix(100.06, 3)
-    rig.queued(2, 1)
+    # two fixes (two scans) per robot: the fuser publishes a robot once seen twice
+    for t in (100.02, 100.05):
+        rig.fix(t, 2)
+        rig.fix(t + 0.01, 3)
+    rig.queued(4, 1)
     est = rig.tick()
     # without the drain the timer runs before the queued inputs: nothing to publish yet
     assert sorted(p.target_id for p in est.poses) == [2, 3]
     assert abs(stamp_to_sec(est.header.stamp) - rig.t0 - 100.06) < 1e-5
-    assert rig.node.inputs_applied_at_tick == 3
+    assert rig.node.inputs_applied_at_tick == 5
     # then spinning as usual: the executor's handlers that find their message taken do
-    # nothing, and a later fix reaches an estimate
+    # nothing, and later fixes reach an estimate
     rig.fix(100.2, 4)
+    rig.fix(100.25, 4)
     deadline = time.monotonic() + 5.0
     while time.monotonic() < deadline and 4 not in {p.target_id for p in rig.est[-1].poses}:
         rig.ex.spin_once(timeout_sec=0.02)
@@ -158,24 +162,29 @@ def test_tick_includes_inputs_queued_before_it(rig: Rig) -> None:
 
 def test_drained_inputs_apply_in_stamp_order_and_stamp_checks(rig: Rig) -> None:
     rig.start_at(201.0)
+    rig.fix(200.0, 2)  # first sightings (a robot is published once seen in two scans)
+    rig.fix(200.01, 3)
     rig.odom(200.2)
     rig.fix(200.1, 2)  # received after the odometry, stamped before it
     rig.fix(200.05, 3)  # received last, stamped first
-    rig.queued(2, 1)
+    rig.queued(4, 1)
     est = rig.tick()
     # taken together and applied in stamp order: nothing is late, nothing clamped
     assert sorted(p.target_id for p in est.poses) == [2, 3]
     assert abs(stamp_to_sec(est.header.stamp) - rig.t0 - 200.2) < 1e-5
     assert rig.node.rejected["late_clamped"] == 0
-    assert rig.node.inputs_applied_at_tick == 3
+    assert rig.node.fuser.rejected["measurement_late"] == 0
+    assert rig.node.inputs_applied_at_tick == 5
     # arriving after the fuser moved on: within reorder_tolerance (0.2 s) applied at
-    # the fuser's time, older ones rejected
+    # their own stamps (the fuser's out-of-sequence update), older ones rejected
+    rig.fix(200.08, 4)
     rig.fix(200.1, 4)
     rig.fix(199.5, 5)
-    rig.queued(4, 1)
+    rig.queued(7, 1)
     est = rig.tick()
     assert sorted(p.target_id for p in est.poses) == [2, 3, 4]
-    assert rig.node.rejected["late_clamped"] == 1
+    assert rig.node.fuser.rejected["measurement_late"] == 2
+    assert rig.node.rejected["late_clamped"] == 0
     assert rig.node.rejected["measurement_stale"] == 1
 
 
@@ -189,16 +198,17 @@ def test_publish_rate_zero_publishes_from_the_fix_callback() -> None:
         r.ex.spin_once(timeout_sec=0.5)  # odometry alone changes no estimate: none
         assert not procs.spin_until(r.probe, lambda: bool(r.est), timeout=0.3, executor=r.pex)
         for k, target in enumerate((2, 3)):
+            r.fix(300.02 + 0.01 * k, target)  # a robot is published once seen twice
             r.fix(300.05 + 0.01 * k, target)
-            r.queued(k + 1, 1)
-            n = len(r.est)
+            r.queued(2 * (k + 1), 1)
             # the subscription callback (not a timer: there is none) publishes
             deadline = time.monotonic() + 5.0
-            while len(r.est) == n and time.monotonic() < deadline:
+            while time.monotonic() < deadline and not (
+                r.est and target in {p.target_id for p in r.est[-1].poses}
+            ):
                 r.ex.spin_once(timeout_sec=0.05)
                 r.pex.spin_once(timeout_sec=0.0)
-            assert len(r.est) == n + 1
-            assert target in {p.target_id for p in r.est[-1].poses}
+            assert r.est and target in {p.target_id for p in r.est[-1].poses}
             assert abs(stamp_to_sec(r.est[-1].header.stamp) - r.t0 - 300.05 - 0.01 * k) < 1e-5
     finally:
         r.close()
