@@ -1097,11 +1097,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--relpose-target-velocities",
         choices=("none", "track_lists", "off"),
-        default="none",
-        help="relative_pose_node section: the node's default, no neighbour velocities "
-        "(default); track_lists: neighbour velocities as the fusers exchange them (dataset 6 "
-        "first half: TRACKING on 4 %% of samples at 0.77 rad heading RMSE, ANEES 10.9 there, "
-        "so not the default); off: section not run",
+        default="track_lists",
+        help="relative_pose_node section: neighbour velocities as the fusers exchange them "
+        "in their TrackLists (default; chosen on dataset 6's first half: TRACKING on 2 %% of "
+        "its samples at 0.39 rad heading RMSE, ANEES 3.0), none (the node's own default), "
+        "or off (section not run)",
     )
     ap.add_argument(
         "--shared",
