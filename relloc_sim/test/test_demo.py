@@ -77,16 +77,16 @@ def test_short_demo_prints_finite_table_and_cleans_up(tmp_path: Path) -> None:
         whole_run_rmse.append(float(pos_rmse))
     # Measured at --rate 2 (20 s, seed 1) after the fixes below, with 4 other jobs on
     # the 2 cores (load 8-11): position RMSE per pair 0.025-0.94 m, median of the six
-    # 0.07 m in 4 runs; one pair per run may carry an episode of a wrong registration
+    # 0.07 m in 4 runs; in a fresh clone's suite on an idle machine the median was
+    # 0.24 m (0.05-0.26 m per pair). One pair per run may carry an episode of a wrong
+    # registration
     # (the fuser's heading initialisation from peers, Algorithm 1: 1-6 m off for a
     # few seconds, open in issue 15). Bounds: 1.5 m per pair (a diverged fuser is off
-    # by metres for the whole run) and 0.2 m for the median (3x the measured one).
-    # Earlier regressions these bounds catch: the attitude node with BROAD's noise
-    # figures on the simulator's IMU (roll/pitch 2 deg off: every pair 0.15-1.0 m;
-    # relloc_sim.demo.attitude_setup now configures it) and the fuser publishing
-    # clutter births (5-7 m, fixed in the fuser's birth weights).
+    # by metres for the whole run) and 0.5 m for the median (2x the largest measured).
+    # They catch a diverged fuser, not a misconfigured attitude node (every pair
+    # 0.15-1.0 m, median 0.30 m: the round-2 regression); test_attitude_setup below does.
     assert max(whole_run_rmse) < 1.5, fuser
-    assert sorted(whole_run_rmse)[len(whole_run_rmse) // 2] < 0.2, fuser
+    assert sorted(whole_run_rmse)[len(whole_run_rmse) // 2] < 0.5, fuser
     bag = next(tmp_path.glob("*/bag"))
     _evaluate_gives_the_demo_tables(bag, out, tmp_path)
     from relloc_sim.bag.reader import BagReader
@@ -179,3 +179,59 @@ def test_ctrl_c_leaves_no_process_behind(tmp_path: Path) -> None:
     assert wait_for(lambda: not _alive(list(seen.values())), timeout=10), _alive(
         list(seen.values())
     )
+
+
+def test_attitude_setup_levels_the_simulated_imu() -> None:
+    """The demo's attitude_node figures (attitude_setup) keep roll/pitch within 0.3 deg
+    on the simulated IMU; the shipped BROAD figures (gyro bias walk 20x too small for
+    it) gave 1-2 deg, i.e. 0.05-0.1 m per 3 m of range after levelling (the round-2
+    demo regression). Same service and filter as attitude_node, 30 s of demo_3robots,
+    tilt RMS after 15 s: measured 0.09 deg with attitude_setup, 2.8 deg shipped."""
+    import numpy as np
+    import yaml
+
+    from relloc_filters.core.attitude.service import (
+        AttitudeService,
+        config_from_params,
+        node_yaml_path,
+    )
+    from relloc_sim.core.events import ImuEvent, MagEvent, OdomEvent
+    from relloc_sim.core.world import Simulator
+    from relloc_sim.demo import attitude_setup
+
+    def tilt_rms(cfg_of: dict[int, object]) -> float:
+        sim = Simulator("demo_3robots", seed=1)
+        svc = {r: AttitudeService(cfg) for r, cfg in cfg_of.items()}  # type: ignore[arg-type]
+        errs = []
+        for e in sim.run(30.0):
+            s = svc.get(getattr(e, "robot_id", 0))
+            if s is None:
+                continue
+            if isinstance(e, MagEvent):
+                s.on_mag(e.t, 1e6 * np.asarray(e.field))
+            elif isinstance(e, OdomEvent):
+                s.on_odom(e.t, e.v_body, e.omega_body)
+            elif isinstance(e, ImuEvent):
+                est = s.on_imu(e.t, e.gyro, e.accel)
+                if est is None or e.t < 15.0:
+                    continue
+                w, x, y, z = est.q_wxyz
+                R_est = np.array(
+                    [
+                        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+                    ]
+                )
+                R_true = sim.states(e.t)[e.robot_id].R_world_body
+                g_est, g_true = R_est.T @ [0, 0, 1.0], R_true.T @ [0, 0, 1.0]  # up in body
+                errs.append(np.degrees(np.arccos(np.clip(g_est @ g_true, -1.0, 1.0))))
+        return float(np.sqrt(np.mean(np.square(errs))))
+
+    params = yaml.safe_load(node_yaml_path().read_text())["/**"]["ros__parameters"]
+    shipped = config_from_params(params)
+    demo = {
+        r: config_from_params({**params, **attitude_setup("demo_3robots", r)}) for r in (1, 2, 3)
+    }
+    assert tilt_rms(demo) < 0.3
+    assert tilt_rms({r: shipped for r in (1, 2, 3)}) > 0.6  # what the check guards against
