@@ -363,14 +363,15 @@ def main(argv: list[str] | None = None) -> int:
         print(f"BROAD data not found at {args.broad}: skipping the BROAD part", file=sys.stderr)
     res["wall_time_s"] = time.time() - t0
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "attitude_broad.json").write_text(json.dumps(res, indent=1, default=_json))
+    (args.out / "attitude_broad.json").write_text(json.dumps(res, indent=1, default=json_default))
     md = markdown(res)
     (args.out / "attitude_broad.md").write_text(md)
     print(md)
     return 0
 
 
-def _json(o: object) -> object:
+def json_default(o: object) -> object:
+    """``json.dumps(default=...)`` for the attitude studies: numpy scalars, NaN/inf as null."""
     if isinstance(o, np.generic):
         return o.item()
     if isinstance(o, float) and not math.isfinite(o):

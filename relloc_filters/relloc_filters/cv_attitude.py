@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -36,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from relloc_filters.bench_attitude import json_default
 from relloc_filters.core.attitude.broad import (
     BroadTrial,
     list_trials,
@@ -302,19 +302,11 @@ def main(argv: list[str] | None = None) -> int:
         "per_trial": results,
         "wall_time_s": time.time() - t0,
     }
-    (args.out / "attitude_cv.json").write_text(json.dumps(res, indent=1, default=_json))
+    (args.out / "attitude_cv.json").write_text(json.dumps(res, indent=1, default=json_default))
     md = markdown(res)
     (args.out / "attitude_cv.md").write_text(md)
     print(md)
     return 0
-
-
-def _json(o: object) -> object:
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, float) and not math.isfinite(o):
-        return None
-    raise TypeError(f"not JSON serialisable: {type(o)}")
 
 
 if __name__ == "__main__":
