@@ -49,7 +49,13 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from relloc_filters import validation
-from relloc_filters.geometry import polar_to_cartesian_cov, quat_wxyz_from_rpy, quat_wxyz_to_rotmat
+from relloc_filters.geometry import (
+    polar_to_cartesian_cov,
+    quat_wxyz_from_rpy,
+    quat_wxyz_to_rotmat,
+    rot_z,
+    skew,
+)
 
 FloatArray = NDArray[np.float64]
 
@@ -177,22 +183,69 @@ class SensorMount:
         return self.rotation @ y + self.translation, self.rotation @ R @ self.rotation.T
 
 
+def orientation_covariance(value: ArrayLike) -> FloatArray:
+    """A sensor_msgs/Imu ``orientation_covariance`` (9 or 3x3 [rad²]) checked for levelling.
+
+    All zeros = unknown (returned as is); first element −1 = "no orientation" (REP 145,
+    ``Rejected("bad_value")``); otherwise bounded, symmetric and positive definite
+    (``Rejected`` with the reason of :mod:`relloc_filters.validation`).
+    """
+    C = validation.bounded_array(
+        value, "orientation covariance", validation.MAX_COVARIANCE_ENTRY, (3, 3)
+    )
+    if C[0, 0] == -1.0:
+        raise validation.Rejected("bad_value", "imu/data carries no orientation")
+    if np.any(C != 0.0):
+        C = validation.covariance(C, "orientation covariance", 3, sym_tol=1e-6)
+    return C
+
+
+def tilt_covariance(q_wxyz: ArrayLike, covariance: ArrayLike) -> FloatArray:
+    """Covariance (3x3) [rad²] of the levelling error in {L*}, from an attitude's.
+
+    ``covariance``: sensor_msgs/Imu ``orientation_covariance`` as attitude_node
+    publishes it, the rotation-vector error δφ about the earth x, y, z axes
+    (R̂ = Exp(δφ) R). A body vector y is levelled as ŷ* = R_z(ψ̂)ᵀ R̂ y, with the
+    heading ψ = atan2(R₁₀, R₀₀) of the body x axis r₀ = (a, b, c). To first order
+    δψ = gᵀδφ, g = (−ca/h², −cb/h², 1), h² = a² + b², so
+    δy* = R_z(ψ)ᵀ (δφ − δψ e_z) × y_w = δϑ × y* with δϑ = R_z(ψ)ᵀ (I − e_z gᵀ) δφ:
+    the heading error cancels (it turns {L*} with the body) except for the part a
+    tilted body's heading picks up from roll and pitch errors. Returns cov(δϑ) = J C Jᵀ.
+    An all-zero covariance (unknown) gives zeros: the attitude is then taken as exact,
+    as thesis §3.3.4 does.
+    """
+    C = np.asarray(covariance, dtype=float).reshape(3, 3)
+    if not np.any(C):
+        return np.zeros((3, 3))
+    R = quat_wxyz_to_rotmat(q_wxyz)
+    a, b, c = R[:, 0]
+    h2 = max(a * a + b * b, 1e-12)  # body x vertical: heading undefined, g bounded
+    g = np.array([-c * a / h2, -c * b / h2, 1.0])
+    J = rot_z(math.atan2(b, a)).T @ (np.eye(3) - np.outer([0.0, 0.0, 1.0], g))
+    S = J @ C @ J.T
+    return 0.5 * (S + S.T)
+
+
 class AttitudeLevel:
-    """The last attitude and its levelling rotation R_{l*,l}, with an age limit.
+    """The last attitude, its levelling rotation R_{l*,l} and tilt covariance, with an age limit.
 
     :meth:`rotation` gives the rotation to use for data at time ``t``: the last
     attitude's while it is at most ``timeout`` older than ``t``, else identity
-    (assumed level: exact for a UGV on flat ground) together with the reason.
+    (assumed level: exact for a UGV on flat ground) together with the reason;
+    :meth:`tilt` the covariance of its levelling error (:func:`tilt_covariance`).
     """
 
     def __init__(self) -> None:
         self.R_level: FloatArray = np.eye(3)
+        self.tilt_cov: FloatArray = np.zeros((3, 3))
         self.t = -math.inf
 
-    def update(self, t: float, R_level: FloatArray) -> None:
-        """A new attitude's levelling rotation at time ``t`` (the newest one wins)."""
+    def update(self, t: float, R_level: FloatArray, tilt_cov: FloatArray | None = None) -> None:
+        """A new attitude at time ``t`` (the newest one wins): R_{l*,l} and, when known,
+        the covariance (3x3) [rad²] of its tilt error in {L*}."""
         if t >= self.t:
             self.R_level = R_level
+            self.tilt_cov = np.zeros((3, 3)) if tilt_cov is None else tilt_cov
             self.t = float(t)
 
     def state(self, t: float, timeout: float) -> str:
@@ -204,6 +257,10 @@ class AttitudeLevel:
     def rotation(self, t: float, timeout: float) -> FloatArray:
         """R_{l*,l} for data at ``t`` (identity unless :meth:`state` is ATTITUDE_IMU)."""
         return self.R_level if self.state(t, timeout) == ATTITUDE_IMU else np.eye(3)
+
+    def tilt(self, t: float, timeout: float) -> FloatArray:
+        """Tilt error covariance for data at ``t`` (zeros unless ATTITUDE_IMU)."""
+        return self.tilt_cov if self.state(t, timeout) == ATTITUDE_IMU else np.zeros((3, 3))
 
 
 @dataclass
@@ -224,12 +281,18 @@ class RangeBearingConverter:
         var_el: float,
         unknown: UnknownVariances,
         R_level: FloatArray,
+        tilt_cov: FloatArray | None = None,
     ) -> tuple[FloatArray, FloatArray]:
         """(y (3,) [m], R (3x3) [m²]) in {L*} of a fix (eq. 3.11 → 3.12, §3.3.4).
 
         Variances 0 are replaced by ``unknown``; ``R_level`` is R_{l*,l} (identity
-        when the body is taken as level). Raises ``Rejected`` (``unknown_frame``,
-        ``non_finite``) for a fix that cannot be placed.
+        when the body is taken as level). ``tilt_cov`` (3x3 [rad²], from
+        :func:`tilt_covariance`) adds the levelling error of a levelled fix,
+        [y*]× Σ_tilt [y*]×ᵀ: thesis §3.3.4 takes the attitude as exact, but a tilt error
+        of 0.4° (a simulated robot's first seconds) moves a fix at 5 m by 3.5 cm
+        against a range σ of 1 cm, and both estimators were over-confident by that
+        much (issue 15). Raises ``Rejected`` (``unknown_frame``, ``non_finite``) for a
+        fix that cannot be placed.
         """
         kind = self.frames.kind(frame_id)
         y, R = polar_to_cartesian_cov(
@@ -244,6 +307,9 @@ class RangeBearingConverter:
             y, R = self.mount.apply(y, R)
         if kind != FRAME_STABILIZED:
             y, R = R_level @ y, R_level @ R @ R_level.T
+            if tilt_cov is not None and np.any(tilt_cov):
+                Y = skew(y)
+                R = R + Y @ tilt_cov @ Y.T
         if not (np.all(np.isfinite(y)) and np.all(np.isfinite(R))):
             raise validation.Rejected("non_finite", "fix overflows in Cartesian form")
         return y, R

@@ -15,6 +15,7 @@ from relloc_filters.geometry import (
     polar_to_cartesian,
     quat_wxyz_from_rpy,
     quat_wxyz_to_rotmat,
+    rot_z,
 )
 from relloc_filters.rangebearing import (
     DEFAULT_AZIMUTH_VARIANCE,
@@ -25,6 +26,8 @@ from relloc_filters.rangebearing import (
     RangeBearingConverter,
     SensorMount,
     UnknownVariances,
+    orientation_covariance,
+    tilt_covariance,
 )
 from relloc_filters.tfbuffer import StaticTfBuffer, Transform
 
@@ -142,3 +145,80 @@ def test_static_buffer_chains_and_inverts():
     assert buf.lookup("robot1/base_link", "robot2/relloc_sensor") is None  # other tree
     with pytest.raises(ValueError):
         buf.set("a", "a", Transform())
+
+
+def _exp(phi: np.ndarray) -> np.ndarray:
+    """Rotation matrix of a rotation vector (Rodrigues)."""
+    a = float(np.linalg.norm(phi))
+    if a < 1e-15:
+        return np.eye(3)
+    k = phi / a
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + math.sin(a) * K + (1 - math.cos(a)) * K @ K
+
+
+def test_tilt_error_of_a_levelled_fix_matches_monte_carlo():
+    """Attitude errors δφ ~ N(0, C) about the earth axes (attitude_node's convention)
+    move a levelled fix by the spread the converter adds, [y*]x Σ_tilt [y*]xᵀ: sample
+    covariance of 20 000 perturbed levellings within 5 % (the sampling error of a
+    variance from 20 000 draws is 1 %), on a body tilted by 12 deg."""
+    rng = np.random.default_rng(3)
+    C = np.array([[4e-5, 1e-5, 2e-5], [1e-5, 9e-5, -1e-5], [2e-5, -1e-5, 4e-4]])
+    y_b = np.array([4.0, -2.0, 0.5])
+    R_wb = quat_wxyz_to_rotmat(Q_TILT)
+    y_star = L_TILT @ y_b
+    conv = RangeBearingConverter(FRAMES)
+    r, az, el = (
+        float(np.linalg.norm(y_b)),
+        math.atan2(y_b[1], y_b[0]),
+        math.asin(y_b[2] / np.linalg.norm(y_b)),
+    )
+    var = (1e-6, 1e-8, 1e-8)
+    y0, R0 = conv.to_stabilized("robot3/base_link", r, az, el, *var, UNK, L_TILT)
+    y1, R1 = conv.to_stabilized(
+        "robot3/base_link", r, az, el, *var, UNK, L_TILT, tilt_covariance(Q_TILT, C)
+    )
+    np.testing.assert_allclose(y0, y1)
+    np.testing.assert_allclose(y0, y_star, atol=1e-12)
+    dy = []
+    for phi in rng.multivariate_normal(np.zeros(3), C, size=20000):
+        R_hat = _exp(phi) @ R_wb
+        psi_hat = math.atan2(R_hat[1, 0], R_hat[0, 0])
+        dy.append(rot_z(psi_hat).T @ R_hat @ y_b - y_star)
+    S = np.cov(np.array(dy).T)
+    np.testing.assert_allclose(R1 - R0, S, rtol=0.05, atol=0.05 * np.max(np.abs(S)))
+    # the heading error turns {L*} with the body: alone it adds nothing
+    Cz = np.zeros((3, 3))
+    Cz[2, 2] = 1e-2
+    assert np.allclose(tilt_covariance(Q_TILT, Cz), 0.0, atol=1e-18)
+
+
+def test_tilt_covariance_leaves_stabilized_fixes_and_unknown_attitudes_alone():
+    C = np.diag([1e-4, 1e-4, 1e-2])
+    conv = RangeBearingConverter(FRAMES)
+    tilt = tilt_covariance(Q_TILT, C)
+    args = (3.0, 0.3, 0.1, 1e-4, 1e-3, 1e-3, UNK, L_TILT)
+    _, R_st = conv.to_stabilized("robot3/base_stabilized", *args)
+    _, R_st2 = conv.to_stabilized("robot3/base_stabilized", *args, tilt)
+    np.testing.assert_array_equal(R_st, R_st2)
+    assert not np.any(tilt_covariance(Q_TILT, np.zeros((3, 3))))  # 0 = unknown: exact
+    a = AttitudeLevel()
+    a.update(1.0, L_TILT, tilt)
+    np.testing.assert_array_equal(a.tilt(1.5, 1.0), tilt)
+    assert not np.any(a.tilt(2.5, 1.0))  # stale: assumed level, no tilt figure either
+
+
+@pytest.mark.parametrize(
+    "cov, reason",
+    [
+        ([-1.0] + [0.0] * 8, "bad_value"),
+        ([1.0, 2.0, 0, 0, 1.0, 0, 0, 0, 1.0], "not_symmetric"),
+        ([1.0, 0, 0, 0, -1.0, 0, 0, 0, 1.0], "not_positive_definite"),
+        ([math.nan] + [0.0] * 8, "non_finite"),
+    ],
+)
+def test_orientation_covariance_rejects_what_cannot_be_used(cov, reason):
+    with pytest.raises(validation.Rejected) as e:
+        orientation_covariance(cov)
+    assert e.value.reason == reason
+    assert not np.any(orientation_covariance([0.0] * 9))

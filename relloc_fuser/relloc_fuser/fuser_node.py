@@ -98,6 +98,8 @@ from relloc_filters.rangebearing import (
     DEFAULT_RANGE_VARIANCE,
     AttitudeLevel,
     UnknownVariances,
+    orientation_covariance,
+    tilt_covariance,
 )
 from relloc_filters.rosinputs import STREAM_RATE_HZ, InputStreams
 from relloc_filters.rosutil import (
@@ -623,6 +625,7 @@ class FuserNode(Node):
                 m.elevation_variance,
                 self.unknown_variances,
                 self.attitude.rotation(t, self.attitude_timeout),
+                self.attitude.tilt(t, self.attitude_timeout),
             )
         except validation.Rejected as exc:
             self.rejected[f"measurement_{exc.reason}"] += 1
@@ -725,7 +728,14 @@ class FuserNode(Node):
         if not math.isfinite(t):
             self.rejected["imu_bad_stamp"] += 1
             return
-        self.attitude.update(t, leveling_rotation(qv / np.linalg.norm(qv)))  # thesis §3.3.4
+        try:
+            C = orientation_covariance(msg.orientation_covariance)
+        except Rejected as e:
+            self.rejected[f"imu_covariance_{e.reason}"] += 1
+            return
+        qv = qv / np.linalg.norm(qv)
+        # thesis §3.3.4, with the tilt error's covariance (rangebearing.tilt_covariance)
+        self.attitude.update(t, leveling_rotation(qv), tilt_covariance(qv, C))
 
     @guarded("tracks")
     def _on_tracks(self, data: bytes | TrackListMsg) -> None:

@@ -154,6 +154,19 @@ def test_fuser_node_magnitude_repros(ros) -> None:
         imu.orientation.w = 10.0
         node._on_imu(imu)
         assert node.rejected["imu_bad_quaternion"] == 1
+        # orientation covariance: REP 145 "no orientation" and a non-PD one are refused
+        # (they would level fixes with a made-up tilt uncertainty); a good one levels
+        imu.orientation.w = 1.0
+        imu.header.stamp = sec_to_stamp(now_of(node))
+        imu.orientation_covariance = [-1.0] + [0.0] * 8
+        node._on_imu(imu)
+        imu.orientation_covariance = [1.0, 0, 0, 0, -1.0, 0, 0, 0, 1.0]
+        node._on_imu(imu)
+        assert node.rejected["imu_covariance_bad_value"] == 1
+        assert node.rejected["imu_covariance_not_positive_definite"] == 1
+        imu.orientation_covariance = [1e-4, 0, 0, 0, 1e-4, 0, 0, 0, 1e-2]
+        node._on_imu(imu)
+        assert node.attitude.tilt_cov[0, 0] == pytest.approx(1e-4)
         # the last-resort guard: a callback given something that is not a message
         node._on_odom(None)
         guard = callback_guard(node).counter.counts

@@ -87,6 +87,8 @@ from relloc_filters.rangebearing import (
     AttitudeLevel,
     RangeBearingConverter,
     UnknownVariances,
+    orientation_covariance,
+    tilt_covariance,
 )
 
 FloatArray = NDArray[np.float64]
@@ -435,22 +437,13 @@ class RelPoseTracker:
         """
         try:
             q = validation.quaternion_wxyz(q_wxyz, "attitude quaternion", tol=1e-2)
-            if covariance is not None:
-                C = validation.bounded_array(
-                    covariance,
-                    "orientation covariance",
-                    validation.MAX_COVARIANCE_ENTRY,
-                    (3, 3),
-                )
-                if C[0, 0] == -1.0:
-                    raise validation.Rejected("bad_value", "imu/data carries no orientation")
-                if np.any(C != 0.0):
-                    validation.covariance(C, "orientation covariance", 3, sym_tol=1e-6)
+            C = None if covariance is None else orientation_covariance(covariance)
         except validation.Rejected as e:
             return self._reject(f"attitude_{e.reason}")
         if not self._stamp("attitude", t, now):
             return False
-        self.attitude.update(float(t), leveling_rotation(q))
+        tilt = None if C is None else tilt_covariance(q, C)
+        self.attitude.update(float(t), leveling_rotation(q), tilt)
         self.accepted["attitude"] += 1
         return True
 
@@ -611,7 +604,16 @@ class RelPoseTracker:
         )
         try:
             y, R = self.converter.to_stabilized(
-                frame_id, r, azimuth, elevation, var_r, var_az, var_el, unknown, self._leveling(t)
+                frame_id,
+                r,
+                azimuth,
+                elevation,
+                var_r,
+                var_az,
+                var_el,
+                unknown,
+                self._leveling(t),
+                self.attitude.tilt(t, self.cfg.attitude_timeout),
             )
         except validation.Rejected as e:  # unknown frame, huge values overflowing
             return self._reject(f"range_bearing_{e.reason}")
