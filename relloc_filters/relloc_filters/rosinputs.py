@@ -185,7 +185,35 @@ class InputStreams:
         self.monitor.record(entry.topic, t, now, seq, delay)
         return t if t is not None and math.isfinite(t) else -math.inf
 
+    def _refresh_clock(self) -> None:
+        """Under ``use_sim_time``, apply the newest ``/clock`` waiting before taking inputs.
+
+        rclpy's time source updates the node clock from its own ``/clock``
+        subscription (depth 1) when the executor gets to it. Taking a backlog of
+        inputs here without it judged them against a clock that lagged their
+        stamps by the node's own delay: in a 20 s demo at 2x on 2 loaded cores,
+        fuser_node refused 50-200 of ~330 odometry messages and 15-60 fixes as
+        ``stamp_future`` (more than ``max_input_future`` ahead of the clock), and
+        with them went the estimates' accuracy. The clock message is the one the
+        executor would have delivered next; it is taken and handed to the time
+        source's own callback.
+        """
+        ts = getattr(self.node, "_time_source", None)
+        sub = getattr(ts, "_clock_sub", None)
+        if sub is None or not self._drain_ok:
+            return
+        try:
+            with sub.handle:
+                got = sub.handle.take_message(sub.msg_type, sub.raw)
+        except InvalidHandle:
+            return
+        except (AttributeError, TypeError):  # take API of another rclpy: left to the executor
+            return
+        if got is not None:
+            ts.clock_callback(got[0])
+
     def _on_message(self, entry: _Input, msg: Any, info: Any) -> None:
+        self._refresh_clock()
         key = self._record(entry, msg, info)
         if self._busy:
             entry.callback(msg)
@@ -239,6 +267,7 @@ class InputStreams:
         """Apply every input message already received, in stamp order; their number."""
         if self._busy:
             return 0
+        self._refresh_clock()
         pending = self._take_waiting(0)
         self._apply(pending)
         return len(pending)

@@ -126,3 +126,57 @@ def test_wait_for_stream_holds_until_the_reference_reaches_the_stamp() -> None:
     # a reference more than live_within behind: not live, nothing waits
     assert g.offer(3.0, "h") == ["f", "g", "h"]
     assert g.flush() == [] and g.held_total == 6
+
+
+def test_drain_applies_the_waiting_clock_before_judging_inputs() -> None:
+    """Under use_sim_time the node clock comes from /clock; a drain that took inputs
+    without the /clock message waiting beside them judged them against a clock that
+    lagged their stamps (fuser_node refused 50-200 of 330 odometry messages in a
+    loaded demo as stamp_future). The drain applies the newest /clock first."""
+    rclpy = pytest.importorskip("rclpy")
+    from nav_msgs.msg import Odometry
+    from rclpy.parameter import Parameter
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rosgraph_msgs.msg import Clock
+
+    from relloc_filters.rosinputs import InputStreams
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=172)
+    try:
+        node = rclpy.create_node(
+            "clock_under_test",
+            context=ctx,
+            parameter_overrides=[Parameter("use_sim_time", Parameter.Type.BOOL, True)],
+        )
+        probe = rclpy.create_node("clock_probe", context=ctx)
+        clock_at: list[float] = []
+        inputs = InputStreams(node)
+        inputs.subscribe(
+            Odometry,
+            "odom",
+            lambda m: clock_at.append(node.get_clock().now().nanoseconds * 1e-9),
+            rate_hz=5.0,
+        )
+        pc = probe.create_publisher(
+            Clock, "/clock", QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+        )
+        po = probe.create_publisher(Odometry, "odom", 10)
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline and not (
+            po.get_subscription_count() and pc.get_subscription_count()
+        ):
+            time.sleep(0.05)
+        c = Clock()
+        c.clock.sec = 42
+        pc.publish(c)
+        po.publish(Odometry())
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline and not clock_at:
+            time.sleep(0.05)
+            inputs.drain()  # no executor: only the drain takes anything
+        assert clock_at == [42.0]
+        node.destroy_node()
+        probe.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=ctx)
