@@ -20,10 +20,10 @@ for its inputs (``self.inputs.subscribe(Imu, "imu/data_raw", self._on_imu, rate_
   in subscription order, so after a stall it would interleave a backlog of
   odometry with a backlog of fixes in an order that depends on the scheduling;
   with this, what the estimator sees is the stamp order of everything that has
-  arrived (unless the stamps of one batch span more than :data:`MAX_STALL_S`: a
-  time jump, whose messages are kept in the order taken). What arrives later
-  than an input it precedes is the estimator's bounded reorder window (rewind
-  buffer, reorder buffer) to place.
+  arrived (unless the stamps of one batch have a gap of more than
+  :data:`MAX_STALL_S`: a time jump, whose messages are kept in the order taken).
+  What arrives later than an input it precedes is the estimator's bounded reorder
+  window (rewind buffer, reorder buffer) to place.
   :meth:`InputStreams.drain` does the same from a timer (a publishing tick
   first applies everything already received).
 
@@ -33,6 +33,7 @@ then takes nothing and does nothing.
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from collections.abc import Callable
@@ -71,6 +72,20 @@ STREAM_RATE_HZ: dict[str, float] = {
     "self_pose": 100.0,
     "landmarks": 100.0,
 }
+
+
+def _has_time_jump(keys: Any) -> bool:
+    """True if the finite stamps of one batch have a gap of more than :data:`MAX_STALL_S`.
+
+    A gap, not the span: a stream that lags the others (imu/data from a busy
+    attitude_node, 2-5 s behind in a loaded demo) spreads a batch's stamps over
+    seconds without a gap. Left unsorted, such a batch gave the estimators all
+    odometry, then fixes 2 s older: the fuser took three of those for a jump back
+    in time and reset (twice in a 20 s demo).
+    """
+    ks = sorted(k for k in keys if math.isfinite(k))
+    return any(b - a > MAX_STALL_S for a, b in itertools.pairwise(ks))
+
 
 #: most messages taken from one subscription by one drain (bounds the work when
 #: messages keep arriving while it runs)
@@ -248,12 +263,11 @@ class InputStreams:
         return pending
 
     def _apply(self, pending: list[tuple[float, int, _Input, Any]]) -> None:
-        keys = [p[0] for p in pending if math.isfinite(p[0])]
-        if keys and max(keys) - min(keys) <= MAX_STALL_S:
+        if not _has_time_jump(p[0] for p in pending):
             pending.sort(key=lambda p: (p[0], p[1]))
-        # else: stamps more than a stall apart in one batch (a time jump: bag loop,
-        # simulator restart, a garbage stamp): kept in the order taken, so the
-        # estimators' time-jump and stale-stamp checks see them as they came
+        # else: two timelines in one batch (bag loop, simulator restart, a garbage
+        # stamp): kept in the order taken, so the estimators' time-jump and
+        # stale-stamp checks see them as they came
         self._busy = True
         try:
             for _, _, entry, msg in pending:

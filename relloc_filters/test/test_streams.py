@@ -180,3 +180,18 @@ def test_drain_applies_the_waiting_clock_before_judging_inputs() -> None:
         probe.destroy_node()
     finally:
         rclpy.try_shutdown(context=ctx)
+
+
+def test_a_lagging_stream_is_no_time_jump_but_two_timelines_are() -> None:
+    """A batch is sorted by stamp unless its stamps have a gap of more than MAX_STALL_S:
+    imu/data 2-5 s behind the odometry (a busy attitude_node) is one timeline and
+    must be sorted (unsorted, the fuser saw fixes 2 s older after all odometry and
+    reset itself); a bag loop (stamps 100.x then 0.x) is two and is kept as taken."""
+    pytest.importorskip("rclpy")
+    from relloc_filters.rosinputs import MAX_STALL_S, _has_time_jump
+
+    lagging = [1.3 + 0.01 * k for k in range(500)] + [6.0, 6.05, 6.1]
+    assert max(lagging) - min(lagging) > MAX_STALL_S
+    assert not _has_time_jump(lagging)
+    assert _has_time_jump([100.0, 100.1, 0.0, 0.1])
+    assert not _has_time_jump([5.0, -math.inf, 5.1])  # unstamped inputs do not count
