@@ -75,17 +75,17 @@ def test_short_demo_prints_finite_table_and_cleans_up(tmp_path: Path) -> None:
         pos_rmse, theta_rmse, anees = cells[1], cells[2], cells[5].split()[0]
         assert all(math.isfinite(float(x)) for x in (pos_rmse, theta_rmse, anees)), rest
         whole_run_rmse.append(float(pos_rmse))
-    # Measured at --rate 2 (20 s, seed 1): with 4 other jobs on the 2 cores (load 8-11,
-    # main at 1534160) 0.025-0.94 m per pair, median 0.07 m in 4 runs; in fresh clones'
-    # suites on an idle machine at the end of session 4 (main at 39f6ffb, aaa76cc)
-    # 0.05-0.26 m (median 0.24) and 0.08-1.83 m (median 0.51, headings 50-110 deg off):
-    # worse than the loaded runs, not understood, open in issue 15 (candidates: the
-    # stamp-ordered drain of queued inputs at ticks, the fuser's heading registration,
-    # Algorithm 1). Until it is found the bounds only catch a fuser that is lost for the
-    # whole run: 3 m per pair, 1 m median. The round-2 attitude misconfiguration has its
-    # own check (test_attitude_setup_levels_the_simulated_imu).
-    assert max(whole_run_rmse) < 3.0, fuser
-    assert sorted(whole_run_rmse)[len(whole_run_rmse) // 2] < 1.0, fuser
+    # Measured at --rate 2 (20 s, seed 1) with three helpers' jobs on the 2 cores
+    # (load 8-14, main at b0e4d97), fuser whole-run position RMSE per pair: 0.030-0.145,
+    # 0.024-0.051, 0.019-0.177 and 0.021-0.067 m (medians 0.04-0.08 m); one run with
+    # the fusers 2 s behind their inputs (3 lists sent in 20 s) 0.069-0.211 m. Before
+    # b0e4d97 idle fresh clones gave 0.08-1.83 m (median 0.51): the node clock lagged
+    # the inputs' stamps, so drains refused 50-200 odometry messages as stamp_future,
+    # and batches spanning a lagging imu/data stream were left unsorted and reset the
+    # fuser (relloc_filters.rosinputs). Bounds: 0.5 m per pair, 0.15 m median (about
+    # 2x the worst measured median).
+    assert max(whole_run_rmse) < 0.5, fuser
+    assert sorted(whole_run_rmse)[len(whole_run_rmse) // 2] < 0.15, fuser
     bag = next(tmp_path.glob("*/bag"))
     _evaluate_gives_the_demo_tables(bag, out, tmp_path)
     from relloc_sim.bag.reader import BagReader
