@@ -6,6 +6,8 @@
     filter_type: iekf               # iekf (§4.3.2) | ekf (§3.3.7) | ssiekf (§4.3.3) | se3 (App. A); read-only
     publish_rate: 10.0              # [Hz] relloc/relative_poses
     target_odom_ids: [0]            # ids M with velocities on relloc/target_odom/robot<M>; [0] = none
+    track_lists_topic: /relloc/tracks  # team TrackLists: each sender's navigation-track velocity
+                                    #   is its communicated velocity (not for target_odom_ids); "" = off
     # PSDs of (w_p x,y,z [m^2/s], w_theta [rad^2/s], w_v x,y,z [m^2/s^3], w_omega [rad^2/s^3])
     process_noise: [0.001, 0.001, 0.001, 0.0001, 0.02, 0.02, 0.002, 0.05]
     # variances used when a fix reports 0 (unknown): the sensor's measured figures, the same

@@ -21,6 +21,15 @@ losses per topic in the ``<node>: inputs`` diagnostics entry)
     velocities come in on this relay topic (a
     simulated team may remap it to ``/robotM/odom``); [0] = none. (A name
     token may not start with a digit, hence ``robot<id>``, not ``<id>``.)
+    ``/relloc/tracks`` (relloc_msgs/TrackList, ``track_lists_topic``; "" = off) —
+    the lists the team's fusers exchange (issue 14): the navigation track of
+    each sender M ≠ N carries M's own body velocity and turn rate (rows 4-7,
+    with their covariance), taken as M's communicated velocity, so a team that
+    runs the fusers needs no target-odometry wiring. Both encodings (Track and
+    CompactTrack) are read; the lists' signatures are not checked here (a
+    velocity only shapes the heading estimate; the fuser verifies lists).
+    Senders listed in ``target_odom_ids`` are skipped (their odometry already
+    comes directly; the same information twice would be over-confident).
 
 Per-target motion model: targets in ``holonomic_target_ids`` (MAVs) get no
 v_iy = 0 pseudo-measurement and no forward-motion initialisation even with
@@ -117,7 +126,7 @@ from relloc_filters.rosutil import (
     stamp_of,
     stamp_reference,
 )
-from relloc_msgs.msg import RangeBearing, RelativePose, RelativePoseArray
+from relloc_msgs.msg import RangeBearing, RelativePose, RelativePoseArray, TrackList
 
 _D = ParameterType.PARAMETER_DOUBLE
 _B = ParameterType.PARAMETER_BOOL
@@ -276,6 +285,41 @@ def target_odom_topic(target_id: int) -> str:
     return f"relloc/target_odom/robot{int(target_id)}"
 
 
+def _corr_index(j: int, k: int) -> int:
+    """Index of C_jk (j < k) in CompactTrack.correlation (upper triangle of 8 × 8, by rows)."""
+    return j * 8 - j * (j + 1) // 2 + (k - j - 1)
+
+
+def navigation_velocity(m: Any) -> tuple[list[float], float, Any, float] | None:
+    """(v (3,) [m/s], ω [rad/s], R_v (3, 3), var_ω) of the sender's navigation track
+    (kind KIND_NAVIGATION, robot_id == sender) in a TrackList, either encoding, or
+    None without one (or with a non-positive variance)."""
+    sender = int(m.sender_id)
+    for tr in m.tracks:
+        if int(tr.kind) == 1 and int(tr.robot_id) == sender:
+            x = np.asarray(tr.state, dtype=float)
+            P = np.asarray(tr.covariance, dtype=float).reshape(8, 8)
+            break
+    else:
+        for ct in m.compact_tracks:
+            if int(ct.kind) == 1 and int(ct.robot_id) == sender:
+                x = np.asarray(ct.state, dtype=float)
+                sig = np.asarray(ct.sigma, dtype=float)
+                c = np.asarray(ct.correlation, dtype=float)
+                P = np.diag(sig**2)
+                for j in range(4, 8):
+                    for k in range(j + 1, 8):
+                        P[j, k] = P[k, j] = c[_corr_index(j, k)] * sig[j] * sig[k]
+                break
+        else:
+            return None
+    Rv = 0.5 * (P[4:7, 4:7] + P[4:7, 4:7].T)
+    var_w = float(P[7, 7])
+    if not (np.all(np.isfinite(x[4:8])) and var_w > 0.0 and np.all(np.diag(Rv) > 0.0)):
+        return None
+    return [float(a) for a in x[4:7]], float(x[7]), Rv, var_w
+
+
 class RelativePoseNode(Node):
     """Translates messages to :class:`RelPoseTracker` calls and its estimates to messages."""
 
@@ -308,6 +352,16 @@ class RelativePoseNode(Node):
                 type=_IA,
                 read_only=True,
                 description="ids M with velocities on relloc/target_odom/robot<M>; [0] = none",
+            ),
+        )
+        self.declare_parameter(
+            "track_lists_topic",
+            "/relloc/tracks",
+            ParameterDescriptor(
+                type=_S,
+                read_only=True,
+                description="team TrackLists: the senders' navigation-track velocities are "
+                "taken as their communicated velocities; '' = off",
             ),
         )
         self.declare_parameter(
@@ -392,6 +446,14 @@ class RelativePoseNode(Node):
                     self._levelled(functools.partial(self._on_target_odom, int(tid))),
                     rate_hz=odom_hz,
                 )
+        #: senders whose velocity comes on relloc/target_odom (the lists' copy is not
+        #: fused as well: it is the same odometry, counted twice it would be over-confident)
+        self._direct_velocity = {
+            int(i) for i in self.get_parameter("target_odom_ids").value if int(i) > 0
+        }
+        lists_topic = str(self.get_parameter("track_lists_topic").value)
+        if lists_topic:
+            sub(TrackList, lists_topic, self._levelled(self._on_track_list), rate_hz=odom_hz)
         self.pub = self.create_publisher(RelativePoseArray, "relloc/relative_poses", 10)
         self.outputs = NeighbourOutputs(self, self.frames, RelativePose.STATUS_LOST)
         self.mount_tf = SensorMountFromTf(self, self.frames.names, self._set_mount)
@@ -574,6 +636,20 @@ class RelativePoseNode(Node):
             q_wxyz=q if has_q else None,
             w_body=[tw.angular.x, tw.angular.y, tw.angular.z] if has_q else None,
         )
+        self._log_reset()
+
+    @guarded("target_velocity")
+    def _on_track_list(self, m: TrackList) -> None:
+        sender = int(m.sender_id)
+        if sender == self.robot_id or sender <= 0 or sender in self._direct_velocity:
+            return
+        block = navigation_velocity(m)
+        if block is None:
+            self.tracker.rejected["target_velocity_no_navigation_track"] += 1
+            return
+        t, now = self._admit("target_velocity", m)
+        v, w, Rv, var_w = block
+        self.tracker.on_target_velocity(t, sender, v, w, Rv, var_w, now)
         self._log_reset()
 
     # --------------------------------------------------------------- output

@@ -1,7 +1,7 @@
 # Defaults of relloc_fuser/selfloc_node (landmark self-localization, thesis §6.2.1).
 # Noise figures: calibrated on UTIAS MRCLAM dataset 6 by
 #   python -m relloc_fuser.mrclam_eval <dataset> --out ...   ("calibration" in the JSON)
-# (odometry latency and noise PSD over 5 s windows; range/bearing residual models
+# (odometry latency and motion-dependent noise PSD over 5 s windows; range/bearing residual models
 # with their AR(1) inflation). Re-calibrate for other robots/cameras.
 # Known map: give landmark_ids/x/y/std in a params file of your own, e.g.
 #   landmark_ids: [6, 7, 8]
@@ -19,8 +19,10 @@
     landmark_y: [0.0]
     landmark_std: [0.0]
     map_frame: map
-    q_v: 0.00029            # [m^2/s] odometry forward-velocity noise PSD
-    q_omega: 0.00073        # [rad^2/s] odometry yaw-rate noise PSD
+    q_v: 0.000001           # [m^2/s] odometry forward-velocity noise PSD at rest
+    q_omega: 0.00024        # [rad^2/s] odometry yaw-rate noise PSD at rest
+    q_v_per_m: 0.0064       # [m^2/m] PSD growth with |v|: q_v + q_v_per_m |v|
+    q_omega_per_rad: 0.0071 # [rad^2/rad] PSD growth with |omega| (turns: 4x the PSD at 0.4 rad/s)
     sigma_range: 0.48       # [m] sigma_0 of sigma_r^2 = sigma_0^2 + (k r)^2 (AR(1)-inflated)
     range_sigma_per_m: 0.24 # [m/m] k
     sigma_bearing: 0.024    # [rad] (AR(1)-inflated)

@@ -158,3 +158,36 @@ def test_calibration_recovers_latency_noise_and_correlation():
     assert rho == pytest.approx(0.9, abs=0.03)
     assert cal.ar1_inflation(rho) == pytest.approx(19.0, rel=0.3)
     assert cal.ar1_inflation(-0.5) == 1.0
+
+
+def test_motion_dependent_odometry_noise_is_recovered():
+    """E[e²] = q₀ T + α ∫|u| dt: the odometry is the commanded input (as on
+    MRCLAM), the robot follows it with a rate error whose PSD grows with |u|
+    (turns in place, straight runs); the fit recovers both terms."""
+    rng = np.random.default_rng(1)
+    dt = 0.01
+    t = np.arange(0.0, 1200.0, dt)
+    turning = (np.floor(t / 4.0) % 3) == 0  # 4 s turns at 0.4 rad/s, 8 s straight
+    w_cmd = np.where(turning, 0.4, 0.0)
+    v_cmd = np.where(turning, 0.0, 0.1)
+    q0, alpha = 2e-4, 7e-3  # [rad²/s], [rad²/rad]
+    qv0, av = 1e-5, 5e-3  # [m²/s], [m²/m]
+    w_true = w_cmd + rng.normal(0.0, 1.0, t.size) * np.sqrt((q0 + alpha * np.abs(w_cmd)) / dt)
+    v_true = v_cmd + rng.normal(0.0, 1.0, t.size) * np.sqrt((qv0 + av * np.abs(v_cmd)) / dt)
+    th = np.concatenate([[0.0], np.cumsum(w_true[:-1]) * dt])
+    x = np.concatenate([[0.0], np.cumsum(v_true[:-1] * np.cos(th[:-1])) * dt])
+    y = np.concatenate([[0.0], np.cumsum(v_true[:-1] * np.sin(th[:-1])) * dt])
+    rec = cal.OdometryRecord(
+        t, v_cmd, w_cmd, t, np.column_stack([x, y]), np.asarray(wrap_angle(th))
+    )
+    m = cal.odometry_noise_model([rec], window=2.0)  # 600 windows
+    assert m.q_omega_per_rad == pytest.approx(alpha, rel=0.25)
+    assert m.q_omega0 == pytest.approx(q0, rel=0.5)
+    assert m.q_v_per_m == pytest.approx(av, rel=0.25)
+    # a constant PSD (odometry_psd) lies between the two regimes
+    _, q_w = cal.odometry_psd([rec], window=2.0)
+    assert q0 < q_w < q0 + alpha * 0.4
+    p = SelfLocParams(q_v=qv0, q_omega=q0, q_v_per_m=av, q_omega_per_rad=alpha)
+    assert p.psd(0.1, -0.4) == pytest.approx((qv0 + av * 0.1, q0 + alpha * 0.4))
+    with pytest.raises(ValueError):
+        SelfLocParams(q_omega_per_rad=-1.0)

@@ -106,6 +106,11 @@ class Calibration:
 
     Units: latency [s]; q_v [m²/s]; q_omega [rad²/s]; σ [m] or [rad]; k [m/m];
     rho: lag-1 correlations; inflation: variance factors (1 + ρ)/(1 − ρ).
+    q_v, q_omega: one PSD over all windows (:func:`cal.odometry_psd`, kept for
+    the relative pose node's tracker); q_v0 + q_v_per_m |v| and q_omega0 +
+    q_omega_per_rad |ω|: the motion-dependent model
+    (:func:`cal.odometry_noise_model`) the self-localization filters, the
+    fusers' odometry and the centralized EKF use (:meth:`psd`).
     """
 
     source: str
@@ -123,14 +128,30 @@ class Calibration:
     rr_sigma_bearing: float
     rr_rho_range: float
     rr_rho_bearing: float
+    q_v0: float = 0.0
+    q_v_per_m: float = 0.0
+    q_omega0: float = 0.0
+    q_omega_per_rad: float = 0.0
+
+    def psd(self, v: float, omega: float) -> tuple[float, float]:
+        """(q_v [m²/s], q_ω [rad²/s]) of the odometry noise at input (v [m/s], ω [rad/s])."""
+        if self.q_v_per_m == 0.0 and self.q_omega_per_rad == 0.0 and self.q_v0 == 0.0:
+            return self.q_v, self.q_omega  # a record without the motion model
+        return (
+            max(self.q_v0, Q_FLOOR[0]) + self.q_v_per_m * abs(v),
+            max(self.q_omega0, Q_FLOOR[1]) + self.q_omega_per_rad * abs(omega),
+        )
 
     def landmark_params(self, gate_probability: float, seed: int) -> SelfLocParams:
         """Self-localization parameters: σ² inflated by the AR(1) factors."""
         fr = math.sqrt(cal.ar1_inflation(self.lm_rho_range))
         fb = math.sqrt(cal.ar1_inflation(self.lm_rho_bearing))
+        q_v, q_w = self.psd(0.0, 0.0)
         return SelfLocParams(
-            q_v=self.q_v,
-            q_omega=self.q_omega,
+            q_v=q_v,
+            q_omega=q_w,
+            q_v_per_m=self.q_v_per_m,
+            q_omega_per_rad=self.q_omega_per_rad,
             sigma_range=self.lm_sigma_range0 * fr,
             range_sigma_per_m=self.lm_range_per_m * fr,
             sigma_bearing=self.lm_sigma_bearing * fb,
@@ -148,6 +169,11 @@ class Calibration:
         fb = cal.ar1_inflation(self.rr_rho_bearing) if inflated else 1.0
         var_r = (self.rr_sigma_range0**2 + (self.rr_range_per_m * r) ** 2) * fr
         return var_r, self.rr_sigma_bearing**2 * fb
+
+
+#: [m²/s], [rad²/s] floor of the motion model's intercepts (the fit may give 0:
+#: MRCLAM's robots at rest do not move; a positive floor keeps P well-posed)
+Q_FLOOR = (1e-6, 1e-6)
 
 
 def crop(ds: Any, t0: float, t1: float) -> Any:
@@ -187,6 +213,7 @@ def calibrate(ds: Any, odometry_window: float = 5.0) -> Calibration:
     ]
     latency = cal.odometry_latency(recs)
     q_v, q_w = cal.odometry_psd(recs, odometry_window, latency)
+    om = cal.odometry_noise_model(recs, odometry_window, latency)
     out: dict[str, float] = {}
     for kind, pre in (("landmarks", "lm"), ("robots", "rr")):
         res = compute_residuals(ds, kind)
@@ -206,6 +233,10 @@ def calibrate(ds: Any, odometry_window: float = 5.0) -> Calibration:
         q_v=q_v,
         q_omega=q_w,
         odometry_window=odometry_window,
+        q_v0=om.q_v0,
+        q_v_per_m=om.q_v_per_m,
+        q_omega0=om.q_omega0,
+        q_omega_per_rad=om.q_omega_per_rad,
         **out,
     )
 
@@ -382,7 +413,7 @@ def run(ds: Any, calib: Calibration, settings: Settings, log: Any = None) -> dic
     cen_fused = 0
     cen_reinit: list[float] = []  # [s from the start] re-initializations after divergence
     gate3 = float(chi2.ppf(settings.gate_probability, 3))
-    q_lat = 1e-2 * calib.q_v  # nonholonomic: lateral velocity noise far below forward
+    # input PSDs (calib.psd); lateral velocity noise 1e-2 of the forward (nonholonomic)
     last_u: dict[int, tuple[float, float]] = {rid: (0.0, 0.0) for rid in ids}
 
     # ---- outputs -----------------------------------------------------------
@@ -441,22 +472,16 @@ def run(ds: Any, calib: Calibration, settings: Settings, log: Any = None) -> dic
             _, dv, dw = dec[rid]
             v, w = float(dv[k]), float(dw[k])
             period = 1.0 / settings.fuser_odom_rate
+            qv, qw = calib.psd(v, w)
             for c in configs:
                 rb = teams[c][rid]
-                rb.fuser.odometry(
-                    t, np.array([v, 0.0, 0.0]), w, calib.q_v / period, calib.q_omega / period
-                )
+                rb.fuser.odometry(t, np.array([v, 0.0, 0.0]), w, qv / period, qw / period)
                 if rb.selfloc is not None and rb.selfloc.initialized:
                     g, P = rb.selfloc.pose()
                     rb.fuser.set_navigation_pose(t, g, P, "map" if c == "b_map" else "")
             if cen is not None:
                 cen.predict(t)
-                cen.set_input(
-                    rid,
-                    np.array([v, 0.0, 0.0]),
-                    w,
-                    np.array([calib.q_v, q_lat, 1e-10, calib.q_omega]),
-                )
+                cen.set_input(rid, np.array([v, 0.0, 0.0]), w, np.array([qv, 1e-2 * qv, 1e-10, qw]))
             last_u[rid] = (v, w)
         elif kind == K_LM:
             r = ds.robots[rid]
@@ -514,11 +539,9 @@ def run(ds: Any, calib: Calibration, settings: Settings, log: Any = None) -> dic
                     cen = CentralizedEKF(ids[0], ids, *init)
                     cen.predict(t)
                     for j, (v, w) in last_u.items():
+                        qv, qw = calib.psd(v, w)
                         cen.set_input(
-                            j,
-                            np.array([v, 0.0, 0.0]),
-                            w,
-                            np.array([calib.q_v, q_lat, 1e-10, calib.q_omega]),
+                            j, np.array([v, 0.0, 0.0]), w, np.array([qv, 1e-2 * qv, 1e-10, qw])
                         )
         elif kind == K_SAMPLE:
             truth = {j: _truth_pose(ds, j, t) for j in ids}
@@ -746,7 +769,7 @@ def _predict_broadcast(
     if dt <= 0.0:
         return g, P
     F, G = motion_jacobians(g, v, w, dt)
-    return motion(g, v, w, dt), F @ P @ F.T + process_noise(G, calib.q_v, calib.q_omega, dt)
+    return motion(g, v, w, dt), F @ P @ F.T + process_noise(G, *calib.psd(v, w), dt)
 
 
 def _compose_poses(

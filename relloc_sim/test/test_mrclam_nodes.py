@@ -87,6 +87,8 @@ def test_nodes_reproduce_the_evaluation():
                     P("landmark_std", value=[float(ds.landmarks[j][2]) for j in lm]),
                     P("q_v", value=slp.q_v),
                     P("q_omega", value=slp.q_omega),
+                    P("q_v_per_m", value=slp.q_v_per_m),
+                    P("q_omega_per_rad", value=slp.q_omega_per_rad),
                     P("sigma_range", value=slp.sigma_range),
                     P("range_sigma_per_m", value=slp.range_sigma_per_m),
                     P("sigma_bearing", value=slp.sigma_bearing),
@@ -164,8 +166,9 @@ def test_nodes_reproduce_the_evaluation():
                     _, dv, dw = dec[rid]
                     m.twist.twist.linear.x, m.twist.twist.angular.z = float(dv[k]), float(dw[k])
                     C = np.zeros((6, 6))
-                    C[0, 0] = C[1, 1] = C[2, 2] = calib.q_v / period
-                    C[5, 5] = calib.q_omega / period
+                    qv, qw = calib.psd(float(dv[k]), float(dw[k]))
+                    C[0, 0] = C[1, 1] = C[2, 2] = qv / period
+                    C[5, 5] = qw / period
                     m.twist.covariance = C.reshape(-1)
                     fusers[rid]._on_odom(m)
             elif kind in ("lm", "rr"):

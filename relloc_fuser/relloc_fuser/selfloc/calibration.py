@@ -13,6 +13,10 @@ record; none is chosen by looking at the filter's final error.
   divided by T (the window is the time scale the filter has to bridge, the
   typical gap between landmark sightings). Samples beyond 5 robust σ are
   left out, as in the residual statistics of relloc_sim.mrclam.
+* :func:`odometry_noise_model` — the same errors with a variance that grows
+  with the motion (Thrun et al., Probabilistic Robotics §5.4):
+  E[e²] = q₀ T + α ∫|u| dt per window, a robust non-negative least-squares
+  fit; the filters then use the PSD q₀ + α|u| (``SelfLocParams.psd``).
 * :func:`range_noise_model` — σ_r(r)² = σ₀² + (k r)², a least-squares fit of
   the variance of range residuals binned by true range.
 * :func:`ar1_inflation` — errors that are correlated from one sighting to the
@@ -127,6 +131,83 @@ def odometry_psd(
     if not es:
         raise ValueError("no odometry overlapping the reference")
     return float(np.var(np.concatenate(es)) / window), float(np.var(np.concatenate(eth)) / window)
+
+
+@dataclass(frozen=True)
+class OdometryNoise:
+    """Motion-dependent odometry noise: PSD q₀ + α |u| of each input.
+
+    Attributes:
+        q_v0 [m²/s], q_v_per_m α_v [m²/m]: forward velocity (|u| = |v|);
+        q_omega0 [rad²/s], q_omega_per_rad α_ω [rad²/rad]: yaw rate (|u| = |ω|).
+    """
+
+    q_v0: float
+    q_v_per_m: float
+    q_omega0: float
+    q_omega_per_rad: float
+
+
+def _motion_in_windows(
+    rec: OdometryRecord, window: float, latency: float, max_gap: float = 0.2
+) -> tuple[FloatArray, FloatArray]:
+    """(∫|v| dt (K,) [m], ∫|ω| dt (K,) [rad]) of the odometry over the windows of
+    :func:`odometry_errors` (same grid, same gap mask)."""
+    t0 = max(rec.ref_t[0], rec.odom_t[0] + latency) + 1.0
+    t1 = min(rec.ref_t[-1], rec.odom_t[-1] + latency) - 1.0
+    if t1 - t0 < 3.0 * window:
+        return np.zeros(0), np.zeros(0)
+    tt = np.arange(t0, t1, window)
+    gap = np.concatenate([[0.0], np.cumsum(np.diff(rec.ref_t) > max_gap)])
+    good = np.diff(np.interp(tt, rec.ref_t, gap)) < 0.5
+    dt_o = np.diff(rec.odom_t)
+    out = []
+    for u in (rec.odom_v, rec.odom_w):
+        cum = np.concatenate([[0.0], np.cumsum(np.abs(u[:-1]) * dt_o)])
+        out.append(np.diff(np.interp(tt - latency, rec.odom_t, cum))[good])
+    return out[0], out[1]
+
+
+def _fit_growth(e: FloatArray, m: FloatArray, window: float, k: float = 5.0) -> tuple[float, float]:
+    """(q₀, α) ≥ 0 of E[e²] = q₀ T + α m, NNLS; samples beyond k σ of their own
+    predicted σ are left out (three passes), like the 5 σ cut of the other figures.
+    The predicted variance is floored at a tenth of the median e² (a fit with
+    q₀ = 0 would otherwise cut every window without motion)."""
+    from scipy.optimize import nnls
+
+    M = np.column_stack([np.full(e.size, window), m])
+    keep = np.ones(e.size, dtype=bool)
+    coef = np.zeros(2)
+    floor = max(0.1 * float(np.median(e * e)), 1e-12)
+    for _ in range(3):
+        coef, _ = nnls(M[keep], (e * e)[keep])
+        pred = M @ coef
+        keep = np.abs(e) <= k * np.sqrt(np.maximum(pred, floor))
+    return float(coef[0]), float(coef[1])
+
+
+def odometry_noise_model(
+    records: Sequence[OdometryRecord], window: float = 5.0, latency: float = 0.0
+) -> OdometryNoise:
+    """Motion-dependent odometry noise fitted to the window errors of all records.
+
+    On MRCLAM 6 (either half, 1-5 s windows) the yaw-rate figure is stable:
+    q_ω0 ≈ 1.5-3.5e-4 rad²/s, α_ω ≈ 0.0065-0.0071 rad²/rad.
+    """
+    es, eth, ms, mth = [], [], [], []
+    for r in records:
+        a, b = odometry_errors(r, window, latency)
+        c, d = _motion_in_windows(r, window, latency)
+        if a.size and a.size == c.size:
+            es.append(a)
+            eth.append(b)
+            ms.append(c)
+            mth.append(d)
+    if not es:
+        raise ValueError("no odometry overlapping the reference")
+    qv0, av = _fit_growth(np.concatenate(es), np.concatenate(ms), window)
+    qw0, aw = _fit_growth(np.concatenate(eth), np.concatenate(mth), window)
+    return OdometryNoise(qv0, av, qw0, aw)
 
 
 def range_noise_model(

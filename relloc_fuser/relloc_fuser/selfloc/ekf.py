@@ -81,6 +81,15 @@ class SelfLocParams:
     Attributes:
         q_v: spectral density [m²/s] of the white noise on the odometry forward velocity.
         q_omega: spectral density [rad²/s] of the noise on the odometry yaw rate.
+        q_v_per_m: growth α_v [m²/m] of the forward-velocity noise PSD with
+            speed: the filters use q_v + α_v |v| (the odometry motion model of
+            Thrun et al., Probabilistic Robotics §5.4: the error variance of a
+            motion grows with the motion; 0 = constant PSD).
+        q_omega_per_rad: growth α_ω [rad²/rad] of the yaw-rate noise PSD with
+            |ω|: q_ω + α_ω |ω|. On MRCLAM 6 the heading-change error over 1 s
+            is 1e-4 rad² at rest and 2e-3 rad² while turning; a constant PSD
+            fitted to all windows made the known-map filter over-confident
+            after turns without landmarks in view (issue 14).
         sigma_range: range-independent part σ₀ [m] of the range standard deviation.
         range_sigma_per_m: growth k [m/m] of the range standard deviation
             with range: σ_r(r) = sqrt(σ₀² + (k r)²) (a monocular camera's
@@ -125,6 +134,8 @@ class SelfLocParams:
 
     q_v: float = 1e-3
     q_omega: float = 1e-3
+    q_v_per_m: float = 0.0
+    q_omega_per_rad: float = 0.0
     sigma_range: float = 0.15
     range_sigma_per_m: float = 0.0
     sigma_bearing: float = 0.02
@@ -156,10 +167,18 @@ class SelfLocParams:
                 raise ValueError(f"{name} must be finite and > 0, got {v}")
         if not 0.0 < self.gate_probability < 1.0:
             raise ValueError("gate_probability must be in (0, 1)")
+        for name in ("q_v_per_m", "q_omega_per_rad"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0.0):
+                raise ValueError(f"{name} must be finite and ≥ 0, got {v}")
         if not (math.isfinite(self.range_sigma_per_m) and self.range_sigma_per_m >= 0.0):
             raise ValueError("range_sigma_per_m must be finite and ≥ 0")
         if self.init_min_inliers < 2 or self.init_min_landmarks < 2:
             raise ValueError("init_min_inliers and init_min_landmarks must be ≥ 2")
+
+    def psd(self, v: float, omega: float) -> tuple[float, float]:
+        """(q_v [m²/s], q_ω [rad²/s]) of the odometry noise at input (v [m/s], ω [rad/s])."""
+        return self.q_v + self.q_v_per_m * abs(v), self.q_omega + self.q_omega_per_rad * abs(omega)
 
     def R(self, r: float) -> FloatArray:
         """(2, 2) covariance of one (r, α) sighting at range r [m]."""
@@ -257,7 +276,7 @@ class _PlanarFilter:
         F5[:3, :3] = F
         F5[:3, 3:5] = G @ np.diag([v, w])  # ∂g⁺/∂δ
         Q = np.zeros((NB, NB))
-        Q[:3, :3] = process_noise(G, p.q_v, p.q_omega, h)
+        Q[:3, :3] = process_noise(G, *p.psd(v, w), h)
         Q[3, 3] = Q[4, 4] = p.scale_psd * h
         self.x[:3] = motion(g, vc, wc, h)
         n = len(self.x)
@@ -441,12 +460,12 @@ class LandmarkEKF(_PlanarFilter):
         if v == 0.0 and w == 0.0:
             remaining = 0.0  # stopped (beyond max_hold): one closed-form step
             F, G = motion_jacobians(self._d, v, w, dt)
-            self._Pd = F @ self._Pd @ F.T + process_noise(G, p.q_v, p.q_omega, dt)
+            self._Pd = F @ self._Pd @ F.T + process_noise(G, *p.psd(v, w), dt)
         while remaining > 1e-12:
             h = min(p.max_dt, remaining)
             F, G = motion_jacobians(self._d, v, w, h)
             self._d = motion(self._d, v, w, h)
-            self._Pd = F @ self._Pd @ F.T + process_noise(G, p.q_v, p.q_omega, h)
+            self._Pd = F @ self._Pd @ F.T + process_noise(G, *p.psd(v, w), h)
             remaining -= h
 
     def sighting(self, t: float, landmark_id: int, r: float, alpha: float) -> Outcome:
