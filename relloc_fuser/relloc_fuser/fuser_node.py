@@ -525,13 +525,20 @@ class FuserNode(Node):
         )
         self.marker_pub = self.create_publisher(MarkerArray, "relloc/markers", 10)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_timer(1.0 / float(g("broadcast_rate").value), self._broadcast)
+        #: lists are sent on a grid of data time k / broadcast_rate, from the input
+        #: batches (a starved node's ROS timers fire late or rarely: at load 15 a fuser
+        #: sent 1-4 lists in 12 s from its 1 Hz timer); the timer only covers a data
+        #: time that stopped (:meth:`_broadcast`)
+        self.broadcast_period = 1.0 / float(g("broadcast_rate").value)
+        self._next_list_t = -math.inf  # data time at which the next list is due
+        self._sent_at = -math.inf  # monotonic time of the last list sent
+        self.create_timer(self.broadcast_period, self._on_broadcast_timer)
         rate = float(g("publish_rate").value)
         self._updated = False  # an own measurement was applied since the last publish
+        self._publish_on_update = rate <= 0.0
         if rate > 0.0:
             self.create_timer(1.0 / rate, self._publish_estimates)
-        else:  # on update: once per batch of inputs that applied an own measurement
-            self.inputs.after_batch = self._publish_if_updated
+        self.inputs.after_batch = self._after_batch
         self._markers_at = -math.inf  # wall time of the last markers published on update
         #: fusion="relay": increment packets on /relloc/increments (core/relay.py, issue 16)
         self.increments_sent = 0
@@ -820,11 +827,38 @@ class FuserNode(Node):
         return n
 
     @guarded("broadcast")
+    def _after_batch(self) -> None:
+        """After each batch of inputs: the list if its grid time passed, and with
+        ``publish_rate`` 0 the estimates if an own measurement was applied."""
+        t = self.fuser.t
+        if t is not None and t >= self._next_list_t:
+            self._fuse_due()
+            self._send_list()
+        if self._publish_on_update:
+            self._publish_if_updated()
+
+    @guarded("broadcast")
+    def _on_broadcast_timer(self) -> None:
+        """A list only when none left for 1.5 periods (the data time stopped, e.g. no
+        odometry: peers still hear us, for the session echo too)."""
+        if time.monotonic() - self._sent_at > 1.5 * self.broadcast_period:
+            self._broadcast()
+
+    @guarded("broadcast")
     def _broadcast(self) -> None:
+        """Apply what is waiting, fuse the due lists, send our list now."""
         self._drain_inputs()
         self._fuse_due()
-        if self.fuser.t is None:
+        self._send_list()
+
+    def _send_list(self) -> None:
+        """Seal and publish the list of the current state; the next is due one
+        ``broadcast_period`` of data time later, on the grid k / broadcast_rate."""
+        t = self.fuser.t
+        if t is None:
             return
+        self._sent_at = time.monotonic()
+        self._next_list_t = (math.floor(t / self.broadcast_period) + 1.0) * self.broadcast_period
         lst = self.fuser.track_list(increments=False)  # fusion=relay: in RelayIncrements
         tracks, base = self.delta.encode(lst)
         if tracks is not lst.tracks:
