@@ -27,6 +27,8 @@
     odom_compensation: full         # off | centripetal (w x v) | full (w x v + dv/dt): remove the
                                     #   platform acceleration seen on `odom` from the accelerometer
     odom_timeout: 0.25              # [s] older odometry is not used (uncompensated, WARN)
+    initial_gyro_bias_std: 0.008726646259971648  # [rad/s] (0.5 deg/s) gyro bias std at start:
+                                    #   the initial covariance of the published orientation
     check_stamps_against_clock: true  # reject stamps max_stamp_future ahead / max_stamp_age behind
                                     #   the node clock (use_sim_time with /clock, or live stamps);
                                     #   false to replay a bag without /clock

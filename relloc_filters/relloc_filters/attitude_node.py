@@ -19,7 +19,10 @@ Publishes
     same header: orientation (x, y, z, w) of the IMU frame in the ENU earth frame
     (x east, y magnetic north, z up); ``orientation_covariance`` row-major 3x3 [rad²] of
     the rotation-vector error about the earth x, y, z axes (all 0 = unknown, for the
-    NCF); ``angular_velocity`` = gyro − estimated bias; ``linear_acceleration`` = raw.
+    NCF; for the RINCF the error covariance propagated with the applied gain from the
+    start-up uncertainty, heading growing while the magnetometer is disturbed,
+    :mod:`relloc_filters.core.attitude.covariance`); ``angular_velocity`` = gyro −
+    estimated bias; ``linear_acceleration`` = raw.
     With ``publish_tf``: ``/tf`` (tf2_msgs/TFMessage) once per estimate, ``base_frame →
     stabilized_frame`` (``robot{id}/base_link → robot{id}/base_stabilized``, REP 105
     naming; ``{id}`` = ``robot_id``): zero translation and the rotation that removes
@@ -134,6 +137,12 @@ PARAMS: dict[str, tuple[int, Any, str, tuple[float, float] | None]] = {
         None,
     ),
     "odom_timeout": (_D, _CFG.odom_timeout, "[s] older odometry is not used", (1e-3, 10.0)),
+    "initial_gyro_bias_std": (
+        _D,
+        _CFG.initial_gyro_bias_std,
+        "[rad/s] gyro bias std at start-up (initial covariance of the RINCF)",
+        (0.0, 1.0),
+    ),
     "check_stamps_against_clock": (
         _B,
         True,
@@ -198,6 +207,7 @@ class AttitudeNode(Node):
                 rincf_extensions=p["rincf_extensions"],
                 odom_compensation=p["odom_compensation"],
                 odom_timeout=p["odom_timeout"],
+                initial_gyro_bias_std=p["initial_gyro_bias_std"],
                 max_stamp_future=p["max_stamp_future"],
                 max_stamp_age=p["max_stamp_age"],
                 reset_backwards=p["reset_backwards"],

@@ -8,28 +8,23 @@ node's defaults with odometry compensation, 25 s, errors after 8 s) the NEES
 average over the three robots lies in the two-sided 95 % χ² band for 3 runs
 (conservative for time averages, ``relloc_sim.eval.metrics.chi2_interval``).
 
-Measured (seeds 0 and 1, 30 s): it does not hold. The reported covariance is the
-RINCF's fixed steady-state design value (σ 0.036° roll/pitch, 0.11° heading) while
-the errors are 0.04-0.16° RMS in tilt and 0.1-1.1° in heading (UGVs: turning,
-magnetometer); NEES per robot 5-114 (seed 0, 25 s, as here: 204, 97, 5.5). Kept as
-a strict xfail: it turns into a failure the day the covariance becomes consistent,
-and then the mark goes.
+The covariance is the RINCF's error covariance propagated with the gain actually
+applied (relloc_filters.core.attitude.covariance.RincfCovariance, from the initial
+uncertainty of one accelerometer/magnetometer sample and the gyro bias std
+``initial_gyro_bias_std``, here the simulator's 0.01 rad/s), not the fixed steady-state
+design value it used to be (σ 0.036° roll/pitch, 0.11° heading throughout, which gave
+per-robot NEES 204, 97 and 5.5 on this run: the start-up heading transient).
 
-Where the errors come from (seed 0, 60 s, RMS [deg] roll / pitch / heading per window;
-reported σ 0.036 / 0.037 / 0.11 throughout): 8-20 s 0.08/0.05/1.79, 0.22/0.13/1.07,
-0.08/0.04/0.09 (robots 1-3; heading means +1.7° and +1.0°); 20-40 s 0.04/0.03/0.31,
-0.04/0.08/0.42, 0.03/0.03/0.21; 40-60 s 0.03/0.03/0.18, 0.04/0.08/0.47, 0.04/0.07/0.15.
-Most of the NEES is the start-up transient (heading initialised from one magnetometer
-sample, ~1° of noise at these figures, decaying with the heading time constant of the
-fixed gain), which a covariance propagated with the gain actually used (P⁺ = Φ P Φᵀ + W,
-Φ = (I − KC)F, from an initial P of one sample's noise) would report; after it heading
-is still 1.5-4x σ (moving robots), which needs more than propagation.
+Measured (25 s, errors after 8 s), mean NEES per robot and their average (band
+[0.90, 6.34]): seed 0: 3.29, 4.24, 1.04 → 2.86; seed 1: 3.18, 5.37, 2.28 → 3.61;
+seed 2: 8.24, 3.07, 3.82 → 5.04; seed 3: 5.12, 6.53, 1.94 → 4.53. Slightly optimistic
+on the UGVs (the odometry-compensated accelerometer carries the differenced odometry's
+noise, which the accelerometer figure does not include).
 """
 
 from __future__ import annotations
 
 import numpy as np
-import pytest
 from test_attitude_odom import NOISE
 
 from relloc_filters.core.attitude.service import AttitudeService, AttitudeServiceConfig
@@ -50,7 +45,14 @@ def _mean_nees_per_robot(seed: int, t_end: float, t_skip: float) -> dict[int, fl
     from relloc_sim.core.world import Simulator
 
     sc = load_scenario("demo_3robots")
-    svc = {r.id: AttitudeService(AttitudeServiceConfig(noise=NOISE)) for r in sc.robots}
+    svc = {  # initial bias std: the simulator's (0.01 rad/s)
+        r.id: AttitudeService(
+            AttitudeServiceConfig(
+                noise=NOISE, initial_gyro_bias_std=r.sensors["imu"].gyro_bias_init
+            )
+        )
+        for r in sc.robots
+    }
     truth: dict[int, TruthEvent] = {}
     nees: dict[int, list[float]] = {rid: [] for rid in svc}
     for ev in Simulator(sc, seed=seed).run(t_end):
@@ -74,11 +76,6 @@ def _mean_nees_per_robot(seed: int, t_end: float, t_skip: float) -> dict[int, fl
     return {rid: float(np.mean(v)) for rid, v in nees.items()}
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="reported attitude covariance is the fixed steady-state design value: NEES 5-204 "
-    "(3 dof) on demo_3robots; see the module docstring",
-)
 def test_attitude_covariance_is_consistent_on_a_simulated_run() -> None:
     per_robot = _mean_nees_per_robot(seed=0, t_end=25.0, t_skip=8.0)
     lo, hi = chi2_interval(3, n_runs=len(per_robot), alpha=0.05)

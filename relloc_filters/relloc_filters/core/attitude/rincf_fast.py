@@ -227,6 +227,9 @@ class RincfFast(AttitudeFilter):
         self._alpha = 0.0
         #: number of times a new homogeneous field was adopted (MagDisturbance)
         self.new_fields = 0
+        #: factor on the magnetometer heading correction of the last step (MagDisturbance
+        #: recovery / start-up convergence; 1 otherwise), for the covariance propagation
+        self.heading_gain = 1.0
         self._reset_state()
         self._set_design(rincf_design(noise, selective=selective))
 
@@ -621,6 +624,7 @@ class RincfFast(AttitudeFilter):
                         or self._t_init < self._tau_h
                     ):
                         boost = self._mag_recovery(dt)
+        self.heading_gain = boost
         (ka00, ka01, ka10, ka11, ka20, ka21, ka30, ka31, ka40, ka41, ka50, ka51) = (
             self._Ka if flags == 1 else self._Kacc
         )

@@ -46,6 +46,7 @@ from numpy.typing import ArrayLike
 from relloc_filters import validation
 from relloc_filters.core.attitude.base import AttitudeFilter, InvalidSample, cross3
 from relloc_filters.core.attitude.compensation import COMPENSATION_MODES, OdomCompensator
+from relloc_filters.core.attitude.covariance import DEFAULT_BIAS_STD0, RincfCovariance
 from relloc_filters.core.attitude.ekf import EkfAhrs
 from relloc_filters.core.attitude.model import AttitudeEstimate, AttitudeNoise, FloatArray
 from relloc_filters.core.attitude.ncf import Ncf
@@ -89,6 +90,9 @@ class AttitudeServiceConfig:
         reset_backwards: [s] a jump back of a stream's stamps by more than this resets ...
         reset_confirm: ... once this many consecutive stamps confirm it (one late message
             is rejected as ``time_backwards``, it does not reset).
+        initial_gyro_bias_std: [rad/s] std of the gyro bias at start-up (ω̂_b starts at
+            0), the bias block of the initial covariance of the RINCF
+            (:class:`~relloc_filters.core.attitude.covariance.RincfCovariance`).
     """
 
     filter_type: str = "rincf"
@@ -106,6 +110,7 @@ class AttitudeServiceConfig:
     max_stamp_age: float = 5.0
     reset_backwards: float = 2.0
     reset_confirm: int = 3
+    initial_gyro_bias_std: float = DEFAULT_BIAS_STD0
 
     def __post_init__(self) -> None:
         if self.filter_type not in FILTER_TYPES:
@@ -116,6 +121,8 @@ class AttitudeServiceConfig:
             raise ValueError("mag_timeout must be > 0")
         if self.odom_compensation not in COMPENSATION_MODES:
             raise ValueError(f"odom_compensation must be one of {COMPENSATION_MODES}")
+        if not (math.isfinite(self.initial_gyro_bias_std) and self.initial_gyro_bias_std >= 0.0):
+            raise ValueError("initial_gyro_bias_std must be >= 0")
         for name in ("odom_timeout", "max_stamp_future", "max_stamp_age", "reset_backwards"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0.0):
@@ -294,6 +301,20 @@ class AttitudeService:
     def _start(self) -> None:
         """(Re)initialise the estimation state; counters survive."""
         self.filter = make_filter(self.cfg)
+        #: the propagated error covariance of the RINCF (published instead of the filter's
+        #: steady-state design value); None for the other filters and the p1/p2 form
+        self.covariance: RincfCovariance | None = None
+        f = self.filter
+        if isinstance(f, (Rincf, RincfFast)) and not getattr(f, "high_rate", False):
+            self.covariance = RincfCovariance(
+                self.cfg.noise,
+                f.design,
+                selective=f.selective,
+                acc_heading_compensation=f.acc_heading_compensation,
+                acc_lowpass_tau=f.ext.acc_lowpass_tau,
+                bias_std0=self.cfg.initial_gyro_bias_std,
+            )
+        self._mag_fused_t = -math.inf
         self.last: AttitudeEstimate | None = None
         self._mag: FloatArray | None = None
         self._mag_t = -math.inf
@@ -392,6 +413,7 @@ class AttitudeService:
         if isinstance(self.filter, (Rincf, RincfFast)):
             self.filter.acc_compensated = compensated
         mag = self._degenerate_heading_guard(a, mag)
+        was_initialised, t_filter = self.filter.initialised, self.filter.t
         try:
             est = self.filter.update(t, w, a, mag)
         except InvalidSample as e:
@@ -399,6 +421,8 @@ class AttitudeService:
             reason = "time_backwards" if e.reason == "out_of_order" else e.reason
             self.rejected[f"imu_{reason}"] += 1
             return None
+        if self.covariance is not None:
+            est = self._propagate_covariance(est, was_initialised, t_filter, w, a, mag)
         self.accepted += 1
         self.mag_accepted += int(est.mag_used)
         self.mag_disturbed_count += int(est.mag_disturbed)
@@ -409,6 +433,42 @@ class AttitudeService:
         if self.heading_unknown:
             est = self._with_unknown_heading(est)
         self.last = est
+        return est
+
+    # -- covariance ------------------------------------------------------------------
+    def _propagate_covariance(
+        self,
+        est: AttitudeEstimate,
+        was_initialised: bool,
+        t_filter: float | None,
+        w: list[float],
+        a: list[float],
+        mag: FloatArray | None,
+    ) -> AttitudeEstimate:
+        """Advance :attr:`covariance` by this update (initialise it on the filter's first
+        sample) and return ``est`` carrying it."""
+        cov = self.covariance
+        f = self.filter
+        assert cov is not None and isinstance(f, (Rincf, RincfFast))
+        if not was_initialised or t_filter is None:
+            cov.set_design(f.design, f.selective, f.acc_heading_compensation)  # dip redesign
+            cov.initialise(a, mag)
+        else:
+            dt = min(est.t - t_filter, f.max_dt)
+            b = est.gyro_bias
+            mag_new = self._mag_t != self._mag_fused_t
+            if est.mag_used:
+                self._mag_fused_t = self._mag_t
+            cov.update(
+                dt,
+                est.mag_used,
+                mag_new,
+                getattr(f, "heading_gain", 1.0),
+                f.acc_compensated,
+                est.q_wxyz,
+                (w[0] - b[0], w[1] - b[1], w[2] - b[2]),
+            )
+        object.__setattr__(est, "covariance", cov.attitude_covariance())
         return est
 
     # -- degenerate magnetometer geometry ------------------------------------------
@@ -434,6 +494,11 @@ class AttitudeService:
             bias = self.filter.gyro_bias.copy()
             self.filter.initialise(np.asarray(acc, dtype=float), mag)
             self.filter.gyro_bias = bias
+            if self.covariance is not None:
+                f = self.filter
+                assert isinstance(f, (Rincf, RincfFast))
+                self.covariance.set_design(f.design, f.selective, f.acc_heading_compensation)
+                self.covariance.initialise(acc, mag, keep_bias=True)
             self.heading_events["heading_acquired"] += 1
         self.heading_unknown = False
         return mag
