@@ -187,3 +187,21 @@ def test_steady_state_of_the_propagation_is_the_design_covariance_for_the_optima
     for _ in range(8000):
         cov.update(noise.dt, True, True, 1.0, False, [1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
     np.testing.assert_allclose(cov.P, design.P_post, rtol=1e-5, atol=1e-15)
+
+
+def test_propagation_stays_bounded_at_broad_rotation_rates() -> None:
+    # BROAD reaches 16 rad/s; a first-order exp(Δt[Î_ω]×) grows by √(1 + |Î_ω Δt|²) per
+    # step and blew the covariance up to 1e20 rad² within 90 s (trial 07)
+    cfg = load_node_config()
+    design = rincf_design(cfg.noise, selective=True)
+    cov = RincfCovariance(
+        cfg.noise, design, selective=True, acc_heading_compensation=True, acc_lowpass_tau=3.0
+    )
+    cov.initialise([0.0, 0.0, 9.8], [0.0, math.cos(DIP), -math.sin(DIP)])
+    P0 = cov.attitude_covariance().copy()
+    # measured: the attitude σ rises to 4° (bias hardly observable while spinning) and
+    # settles at 0.04°/0.07° (tilt/heading) after 120 s, below the start-up 1.3°
+    for k in range(12000):  # 120 s at 100 Hz
+        cov.update(0.01, True, k % 3 == 0, 1.0, False, [1.0, 0.0, 0.0, 0.0], [9.0, -9.0, 9.0])
+    assert np.all(np.isfinite(cov.P_aug))
+    assert np.max(np.linalg.eigvalsh(cov.attitude_covariance())) < np.max(np.linalg.eigvalsh(P0))

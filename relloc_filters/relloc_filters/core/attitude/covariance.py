@@ -10,7 +10,7 @@ belongs to. :class:`RincfCovariance` therefore propagates the covariance of the 
 x = (δμ, β) (earth frame, see :mod:`.gains`) through the same linear error system, with
 the gain the filter applies at each sample (any gain, so the Joseph form)::
 
-    prediction  x⁻ = F x + w,   F = I + A Δt,  A = [[0, −½I], [0, [Î_ω]×]]   (§4.3.5)
+    prediction  x⁻ = F x + w,   F = [[I, −½Δt I], [0, exp(Δt [Î_ω]×)]]  (A of §4.3.5)
                 Cov w = diag(¼ σ_g² Δt I, σ_b² Δt I)       (M Q Mᵀ Δt² of §4.3.5)
     correction  x⁺ = (I − G C) x⁻ − G_a n_a − G_b n_b,   G = s K,  s = Δt/Δt_nom
                 P⁺ = (I − GC) P⁻ (I − GC)ᵀ + G_a Σ_a G_aᵀ + G_b Σ_b G_bᵀ − cross terms
@@ -59,7 +59,12 @@ from relloc_filters.core.attitude.gains import RincfDesign, rincf_matrices
 from relloc_filters.core.attitude.model import AttitudeNoise, FloatArray, initial_attitude
 from relloc_filters.core.attitude.rincf import gain_blocks
 from relloc_filters.core.attitude.rincf_fast import _rotate
-from relloc_filters.geometry import quat_wxyz_conjugate, quat_wxyz_log, quat_wxyz_multiply
+from relloc_filters.geometry import (
+    quat_wxyz_conjugate,
+    quat_wxyz_log,
+    quat_wxyz_multiply,
+    so3_exp,
+)
 
 #: [rad²] variance of a heading uniform on (−π, π]: the heading before any magnetometer.
 HEADING_UNKNOWN_VAR = math.pi**2 / 3.0
@@ -285,9 +290,9 @@ class RincfCovariance:
         # -- prediction Φ, noise W -----------------------------------------------------
         Phi = self._Phi
         Phi[_MU, _BETA] = Phi[_LAG, _BETA] = -0.5 * dt * np.eye(3)
-        Phi[_BETA, _BETA] = np.eye(3) + dt * np.array(
-            [[0.0, -wz, wy], [wz, 0.0, -wx], [-wy, wx, 0.0]]
-        )
+        # β̇ = [Î_ω]× β: the exact rotation exp(Δt [Î_ω]×) (I + Δt [Î_ω]× would grow by
+        # √(1 + |Î_ω Δt|²) per step: unstable at BROAD's 16 rad/s)
+        Phi[_BETA, _BETA] = so3_exp(np.array([wx, wy, wz]) * dt)
         Phi[_LAG, _LAG] = gamma * np.eye(3)
         Phi[_NU, _NU] = gamma * np.eye(3)
         P = self.P_aug
@@ -329,9 +334,23 @@ class RincfCovariance:
         U[_MU, _MU] += np.eye(3)
         P = U @ P @ U.T
         self.P_aug = 0.5 * (P + P.T)
-        self._cov = 4.0 * self.P_aug[_MU, _MU]
+        self._cov = _capped_heading(4.0 * self.P_aug[_MU, _MU])
 
     def attitude_covariance(self) -> FloatArray:
         """3x3 covariance [rad²] of the earth-frame rotation-vector error δθ = 2 δμ (the
         same array until the next propagation)."""
         return self._cov
+
+
+def _capped_heading(cov: FloatArray) -> FloatArray:
+    """``cov`` (3x3 [rad²]) with the heading variance capped at :data:`HEADING_UNKNOWN_VAR`
+    (no heading is less known than a uniform one; without a magnetometer the linear
+    propagation would grow it without bound), its row and column scaled alike (a
+    congruence: positive definite stays so)."""
+    if cov[2, 2] <= HEADING_UNKNOWN_VAR:
+        return cov
+    c = math.sqrt(HEADING_UNKNOWN_VAR / cov[2, 2])
+    cov = cov.copy()
+    cov[2, :] *= c
+    cov[:, 2] *= c
+    return cov
