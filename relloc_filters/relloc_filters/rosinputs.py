@@ -215,7 +215,7 @@ class InputStreams:
         """
         ts = getattr(self.node, "_time_source", None)
         sub = getattr(ts, "_clock_sub", None)
-        if sub is None or not self._drain_ok:
+        if ts is None or sub is None or not self._drain_ok:
             return
         try:
             with sub.handle:

@@ -59,6 +59,7 @@ from typing import Any
 
 import pytest
 
+from relloc_filters.rosinputs import MAX_STALL_S
 from relloc_sim import netns
 from relloc_sim.demo import attitude_setup
 from relloc_sim.procs import NodeProcess, ProcessGroup, executable_path, ros_args, wait_for
@@ -380,8 +381,12 @@ def test_partition_isolated_robot_keeps_local_estimates_and_rejoins() -> None:
             assert ph.max_heading_sigmas < ISOLATED_HEADING_SIGMAS, cut_3
             # and it does not claim TRACKING for a heading that has drifted off
             assert ph.max_heading_tracking < HEADING_BOUND, cut_3
-        assert r3.est[-1]["w"] > time.time() - 1.0, "robot 3 stopped publishing estimates"
-        assert r3.est[-1]["t"] > time.time() - 1.0, "robot 3's estimates stopped advancing"
+        # "current": within the longest stall the nodes are built for (input queues of
+        # MAX_STALL_S, relloc_filters.rosinputs) plus one poll; at load 10-15 robot 3's
+        # newest estimate was 1.9 s old against the former 1 s
+        fresh = time.time() - MAX_STALL_S - 0.5
+        assert r3.est[-1]["w"] > fresh, "robot 3 stopped publishing estimates"
+        assert r3.est[-1]["t"] > fresh, "robot 3's estimates stopped advancing"
 
         # 3. restore: robot 3 re-joins, the team re-converges ------------------------
         bed.restore(ISOLATED)
