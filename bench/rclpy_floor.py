@@ -5,7 +5,8 @@
 Two processes: this one publishes ``sensor_msgs/Imu`` at ``--rate`` Hz (best effort,
 as bench/attitude_node_load.py does); a child runs one rclpy node whose subscription
 callback does nothing (``empty``) or republishes the message (``publish``), spun by a
-``SingleThreadedExecutor`` (what ``rclpy.spin`` in relloc's nodes runs). Measured in
+``SingleThreadedExecutor`` (what ``rclpy.spin`` in relloc's nodes runs) or by rclpy's
+``experimental.EventsExecutor``. Measured in
 the child over the last ``--seconds``: process CPU time per message received.
 attitude_node cannot cost less than this per IMU message.
 """
@@ -25,7 +26,7 @@ CHILD = r"""
 import json, sys, time, rclpy
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import Imu
-mode, seconds = sys.argv[1], float(sys.argv[2])
+mode, seconds, executor = sys.argv[1], float(sys.argv[2]), sys.argv[3]
 rclpy.init()
 node = rclpy.create_node("rclpy_floor")
 pub = node.create_publisher(Imu, "/floor/out", 10)
@@ -35,8 +36,12 @@ def cb(m):
     if mode == "publish":
         pub.publish(m)
 node.create_subscription(Imu, "/floor/imu", cb, qos_profile_sensor_data)
-from rclpy.executors import SingleThreadedExecutor
-ex = SingleThreadedExecutor()
+if executor == "events":
+    from rclpy.experimental.events_executor import EventsExecutor
+    ex = EventsExecutor()
+else:
+    from rclpy.executors import SingleThreadedExecutor
+    ex = SingleThreadedExecutor()
 ex.add_node(node)
 while count[0] == 0:
     ex.spin_once(timeout_sec=0.1)
@@ -47,7 +52,8 @@ c0, k0, w0 = time.process_time(), count[0], time.monotonic()
 while time.monotonic() < t_end:
     ex.spin_once(timeout_sec=0.01)
 n = count[0] - k0
-print(json.dumps({"mode": mode, "messages": n, "wall_s": time.monotonic() - w0,
+print(json.dumps({"mode": mode, "executor": executor, "messages": n,
+                  "wall_s": time.monotonic() - w0,
                   "cpu_per_message_us": (time.process_time() - c0) / max(n, 1) * 1e6}))
 """
 
@@ -71,9 +77,14 @@ def main(argv: list[str] | None = None) -> int:
 
     env = dict(os.environ, ROS_DOMAIN_ID=str(a.domain_id))
     rows: list[dict[str, Any]] = []
-    for mode in ("empty", "publish"):
+    for executor, mode in (
+        ("single", "empty"),
+        ("single", "publish"),
+        ("events", "empty"),
+        ("events", "publish"),
+    ):
         child = subprocess.Popen(
-            [sys.executable, "-c", CHILD, mode, str(seconds)],
+            [sys.executable, "-c", CHILD, mode, str(seconds), executor],
             env=env,
             stdout=subprocess.PIPE,
             text=True,
@@ -105,9 +116,16 @@ def main(argv: list[str] | None = None) -> int:
             "# rclpy's own CPU per message (the floor under attitude_node)",
             "",
             table(
-                ["callback", "published [msg/s]", "received [msg/s]", "CPU per message [µs]"],
+                [
+                    "executor",
+                    "callback",
+                    "published [msg/s]",
+                    "received [msg/s]",
+                    "CPU per message [µs]",
+                ],
                 [
                     [
+                        r.get("executor", "single"),
                         r["mode"],
                         fmt(r["published_per_s"], 0),
                         fmt(r["messages_per_s"], 0),
@@ -117,8 +135,10 @@ def main(argv: list[str] | None = None) -> int:
                 ],
             ),
             "",
-            "One rclpy node, SingleThreadedExecutor.spin_once per message, sensor_msgs/Imu,"
-            " best-effort QoS.",
+            "One rclpy node, sensor_msgs/Imu, best-effort QoS; executor ``single`` ="
+            " SingleThreadedExecutor.spin_once per message (what rclpy.spin runs), ``events`` ="
+            " rclpy.experimental.EventsExecutor (C++ event queue, no wait-set rebuild per"
+            " message).",
         ]
     )
     write_result("rclpy_floor", {"rows": rows}, md, seed=a.seed, quick=a.quick, t_start=t_start)

@@ -92,8 +92,42 @@ GRID: dict[str, list[dict[str, Any]]] = {
         {"mag_mode": "fixed"},
         {"norm_tol": 0.1, "dip_tol_deg": 5.0},
         {"norm_tol": 0.2, "dip_tol_deg": 10.0},
+        {"ref_band": 1.0},
+        {"ref_tau": 300.0},
+        {"recovery_gain": 1.0},
+        {"mag_mode": "fixed", "norm_tol": 0.1, "dip_tol_deg": 5.0},
+        {"mag_mode": "fixed", "norm_tol": 0.2, "dip_tol_deg": 10.0},
     ],
 }
+
+
+#: Candidate families compared as a whole (each by its own leave-one-group-out CV: the
+#: selection within the family is cross-validated, so is the family's figure). A change
+#: of the shipped detector needs its family's CV figure no worse than the shipped
+#: setting's, official and heading-aligned (the rule of issue 18's round 5).
+_DETECTOR_KEYS = {"norm_tol", "dip_tol_deg", "ref_band", "ref_tau", "recovery_gain"}
+FAMILIES: dict[str, Any] = {
+    "fixed gates (norm/dip against the start-up field), tolerances": lambda s: (
+        s.get("mag_mode") == "fixed" and set(s) <= {"mag_mode", "norm_tol", "dip_tol_deg"}
+    ),
+    "adaptive detector (MagDisturbance), tolerances/reference/recovery": lambda s: (
+        s.get("mag_mode", "adaptive") == "adaptive" and set(s) <= _DETECTOR_KEYS
+    ),
+}
+
+
+def family_cv(
+    results: dict[str, dict[str, dict[str, float]]], folds: dict[str, str]
+) -> dict[str, dict[str, Any]]:
+    """:func:`cross_validate` restricted to each family of :data:`FAMILIES`."""
+    out: dict[str, dict[str, Any]] = {}
+    for name, member in FAMILIES.items():
+        sub = {k: v for k, v in results.items() if member(json.loads(k))}
+        if sub:
+            cv = cross_validate(sub, folds)
+            cv["candidates"] = sorted(sub)
+            out[name] = cv
+    return out
 
 
 def fold_of(name: str, groups: tuple[str, ...]) -> str:
@@ -253,6 +287,21 @@ def markdown(res: dict[str, Any]) -> str:
     ]
     for k, v in sorted(cv["candidate_means"].items(), key=lambda kv: kv[1]["total_rmse_deg"]):
         lines.append(f"| `{k}` | {v['total_rmse_deg']:.2f} | {v['total_hc_rmse_deg']:.2f} |")
+    fam = res.get("families", {})
+    if fam:
+        lines += [
+            "",
+            "Families (each cross-validated on its own: chosen per fold within the family):",
+            "",
+            "| family | candidates | in-sample official / hc | cv official / hc | best |",
+            "|---|---|---|---|---|",
+        ]
+        for name, f in fam.items():
+            lines.append(
+                f"| {name} | {len(f['candidates'])} | {f['in_sample_total_rmse_deg']:.2f} / "
+                f"{f['in_sample_total_hc_rmse_deg']:.2f} | {f['cv_total_rmse_deg']:.2f} / "
+                f"{f['cv_total_hc_rmse_deg']:.2f} | `{f['best_in_sample']}` |"
+            )
     lines += ["", "Per trial (official total RMSE [deg]): in-sample best, cross-validated", ""]
     lines += ["| trial | fold | in-sample | cv |", "|---|---|---|---|"]
     shipped = res["per_trial"][cv["best_in_sample"]]
@@ -296,6 +345,7 @@ def main(argv: list[str] | None = None) -> int:
         "folds": folds,
         "folds_used": sorted(set(folds.values())),
         "cv": cv,
+        "families": family_cv(results, folds),
         "study_base": STUDY_BASE,
         "shipped_is_best": node_settings(base)
         == {**node_settings(base), **STUDY_BASE, **json.loads(cv["best_in_sample"])},

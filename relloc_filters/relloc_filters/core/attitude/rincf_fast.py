@@ -112,9 +112,12 @@ class MagDisturbance:
     no magnetometer-only test can see). Disturbed samples are not fused: heading and its
     bias run on the gyro alone.
 
-    * Reference: starts at the first sample (initialisation) and follows the *accepted*
-      samples with a first-order low-pass of time constant ``ref_tau`` (slow drift of
-      the sensor or of the local field is followed, a disturbance is not).
+    * Reference: starts at the first sample (initialisation) and follows the samples
+      that are *clearly* undisturbed — within ``ref_band`` times the tolerances — with a
+      first-order low-pass of time constant ``ref_tau`` (slow drift of the sensor or of
+      the local field is followed; a disturbance is not, nor one that stays just inside
+      the tolerances, which would otherwise pull the reference towards it and let the
+      next, larger one pass).
     * New field: if the filter starts in, or moves into, a field that is homogeneous but
       different from the reference (e.g. started next to a steel desk), every sample is
       disturbed. A candidate (‖m‖_c, δ_c) follows the disturbed samples with time
@@ -138,6 +141,8 @@ class MagDisturbance:
         norm_tol: relative tolerance of ‖m‖ against ‖m‖_ref.
         dip_tol: [rad] tolerance of δ against δ_ref.
         ref_tau: [s] time constant of the reference low-pass.
+        ref_band: fraction (0, 1] of the tolerances within which a sample updates the
+            reference (1: every accepted sample).
         candidate_tau: [s] time constant of the candidate low-pass.
         new_field_time: [s] consistency time before a new field is adopted.
         new_field_rotation: [rad] rotation needed during that time.
@@ -150,6 +155,7 @@ class MagDisturbance:
     norm_tol: float = 0.1
     dip_tol: float = math.radians(5.0)
     ref_tau: float = 60.0
+    ref_band: float = 0.5
     candidate_tau: float = 2.0
     new_field_time: float = 20.0
     new_field_rotation: float = 1.0
@@ -163,6 +169,8 @@ class MagDisturbance:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0.0):
                 raise ValueError(f"MagDisturbance.{name} must be finite and > 0, got {v}")
+        if not (0.0 < self.ref_band <= 1.0):
+            raise ValueError(f"MagDisturbance.ref_band must be in (0, 1], got {self.ref_band}")
         if not (self.recovery_gain >= 1.0 and self.recovery_rate_max > 0.0):
             raise ValueError("recovery_gain must be >= 1 and recovery_rate_max > 0")
 
@@ -614,9 +622,13 @@ class RincfFast(AttitudeFilter):
                     self._mag_disturbed_step(m_norm, dip, dt, ang)
                     flags = 2
                 else:
-                    k = dt / md.ref_tau
-                    self._n_ref = n_ref + k * (m_norm - n_ref)
-                    self._d_ref += k * (dip - self._d_ref)
+                    if (
+                        abs(m_norm - n_ref) <= md.ref_band * md.norm_tol * n_ref
+                        and abs(dip - self._d_ref) <= md.ref_band * md.dip_tol
+                    ):  # clearly undisturbed: the reference follows (slowly)
+                        k = dt / md.ref_tau
+                        self._n_ref = n_ref + k * (m_norm - n_ref)
+                        self._d_ref += k * (dip - self._d_ref)
                     flags = 1
                     if (
                         self._disturbed_time > 0.0

@@ -186,10 +186,15 @@ NODE_EXTENSIONS = replace(ROBUST_EXTENSIONS, mag_norm_tol=None, mag_dip_tol=None
 #: Tolerances (and, for the adaptive mode, the other settings) of the magnetometer test.
 NODE_MAG_DISTURBANCE = MagDisturbance(norm_tol=0.15, dip_tol=math.radians(8.0))
 #: ``fixed``: norm and dip against the values at start-up (gates of RincfExtensions);
-#: ``adaptive``: against the adaptively estimated reference of MagDisturbance. The
-#: cross-validation chose ``fixed`` in every fold (2.34° vs 2.47° on the 21 shared BROAD
-#: trials): the adaptive reference, following accepted samples, is pulled by
-#: disturbances that stay just inside the tolerances, which the start-up reference is not.
+#: ``adaptive``: against the adaptively estimated reference of MagDisturbance.
+#: Leave-one-group-out CV on the 21 shared BROAD trials (bench/results/attitude_cv.md,
+#: families table): the fixed gates' tolerances 10 %/5°, 15 %/8°, 20 %/10° give 2.27° /
+#: 1.51° in-sample (20 %/10°) but 2.40° / 1.54° cross-validated (the attached-magnet
+#: fold picks 10 %/5° and loses 0.7-1.8° there); the adaptive detector's settings
+#: 2.31° / 1.50° in-sample and cross-validated (every fold picks recovery_gain 1); the
+#: shipped 15 %/8° gates 2.34° / 1.54°. Kept: the adaptive detector is better by only
+#: 0.03° / 0.04° and runs in the Python step only (27 µs per update against 8 µs
+#: compiled, issue 18 asks ≤ 10 µs); the 20 %/10° gates fail the CV rule.
 NODE_MAG_MODE = "fixed"
 
 #: Settings of :func:`filter_from_settings` that are MagDisturbance fields; angles in
@@ -198,6 +203,7 @@ _MAG_SETTINGS = {
     "norm_tol": "norm_tol",
     "dip_tol_deg": "dip_tol",
     "ref_tau": "ref_tau",
+    "ref_band": "ref_band",
     "candidate_tau": "candidate_tau",
     "new_field_time": "new_field_time",
     "new_field_rotation": "new_field_rotation",
