@@ -66,6 +66,14 @@ DEFAULT_AZIMUTH_VARIANCE = math.radians(5.8) ** 2
 #: [rad²] elevation variance used when a fix reports 0 (25°, not observed by the array)
 DEFAULT_ELEVATION_VARIANCE = math.radians(25.0) ** 2
 
+#: [rad²] a fix with at least this elevation variance has no measured elevation (the
+#: planar ultrasonic array without an IR sighting: the driver reports (25°)²)
+ELEVATION_UNMEASURED_VARIANCE = math.radians(20.0) ** 2
+#: [rad²] elevation variance of such a fix once placed at a predicted elevation: no
+#: information (r × 1 rad of spread across the line of sight), so that it does not
+#: confirm the prediction's own height at every fix
+ELEVATION_FREE_VARIANCE = 1.0
+
 #: default frame names; ``{id}`` is the robot id (:func:`frame_name`)
 DEFAULT_BASE_FRAME = "robot{id}/base_link"
 DEFAULT_STABILIZED_FRAME = "robot{id}/base_stabilized"
@@ -282,6 +290,7 @@ class RangeBearingConverter:
         unknown: UnknownVariances,
         R_level: FloatArray,
         tilt_cov: FloatArray | None = None,
+        predicted: tuple[FloatArray, FloatArray] | None = None,
     ) -> tuple[FloatArray, FloatArray]:
         """(y (3,) [m], R (3x3) [m²]) in {L*} of a fix (eq. 3.11 → 3.12, §3.3.4).
 
@@ -291,18 +300,58 @@ class RangeBearingConverter:
         [y*]× Σ_tilt [y*]×ᵀ: thesis §3.3.4 takes the attitude as exact, but a tilt error
         of 0.4° (a simulated robot's first seconds) moves a fix at 5 m by 3.5 cm
         against a range σ of 1 cm, and both estimators were over-confident by that
-        much (issue 15). Raises ``Rejected`` (``unknown_frame``, ``non_finite``) for a
-        fix that cannot be placed.
+        much (issue 15).
+
+        ``predicted``: the target's predicted position (3,) [m] in {L*} and its
+        covariance (3x3) [m²], if the caller tracks it. A fix without a measured
+        elevation (variance at least :data:`ELEVATION_UNMEASURED_VARIANCE`) is then
+        placed at the elevation of that prediction, seen from the sensor, instead of at
+        its reported one (0): a slant
+        range at elevation 0 puts the target r(1 − cos el) too far horizontally (0.2 m
+        at 9 m, el = −11°, a MAV seeing a ground robot), a bias the linearised
+        covariance does not cover (hardware-emulation demo: ANEES 270–1600 on the
+        pairs seen from the MAV). Its elevation variance becomes at least
+        :data:`ELEVATION_FREE_VARIANCE`: kept at (25°)², each fix would confirm the
+        prediction's height and the filter's z would collapse on whatever it was. This
+        is the converted measurement of a (range, azimuth) sensor linearised at the
+        prediction, as an EKF would use it. What linearising leaves out is added: the
+        prediction's own elevation error δ (variance σ² from its covariance) splits the
+        slant range wrongly by r(1 − cos δ) ≈ rδ²/2 along the line of sight, so that
+        direction gets (r σ²/√2)² more variance (a robot whose height is unknown is not
+        placed to centimetres by a slant range). Raises ``Rejected`` (``unknown_frame``,
+        ``non_finite``) for a fix that cannot be placed.
         """
         kind = self.frames.kind(frame_id)
+        var_el = var_el or unknown.elevation_variance
+        split_var = 0.0  # [m²] along the line of sight, from the prediction's elevation
+        if predicted is not None and var_el >= ELEVATION_UNMEASURED_VARIANCE:
+            # the prediction in the fix's frame: q = A p + b
+            A, b = np.eye(3), np.zeros(3)
+            if kind != FRAME_STABILIZED:
+                A = R_level.T
+            if kind == FRAME_SENSOR:
+                A, b = self.mount.rotation.T @ A, -self.mount.rotation.T @ self.mount.translation
+            q = A @ np.asarray(predicted[0], dtype=float) + b
+            P = np.asarray(predicted[1], dtype=float)
+            h2 = q[0] * q[0] + q[1] * q[1]
+            if np.all(np.isfinite(q)) and np.all(np.isfinite(P)) and h2 > 0.0:
+                elevation = math.atan2(q[2], math.sqrt(h2))
+                var_el = max(var_el, ELEVATION_FREE_VARIANCE)
+                n2 = h2 + q[2] * q[2]  # gradient of the elevation w.r.t. q
+                g = np.array([-q[0] * q[2], -q[1] * q[2], h2]) / (n2 * math.sqrt(h2))
+                s2 = float(g @ (A @ P @ A.T) @ g)
+                split_var = 0.5 * (r * s2) ** 2
         y, R = polar_to_cartesian_cov(
             r,
             azimuth,
             elevation,
             var_r or unknown.range_variance,
             var_az or unknown.azimuth_variance,
-            var_el or unknown.elevation_variance,
+            var_el,
         )
+        if split_var > 0.0:
+            u = y / max(float(np.linalg.norm(y)), 1e-12)
+            R = R + split_var * np.outer(u, u)
         if kind == FRAME_SENSOR:
             y, R = self.mount.apply(y, R)
         if kind != FRAME_STABILIZED:

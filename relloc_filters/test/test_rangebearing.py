@@ -222,3 +222,44 @@ def test_orientation_covariance_rejects_what_cannot_be_used(cov, reason):
         orientation_covariance(cov)
     assert e.value.reason == reason
     assert not np.any(orientation_covariance([0.0] * 9))
+
+
+def test_a_fix_without_elevation_is_placed_at_the_predicted_elevation():
+    """A MAV 2 m above a ground robot 9 m away measures the slant range and the azimuth
+    only (elevation reported 0 with the driver's (25 deg)^2): at elevation 0 the point is
+    0.22 m too far horizontally and 2 m too high; at the prediction's elevation it is
+    near the target (the prediction itself 0.5 m off). A measured elevation is kept."""
+    mount = SensorMount.from_xyz_rpy(0.1, 0.0, 0.05, 0.0, 0.0, 0.3)
+    conv = RangeBearingConverter(FRAMES, mount)
+    target = np.array([8.8, 1.0, -2.0])  # in {L*} = {L} here (level body)
+    in_s = mount.rotation.T @ (target - mount.translation)
+    r, az = float(np.linalg.norm(in_s)), math.atan2(in_s[1], in_s[0])
+    args = ("robot3/relloc_sensor", r, az, 0.0, 1e-4, 1e-4, DEFAULT_ELEVATION_VARIANCE, UNK)
+    y0, _ = conv.to_stabilized(*args, np.eye(3))
+    assert np.linalg.norm(y0[:2]) - np.linalg.norm(target[:2]) > 0.2
+    prediction = target + np.array([0.3, -0.2, 0.35])
+    y1, R1 = conv.to_stabilized(*args, np.eye(3), None, (prediction, 0.01 * np.eye(3)))
+    # horizontally off by r sin(el) * (the prediction's elevation error, 0.04 rad): 7 cm
+    assert abs(np.linalg.norm(y1[:2]) - np.linalg.norm(target[:2])) < 0.1
+    assert abs(y1[2] - target[2]) < 0.5
+    # and it says nothing about the height: r x 1 rad of spread across the line of sight
+    assert math.sqrt(np.linalg.eigvalsh(R1)[-1]) == pytest.approx(r, rel=0.02)
+    measured = ("robot3/relloc_sensor", r, az, 0.0, 1e-4, 1e-4, 1e-5, UNK)
+    y2, _ = conv.to_stabilized(*measured, np.eye(3), None, (target, np.eye(3)))
+    np.testing.assert_allclose(y2, conv.to_stabilized(*measured, np.eye(3))[0])
+
+
+def test_an_unknown_height_leaves_a_slant_range_uncertain_along_the_line_of_sight():
+    """The prediction's elevation error δ splits the slant range wrongly by ~rδ²/2: a
+    prediction whose height is known to 4 m at 9 m (σ_el ≈ 0.44 rad) gives the fix
+    (r σ²/√2) ≈ 1.2 m of spread along the line of sight; known to 1 cm, nothing."""
+    conv = RangeBearingConverter(FRAMES)
+    r, az = 9.0, 0.2
+    args = ("robot3/base_stabilized", r, az, 0.0, 1e-4, 1e-4, DEFAULT_ELEVATION_VARIANCE, UNK)
+    p = np.array([9.0 * math.cos(az), 9.0 * math.sin(az), 0.0])
+    u = p / np.linalg.norm(p)
+    _, R_known = conv.to_stabilized(*args, np.eye(3), None, (p, np.diag([1e-4, 1e-4, 1e-4])))
+    _, R_unknown = conv.to_stabilized(*args, np.eye(3), None, (p, np.diag([1e-4, 1e-4, 16.0])))
+    assert u @ R_known @ u == pytest.approx(1e-4, rel=0.01)
+    s2 = 16.0 / r**2
+    assert math.sqrt(u @ R_unknown @ u - 1e-4) == pytest.approx(r * s2 / math.sqrt(2), rel=0.01)

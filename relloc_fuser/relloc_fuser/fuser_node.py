@@ -633,11 +633,22 @@ class FuserNode(Node):
                 self.unknown_variances,
                 self.attitude.rotation(t, self.attitude_timeout),
                 self.attitude.tilt(t, self.attitude_timeout),
+                self._predicted(int(m.target_id)),
             )
         except validation.Rejected as exc:
             self.rejected[f"measurement_{exc.reason}"] += 1
             return None
         return Measurement(int(m.target_id), z, R)
+
+    def _predicted(self, target_id: int) -> tuple[np.ndarray, np.ndarray] | None:
+        """Position (3,) in {L*} and covariance (3x3) of the heaviest component tracking
+        ``target_id`` (None: anonymous or not tracked), for a fix without elevation
+        (:meth:`RangeBearingConverter.to_stabilized`)."""
+        mix = self.fuser.mixtures.get(target_id) if target_id > 0 else None
+        if not mix:
+            return None
+        best = max(mix, key=lambda tr: tr.w)
+        return best.x[:3], best.P[:3, :3]
 
     @guarded("range_bearing")
     def _on_rb(self, m: RangeBearing) -> None:

@@ -257,6 +257,11 @@ _SPEED_SIGMAS = 2.0
 _VAR_OMEGA0 = 0.25
 
 
+def _position_of(f: TimeOrderedFilter) -> tuple[FloatArray, FloatArray]:
+    """Relative position (3,) and its covariance (3x3) of a filter's current state."""
+    return f.filter.state()[:3], f.filter.covariance()[:3, :3]
+
+
 def _line_fit(
     ts: FloatArray,
     q: FloatArray,
@@ -602,6 +607,7 @@ class RelPoseTracker:
         unknown = UnknownVariances(
             c.default_range_variance, c.default_azimuth_variance, c.default_elevation_variance
         )
+        tr = self.tracks.get(target_id)
         try:
             y, R = self.converter.to_stabilized(
                 frame_id,
@@ -614,12 +620,13 @@ class RelPoseTracker:
                 unknown,
                 self._leveling(t),
                 self.attitude.tilt(t, self.cfg.attitude_timeout),
+                None if tr is None else _position_of(tr.buf),
             )
         except validation.Rejected as e:  # unknown frame, huge values overflowing
             return self._reject(f"range_bearing_{e.reason}")
         self.latest_t = max(self.latest_t, t)
         self._expire(t)
-        tr = self.tracks.get(target_id)
+        tr = self.tracks.get(target_id)  # _expire may have dropped it
         if tr is None:
             if not self._room_for_target(t):
                 return self._reject("range_bearing_too_many_targets")
