@@ -12,6 +12,7 @@ sightings.
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from scipy.stats import chi2
 
 from relloc_fuser.core.fuser import Fuser, Measurement
@@ -119,3 +120,50 @@ def test_fuser_uses_shared_frame_from_lists():
     f2.set_navigation_pose(3.0, g2, P_SELF, "")
     f1.fuse(f2.track_list(3.0))
     assert 2 not in f1.shared.peers and 2 not in f1.register
+
+
+def _overconfident(rng: np.random.Generator, scale: float, nis_memory: float) -> tuple:
+    """Static pair for 300 s whose self-pose errors are `scale` × the reported σ, drawn
+    afresh every 10 s (τ); in even 10 s episodes a sighting every second of the first 4,
+    odd episodes without sightings. Returns (ANEES of the output in the odd episodes after
+    100 s — the composition, as the fuser reports it —, final mean-NIS floor)."""
+    gl_true = np.array([0.0, 0.0, 0.3])
+    gi_true = np.array([3.0, 1.0, -0.5])
+    sh = SharedFrame(SharedFrameParams(correlation_time=10.0, nis_memory=nis_memory))
+    sh.frame = "map"
+    truth, _ = compose_planar(gl_true, gi_true)
+    nees = []
+    for k in range(300):
+        t = float(k)
+        if k % 10 == 0:
+            el = scale * rng.multivariate_normal(np.zeros(3), P_SELF)
+            ei = scale * rng.multivariate_normal(np.zeros(3), P_SELF)
+            nav_l = _nav(1, gl_true + el, P_SELF)
+            nav_i = _nav(2, gi_true + ei, P_SELF)
+        sh.receive(2, nav_i, t)
+        if (k // 10) % 2 == 0 and k % 10 < 4:
+            z = np.zeros(3)
+            z[:2] = truth[:2] + rng.multivariate_normal(np.zeros(2), R_SIGHT[:2, :2])
+            sh.sighting(nav_l, 2, z, R_SIGHT, t)
+        elif (k // 10) % 2 == 1 and k >= 100:
+            est = sh.estimate(nav_l, 2, t)
+            assert est is not None
+            x, P = est
+            e = x[[0, 1, 3]] - truth
+            nees.append(float(e @ np.linalg.solve(P[np.ix_([0, 1, 3], [0, 1, 3])], e)))
+    return float(np.mean(nees)), sh.nis_factor(sh.peers[2])
+
+
+def test_overconfident_self_poses_are_inflated_by_the_nis_floor():
+    """Self-poses 2.5× worse than reported (the known-map filters on MRCLAM report up to
+    1.3-2.5× too small σ): the sightings' mean NIS against the composition raises the
+    pair's floor and the output ANEES falls to the 3-dof band; with self-poses as good as
+    reported the floor stays near 1 and the output is the same as without it."""
+    on, f_on = _overconfident(np.random.default_rng(5), 2.5, 300.0)
+    off, _ = _overconfident(np.random.default_rng(5), 2.5, 0.0)
+    # measured: off 14.9, on 5.6, floor 3.4 (seeds 6, 7: 9.8 / 3.5 / 3.8, 12.1 / 4.0 / 3.8)
+    assert off > 8.0 and f_on > 2.5
+    assert on < 0.5 * off and on < 7.0
+    good, f_good = _overconfident(np.random.default_rng(6), 1.0, 300.0)
+    good_off, _ = _overconfident(np.random.default_rng(6), 1.0, 0.0)
+    assert f_good < 1.6 and good == pytest.approx(good_off, rel=0.2)  # measured 1.84 / 1.87

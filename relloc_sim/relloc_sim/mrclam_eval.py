@@ -288,6 +288,12 @@ class Settings:
     score_window: tuple[float, float] | None = None
     #: configurations run (a subset of CONFIGS; b' and the centralized EKF need b_map)
     configs: tuple[str, ...] = CONFIGS
+    #: [Hz] CoLo-definition figures (:func:`colo_figures`): grid rate (0 = not computed)
+    colo_rate: float = 10.0
+    #: [s from the dataset start] CoLo's time window; None = the scored window (all of
+    #: the data in-sample). CoLo-AT runs a chosen duration from the dataset start; the
+    #: window of its published dataset-6 figures could not be confirmed offline.
+    colo_window: tuple[float, float] | None = None
 
 
 @dataclass
@@ -367,7 +373,7 @@ def run(ds: Any, calib: Calibration, settings: Settings, log: Any = None) -> dic
     teams = {c: {rid: make(c, rid) for rid in ids} for c in configs}
 
     # ---- events: (t, kind, robot, index) ----------------------------------
-    K_ODOM, K_FODOM, K_LM, K_RR, K_EXCH, K_SAMPLE = range(6)
+    K_ODOM, K_FODOM, K_LM, K_RR, K_EXCH, K_SAMPLE, K_COLO = range(7)
     ev_t, ev_k, ev_r, ev_i = [], [], [], []
     dec: dict[int, tuple[FloatArray, ...]] = {}
     for rid in ids:
@@ -396,7 +402,13 @@ def run(ds: Any, calib: Calibration, settings: Settings, log: Any = None) -> dic
     if settings.score_window is not None:  # honest protocol: score only the held-out part
         w0, w1 = settings.score_window
         ts = ts[(ts >= t_start + w0) & (ts < t_start + w1)]
-    for arr, kind in ((tx, K_EXCH), (ts, K_SAMPLE)):
+    tc = np.zeros(0)
+    if settings.colo_rate > 0.0:  # CoLo's definitions: a 10 Hz grid over its window
+        tc = np.arange(t0 + 0.5 / settings.colo_rate, t_end, 1.0 / settings.colo_rate)
+        cw = settings.colo_window or settings.score_window
+        if cw is not None:
+            tc = tc[(tc >= t_start + cw[0]) & (tc < t_start + cw[1])]
+    for arr, kind in ((tx, K_EXCH), (ts, K_SAMPLE), (tc, K_COLO)):
         ev_t.append(arr)
         ev_k.append(np.full(arr.size, kind))
         ev_r.append(np.zeros(arr.size, dtype=int))
@@ -427,6 +439,8 @@ def run(ds: Any, calib: Calibration, settings: Settings, log: Any = None) -> dic
     absol: dict[str, dict[int, _Series]] = {
         c: {rid: _Series() for rid in ids} for c in ("b_map", "c_slam", "dead_reckoning")
     }
+    colo_rel = {c: {p: _Series() for p in pairs} for c, pairs in rel.items()}
+    colo_abs = {c: {rid: _Series() for rid in ids} for c in absol}
     slam_anchor: dict[int, FloatArray] = {}
     dr: dict[int, FloatArray] = {}
     dr_last: dict[int, tuple[float, float, float]] = {}
@@ -444,6 +458,61 @@ def run(ds: Any, calib: Calibration, settings: Settings, log: Any = None) -> dic
     # truth labels of robot sightings, to score the screen (metrics only)
     labels = _label_robot_sightings(ds)
     screen_truth: dict[str, Counter] = {c: Counter() for c in configs}
+
+    def record(t: float, rel_out: Any, abs_out: Any) -> None:
+        """Score every configuration at t [s] into rel_out / abs_out (series per pair / robot)."""
+        truth = {j: _truth_pose(ds, j, t) for j in ids}
+        for c in configs:
+            for rb in teams[c].values():
+                rb.fuser.advance(t)
+                gl = truth[rb.rid]
+                if gl is None:
+                    continue
+                for j, est in rb.fuser.estimates().items():
+                    gi = truth.get(j)
+                    if gi is None or j == rb.rid or (rb.rid, j) not in rel_out[c]:
+                        continue
+                    _add_rel(
+                        rel_out[c][(rb.rid, j)], t, est.x[:4], est.P[:4, :4], _relative(gl, gi)
+                    )
+                if rb.selfloc is not None and rb.selfloc.initialized:
+                    g, P = rb.selfloc.pose()
+                    if c == "b_map":
+                        _add_abs(abs_out[c][rb.rid], t, g, P, gl)
+                    else:
+                        a = slam_anchor.get(rb.rid)
+                        if a is None:
+                            g0 = _truth_pose(ds, rb.rid, t0)
+                            if g0 is None:
+                                continue
+                            a = slam_anchor[rb.rid] = np.array([g0[0], g0[1], g0[3]])
+                        _add_abs(abs_out[c][rb.rid], t, _compose3(a, g), _anchored_cov(a, g, P), gl)
+        for l in ids if "b_map" in teams else ():
+            sl = teams["b_map"][l].selfloc
+            if sl is None or not sl.initialized or truth[l] is None:
+                continue
+            gl_est, Pl = sl.pose()
+            for i, (tb, gb, Pb, (vb, wb)) in broadcast.items():
+                tl, ti = truth[l], truth[i]
+                if i == l or tl is None or ti is None:
+                    continue
+                gi_est, Pi = _predict_broadcast(gb, Pb, vb, wb, t - tb, calib)
+                x, P = _compose_poses(gl_est, Pl, gi_est, Pi)
+                _add_rel(rel_out["b_composed"][(l, i)], t, x, P, _relative(tl, ti))
+        if cen is not None:
+            cen.predict(t)
+            for l in ids:
+                for i in ids:
+                    tl, ti = truth[l], truth[i]
+                    if l == i or tl is None or ti is None:
+                        continue
+                    x, P = _centralized_pair(cen, l, i)
+                    _add_rel(rel_out["centralized"][(l, i)], t, x, P, _relative(tl, ti))
+        for rid2, g in dr.items():
+            gl = truth[rid2]
+            if gl is not None:
+                _add_abs(abs_out["dead_reckoning"][rid2], t, g, np.eye(3), gl)
+
     progress_every = max(1, order.size // 20)
     for n_ev, e in enumerate(order):
         t, kind, rid, k = float(T[e]), int(Kk[e]), int(Rr[e]), int(Ii[e])
@@ -544,59 +613,9 @@ def run(ds: Any, calib: Calibration, settings: Settings, log: Any = None) -> dic
                             j, np.array([v, 0.0, 0.0]), w, np.array([qv, 1e-2 * qv, 1e-10, qw])
                         )
         elif kind == K_SAMPLE:
-            truth = {j: _truth_pose(ds, j, t) for j in ids}
-            for c in configs:
-                for rb in teams[c].values():
-                    rb.fuser.advance(t)
-                    gl = truth[rb.rid]
-                    if gl is None:
-                        continue
-                    for j, est in rb.fuser.estimates().items():
-                        gi = truth.get(j)
-                        if gi is None or j == rb.rid or (rb.rid, j) not in rel[c]:
-                            continue
-                        _add_rel(
-                            rel[c][(rb.rid, j)], t, est.x[:4], est.P[:4, :4], _relative(gl, gi)
-                        )
-                    if rb.selfloc is not None and rb.selfloc.initialized:
-                        g, P = rb.selfloc.pose()
-                        if c == "b_map":
-                            _add_abs(absol[c][rb.rid], t, g, P, gl)
-                        else:
-                            a = slam_anchor.get(rb.rid)
-                            if a is None:
-                                g0 = _truth_pose(ds, rb.rid, t0)
-                                if g0 is None:
-                                    continue
-                                a = slam_anchor[rb.rid] = np.array([g0[0], g0[1], g0[3]])
-                            _add_abs(
-                                absol[c][rb.rid], t, _compose3(a, g), _anchored_cov(a, g, P), gl
-                            )
-            for l in ids if "b_map" in teams else ():
-                sl = teams["b_map"][l].selfloc
-                if sl is None or not sl.initialized or truth[l] is None:
-                    continue
-                gl_est, Pl = sl.pose()
-                for i, (tb, gb, Pb, (vb, wb)) in broadcast.items():
-                    tl, ti = truth[l], truth[i]
-                    if i == l or tl is None or ti is None:
-                        continue
-                    gi_est, Pi = _predict_broadcast(gb, Pb, vb, wb, t - tb, calib)
-                    x, P = _compose_poses(gl_est, Pl, gi_est, Pi)
-                    _add_rel(rel["b_composed"][(l, i)], t, x, P, _relative(tl, ti))
-            if cen is not None:
-                cen.predict(t)
-                for l in ids:
-                    for i in ids:
-                        tl, ti = truth[l], truth[i]
-                        if l == i or tl is None or ti is None:
-                            continue
-                        x, P = _centralized_pair(cen, l, i)
-                        _add_rel(rel["centralized"][(l, i)], t, x, P, _relative(tl, ti))
-            for rid2, g in dr.items():
-                gl = truth[rid2]
-                if gl is not None:
-                    _add_abs(absol["dead_reckoning"][rid2], t, g, np.eye(3), gl)
+            record(t, rel, absol)
+        elif kind == K_COLO:
+            record(t, colo_rel, colo_abs)
     wall = time.time() - wall0
     counters: dict[str, Any] = {}
     for c in configs:
@@ -622,6 +641,9 @@ def run(ds: Any, calib: Calibration, settings: Settings, log: Any = None) -> dic
     return {
         "rel": rel,
         "abs": absol,
+        "colo_rel": colo_rel,
+        "colo_abs": colo_abs,
+        "n_colo_samples": int(tc.size),
         "counters": counters,
         "wall_time_s": wall,
         "exchanges": n_exch,
@@ -893,11 +915,40 @@ def summarize(res: dict[str, Any], calib: Calibration, settings: Settings) -> di
             entry["absolute"] = per_robot
             entry["absolute_mean"] = _average(per_robot)
         out["configs"][c] = entry
+    out["colo"] = colo_figures(res)
     dr = {
         str(r): _pair_stats(_error_series(r, 0, s), n_samples, with_cov=False)
         for r, s in sorted(res["abs"]["dead_reckoning"].items())
     }
     out["configs"]["dead_reckoning"] = {"absolute": dr, "absolute_mean": _average(dr)}
+    return out
+
+
+def colo_figures(res: dict[str, Any]) -> dict[str, Any]:
+    """Figures in CoLo's definitions (Chen & Mehta, ICRA 2019, CoLo-AT's analysis).
+
+    On the ``colo_rate`` grid (10 Hz) over CoLo's window: "average location
+    deviation" = the mean Euclidean position error [m] pooled over the samples
+    of all robots (absolute) or all 20 ordered pairs (relative), beside its
+    RMSE and the fraction of grid samples with an estimate (coverage).
+    """
+    n = max(int(res.get("n_colo_samples", 0)), 1)
+    out: dict[str, Any] = {"grid_samples": int(res.get("n_colo_samples", 0))}
+    for key, series in (
+        ("relative", res.get("colo_rel", {})),
+        ("absolute", res.get("colo_abs", {})),
+    ):
+        for c, per in series.items():
+            errs = [np.linalg.norm(np.asarray(s.e)[:, :2], axis=1) for s in per.values() if s.t]
+            if not errs:
+                continue
+            e = np.concatenate(errs)
+            out.setdefault(c, {})[key] = {
+                "average_location_deviation": float(np.mean(e)),
+                "rmse": float(np.sqrt(np.mean(e * e))),
+                "coverage": float(e.size / (n * len(per))),
+                "n": int(e.size),
+            }
     return out
 
 
@@ -962,6 +1013,32 @@ def markdown(summary: dict[str, Any]) -> str:
             f"{f(r.get('rmse_heading'))} | {f(r.get('anees_median_of_pairs'), 2)} | "
             f"{f(r.get('coverage'), 2)} |"
         )
+    colo = summary.get("colo", {})
+    if colo.get("grid_samples"):
+        st0 = summary["settings"]
+        win = st0.get("colo_window") or st0.get("score_window")
+        lines += [
+            "",
+            f"In CoLo's definitions ({st0.get('colo_rate', 10.0):g} Hz grid, "
+            + (f"window [{win[0]:.0f}, {win[1]:.0f}) s" if win else "the whole run")
+            + ", pooled over the 5 robots / 20 ordered pairs; average location deviation = "
+            "mean Euclidean position error):",
+            "",
+            "| configuration | abs. avg. location deviation [m] | abs. RMSE [m] | "
+            "rel. avg. location deviation [m] | rel. RMSE [m] | rel. coverage |",
+            "|---|---|---|---|---|---|",
+        ]
+        for key in ("a_r2r", "b_map", "b_composed", "c_slam", "centralized", "dead_reckoning"):
+            e = colo.get(key)
+            if not e:
+                continue
+            a = e.get("absolute", {})
+            r = e.get("relative", {})
+            lines.append(
+                f"| {names[key]} | {f(a.get('average_location_deviation'))} | "
+                f"{f(a.get('rmse'))} | {f(r.get('average_location_deviation'))} | "
+                f"{f(r.get('rmse'))} | {f(r.get('coverage'), 2)} |"
+            )
     cc = summary["counters"].get("centralized", {})
     if cc:
         rej = cc.get("rejected", {})
@@ -1107,6 +1184,15 @@ def main(argv: list[str] | None = None) -> int:
         help="honest protocol on one sub-dataset: calibrate on this half, score the other",
     )
     ap.add_argument("--no-centralized", action="store_true")
+    ap.add_argument(
+        "--colo-rate", type=float, default=10.0, help="[Hz] CoLo-definition grid (0 = off)"
+    )
+    ap.add_argument(
+        "--colo-window",
+        default=None,
+        metavar="T0,T1",
+        help="[s from the dataset start] CoLo's window (default: the scored window)",
+    )
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument(
         "--configs",
@@ -1157,6 +1243,12 @@ def main(argv: list[str] | None = None) -> int:
         exchange_rate=args.exchange_rate,
         configs=tuple(c for c in args.configs.split(",") if c),
         score_window=score_window,
+        colo_rate=args.colo_rate,
+        colo_window=(
+            tuple(float(v) for v in args.colo_window.split(","))  # type: ignore[arg-type]
+            if args.colo_window
+            else None
+        ),
     )
     for kv in args.shared:
         name, _, val = kv.partition("=")

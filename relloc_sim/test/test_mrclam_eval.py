@@ -23,7 +23,7 @@ def summary():
 
     ds = load_dataset(DATA)
     calib = me.calibrate(ds)
-    settings = me.Settings(duration=100.0)
+    settings = me.Settings(duration=100.0, colo_rate=5.0)  # CoLo grid coarser: test time
     res = me.run(ds, calib, settings)
     return me.summarize(res, calib, settings), calib
 
@@ -76,3 +76,22 @@ def test_fused_never_worse_than_composed_self_poses(summary):
     assert b["rmse_heading"] <= bc["rmse_heading"] + 0.01
     cen = s["counters"]["centralized"]
     assert cen["divergences"] >= 0 and isinstance(cen["reinitialized_at_s"], list)
+
+
+def test_colo_figures_are_the_same_estimates_on_a_finer_grid(summary):
+    """CoLo's definitions (issue 14, item 6): the mean position error on the CoLo grid
+    pooled over robots / ordered pairs; the same estimates as the 1 Hz figures (the
+    estimates do not depend on how often they are queried), so within 15 % of them."""
+    s, _ = summary
+    colo, cfg = s["colo"], s["configs"]
+    assert colo["grid_samples"] >= 450  # 100 s at 5 Hz
+    for key, kind, ref in (
+        ("b_map", "absolute", cfg["b_map"]["absolute_mean"]),
+        ("b_map", "relative", cfg["b_map"]["relative_mean"]),
+        ("b_composed", "relative", cfg["b_composed"]["relative_mean"]),
+    ):
+        c = colo[key][kind]
+        assert c["average_location_deviation"] == pytest.approx(
+            ref["mean_position_error"], rel=0.15
+        ), (key, kind)
+        assert c["coverage"] == pytest.approx(ref["coverage"], abs=0.1), (key, kind)

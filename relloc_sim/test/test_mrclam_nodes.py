@@ -61,7 +61,7 @@ def test_nodes_reproduce_the_evaluation():
     full = load_dataset(DATA)
     calib = me.calibrate(me.crop(full, 0.0, WINDOW[0]))  # calibrated before the excerpt
     ds = me.crop(full, *WINDOW)
-    settings = me.Settings(configs=("b_map",), centralized=False, seed=1)
+    settings = me.Settings(configs=("b_map",), centralized=False, seed=1, colo_rate=0.0)
     summary = me.summarize(me.run(ds, calib, settings), calib, settings)
     ev = summary["configs"]["b_map"]["relative_mean"]
 

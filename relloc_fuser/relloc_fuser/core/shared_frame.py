@@ -46,6 +46,22 @@ gated sightings of a pair within τ, the prior of that pair is inflated to
 sighting is fused: the wrong self-pose is down-weighted instead of passed on,
 and the reported covariance says so. λ relaxes to 1 with τ. Counted in
 :attr:`SharedFrame.counters`.
+
+A self-pose that is over-confident without being grossly wrong (on MRCLAM 6
+the known-map filters' ANEES is 3-6 for 3 dof, so the composition is
+over-confident too) shows as sightings that disagree with the composition
+more than S predicts, though few are gated. Every sighting is tested
+against the composition itself: d²_S = νᵀ(H S Hᵀ + R)⁻¹ν with ν = z − h(g)
+(no refinement; capped at the gate), E[d²_S] = 2 when S is right. The pair keeps a running
+mean of d²_S / 2 (covariance matching, Mehra 1972) over the last
+``nis_memory`` seconds; sightings closer than τ count as a fraction dt/τ of
+an independent sample (the composition error persists about τ). Once
+``nis_min_samples`` independent samples are in, the mean (at least 1, at
+most ``max_inflation``) is a floor of the pair's prior factor λ: the
+fused estimate — with or without sightings — is never reported more
+confident than the sightings showed the composition to be (counted
+``nis_inflated`` when the floor rises above 1 and
+:attr:`SharedFrame.nis_factor`).
 """
 
 from __future__ import annotations
@@ -91,6 +107,8 @@ class SharedFrameParams:
             those tracks, before the first landmark fixes, were 3-5 m off
             with an over-confident covariance, issue 14). Its track keeps
             running (association, screening).
+        nis_memory: [s] forgetting time of the pair's mean d²_S / 2 (0 disables).
+        nis_min_samples: independent samples (in units of τ) before it is used.
     """
 
     correlation_time: float = 10.0
@@ -99,6 +117,8 @@ class SharedFrameParams:
     max_inflation: float = 100.0
     max_broadcast_age: float = 5.0
     exclusive: bool = True
+    nis_memory: float = 300.0
+    nis_min_samples: float = 5.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.correlation_time) and self.correlation_time > 0.0):
@@ -107,6 +127,8 @@ class SharedFrameParams:
             raise ValueError("gate_probability must be in (0, 1)")
         if self.max_inflation < 1.0:
             raise ValueError("max_inflation must be >= 1")
+        if self.nis_memory < 0.0 or self.nis_min_samples < 0.0:
+            raise ValueError("nis_memory and nis_min_samples must be >= 0")
 
 
 def strip_navigation(lst: TrackList) -> TrackList:
@@ -162,6 +184,10 @@ class _Peer:
     P_d: FloatArray | None = None
     inflation: float = 1.0
     gated: list[float] = field(default_factory=list)
+    #: running sums of w·d²_S/2 and w (the mean-NIS floor), time of the last sample
+    nis_sum: float = 0.0
+    nis_weight: float = 0.0
+    t_nis: float = -math.inf
 
 
 def _cap(P: FloatArray, S: FloatArray) -> FloatArray:
@@ -236,21 +262,33 @@ class SharedFrame:
         S[3:, 3:] = nav_i.P[np.ix_(_PLANAR, _PLANAR)]
         return g, 0.5 * (S + S.T)
 
-    def _predict(self, pe: _Peer, S: FloatArray, t: float) -> FloatArray:
-        """Error state to t (Gauss-Markov, see the module docstring); returns P_δ."""
+    def _predict(
+        self, pe: _Peer, S: FloatArray, t: float, commit: bool = True
+    ) -> tuple[FloatArray, FloatArray]:
+        """Error state to t (Gauss-Markov, see the module docstring); returns (δ̂, P_δ).
+
+        ``commit``: store the prediction in ``pe`` (a sighting does; an output
+        query does not, so the estimate at t does not depend on how often it was
+        queried before — the cap P_δ ≤ S applied at every query made the
+        covariance shrink with the query rate: on MRCLAM 6, 150 s, relative ANEES
+        2.90 queried at 1 Hz, 3.87 queried at 10 Hz beside it).
+        """
         tau = self.params.correlation_time
         dt = max(0.0, t - pe.t_err)
         phi = math.exp(-dt / tau)
-        pe.inflation = 1.0 + (pe.inflation - 1.0) * phi
-        Sl = pe.inflation * S
+        floor = self.nis_factor(pe)
+        inflation = max(floor, floor + (pe.inflation - floor) * phi)
+        Sl = inflation * S
         if pe.P_d is None:
-            pe.P_d = Sl.copy()
+            d, P_d = pe.d, Sl.copy()
         else:
-            pe.d = phi * pe.d
-            pe.P_d = _cap(phi * phi * pe.P_d + (1.0 - phi * phi) * Sl, Sl)
-        pe.t_err = max(pe.t_err, t)
-        pe.gated = [tg for tg in pe.gated if t - tg <= tau]
-        return pe.P_d
+            d = phi * pe.d
+            P_d = _cap(phi * phi * pe.P_d + (1.0 - phi * phi) * Sl, Sl)
+        if commit:
+            pe.inflation, pe.d, pe.P_d = inflation, d, P_d
+            pe.t_err = max(pe.t_err, t)
+            pe.gated = [tg for tg in pe.gated if t - tg <= tau]
+        return d, P_d
 
     def _usable(self, i: int, t: float) -> _Peer | None:
         pe = self.peers.get(i)
@@ -267,7 +305,7 @@ class SharedFrame:
         if pe is None:
             return False
         g, S = self._prior(nav_l, pe, t)
-        P_d = self._predict(pe, S, t)
+        _, P_d = self._predict(pe, S, t)
         ge = g + pe.d
         xr, J = compose_planar(ge[:3], ge[3:])
         H = J[:2]
@@ -275,6 +313,10 @@ class SharedFrame:
         nu = np.asarray(z, float)[:2] - xr[:2]
         Sinn = H @ P_d @ H.T + R2
         d2 = float(nu @ np.linalg.solve(Sinn, nu))
+        xc, Jc = compose_planar(g[:3], g[3:])
+        nu_c = np.asarray(z, float)[:2] - xc[:2]
+        d2_s = float(nu_c @ np.linalg.solve(Jc[:2] @ S @ Jc[:2].T + R2, nu_c))
+        self._check_nis(pe, min(d2_s, self._gate2), t)
         if d2 > self._gate2:
             self.counters["gated"] += 1
             pe.gated.append(t)
@@ -307,6 +349,28 @@ class SharedFrame:
         self.counters["fused"] += 1
         return True
 
+    def _check_nis(self, pe: _Peer, d2_s: float, t: float) -> None:
+        """Add a sighting's d²_S to the pair's running mean (module docstring)."""
+        p = self.params
+        if p.nis_memory <= 0.0:
+            return
+        dt = t - pe.t_nis if math.isfinite(pe.t_nis) else p.correlation_time
+        if dt <= 0.0:
+            return
+        w = min(1.0, dt / p.correlation_time)
+        decay = math.exp(-dt / p.nis_memory)
+        pe.nis_sum = decay * pe.nis_sum + w * 0.5 * d2_s
+        pe.nis_weight = decay * pe.nis_weight + w
+        pe.t_nis = t
+        if self.nis_factor(pe) > 1.0:
+            self.counters["nis_inflated"] += 1  # sightings fused with the floor above 1
+
+    def nis_factor(self, pe: _Peer) -> float:
+        """The pair's mean-NIS floor of λ (1 until enough samples)."""
+        if pe.nis_weight < self.params.nis_min_samples or pe.nis_weight <= 0.0:
+            return 1.0
+        return float(min(self.params.max_inflation, max(1.0, pe.nis_sum / pe.nis_weight)))
+
     # -- output -----------------------------------------------------------
     def estimate(self, nav_l: Track, i: int, t: float) -> tuple[FloatArray, FloatArray] | None:
         """x^{l,i} (8,) and its covariance (8, 8) at t, or None without usable self-poses.
@@ -319,8 +383,8 @@ class SharedFrame:
         if pe is None:
             return None
         g, S = self._prior(nav_l, pe, t)
-        P_d = self._predict(pe, S, t)
-        ge = g + pe.d
+        d, P_d = self._predict(pe, S, t, commit=False)
+        ge = g + d
         xr, J = compose_planar(ge[:3], ge[3:])
         x = np.zeros(8)
         x[0], x[1], x[3] = xr
