@@ -23,7 +23,7 @@ def summary():
 
     ds = load_dataset(DATA)
     calib = me.calibrate(ds)
-    settings = me.Settings(duration=100.0, colo_rate=5.0)  # CoLo grid coarser: test time
+    settings = me.Settings(duration=100.0, colo_rate=2.0)  # CoLo grid coarser: test time
     res = me.run(ds, calib, settings)
     return me.summarize(res, calib, settings), calib
 
@@ -84,7 +84,7 @@ def test_colo_figures_are_the_same_estimates_on_a_finer_grid(summary):
     estimates do not depend on how often they are queried), so within 15 % of them."""
     s, _ = summary
     colo, cfg = s["colo"], s["configs"]
-    assert colo["grid_samples"] >= 450  # 100 s at 5 Hz
+    assert colo["grid_samples"] >= 180  # 100 s at 2 Hz (other instants than the 1 Hz grid)
     for key, kind, ref in (
         ("b_map", "absolute", cfg["b_map"]["absolute_mean"]),
         ("b_map", "relative", cfg["b_map"]["relative_mean"]),
