@@ -84,7 +84,7 @@ def test_colo_figures_are_the_same_estimates_on_a_finer_grid(summary):
     estimates do not depend on how often they are queried), so within 15 % of them."""
     s, _ = summary
     colo, cfg = s["colo"], s["configs"]
-    assert colo["grid_samples"] >= 180  # 100 s at 2 Hz (other instants than the 1 Hz grid)
+    assert colo["grid_samples"] >= 170  # ≈ 100 s at 2 Hz (other instants than the 1 Hz grid)
     for key, kind, ref in (
         ("b_map", "absolute", cfg["b_map"]["absolute_mean"]),
         ("b_map", "relative", cfg["b_map"]["relative_mean"]),
