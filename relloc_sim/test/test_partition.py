@@ -239,11 +239,11 @@ def _node(bed: netns.Testbed, r: int, pkg: str, exe: str, params: dict[str, Any]
 @pytest.mark.xfail(
     strict=False,
     reason=(
-        "flaky, open in issue 15: on an idle machine it passed 3 of 4 runs (alone 2 of 2), "
-        "in the full suite of a fresh clone it failed once: the isolated MAV's position "
-        "error for robot 2 reached 0.31 m against the 0.25 m bound during the cut; under "
-        "load 11-17 phase 1 may not converge (headings 1-2 rad). The fuser's result "
-        "depends on scheduling until its inputs are stamp-ordered (core/rewind.py)"
+        "flaky under load, open in issue 15: idle it passed 3 of 4 runs (alone 2 of 2); "
+        "a fresh clone's full suite failed once (isolated MAV 0.31 m against 0.25 m). "
+        "At load 10-15 after the input fixes of round 5 phase 1 converges (8.6-9.5 s) "
+        "but the asserted list counts of the cut fall short (7 of >= 8 lists in 12 s "
+        "from robot 1) and robot 3's estimates were 1.9 s old once"
     ),
 )
 def test_partition_isolated_robot_keeps_local_estimates_and_rejoins() -> None:
