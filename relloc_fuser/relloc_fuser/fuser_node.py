@@ -528,7 +528,7 @@ class FuserNode(Node):
         #: lists are sent on a grid of data time k / broadcast_rate, from the input
         #: batches (a starved node's ROS timers fire late or rarely: at load 15 a fuser
         #: sent 1-4 lists in 12 s from its 1 Hz timer); the timer only covers a data
-        #: time that stopped (:meth:`_broadcast`)
+        #: time that stopped (:meth:`_on_broadcast_timer`)
         self.broadcast_period = 1.0 / float(g("broadcast_rate").value)
         self._next_list_t = -math.inf  # data time at which the next list is due
         self._sent_at = -math.inf  # monotonic time of the last list sent
