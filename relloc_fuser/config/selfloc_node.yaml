@@ -1,6 +1,6 @@
 # Defaults of relloc_fuser/selfloc_node (landmark self-localization, thesis §6.2.1).
 # Noise figures: calibrated on UTIAS MRCLAM dataset 6 by
-#   python -m relloc_fuser.mrclam_eval <dataset> --out ...   ("calibration" in the JSON)
+#   python -m relloc_sim.mrclam_eval <dataset> --out ...   ("calibration" in the JSON)
 # (odometry latency and motion-dependent noise PSD over 5 s windows; range/bearing residual models
 # with their AR(1) inflation). Re-calibrate for other robots/cameras.
 # Known map: give landmark_ids/x/y/std in a params file of your own, e.g.
