@@ -340,6 +340,9 @@ def test_fuser_rejects_bad_inputs_and_peer_lists() -> None:
 def test_track_list_roundtrip() -> None:
     f = Fuser(3, seed=0)
     f.correct(0.5, [Measurement(1, np.array([1.0, 2.0, 0.1]), np.eye(3) * 1e-3)])
+    # born from one fix: tentative, not sent (it may be clutter; a receiver registers on it)
+    assert f.track_list().robot_tracks() == []
+    f.correct(0.6, [Measurement(1, np.array([1.0, 2.0, 0.1]), np.eye(3) * 1e-3)])
     lst = f.track_list()
     again = TrackList.from_dict(lst.to_dict())
     assert again == lst

@@ -815,6 +815,11 @@ class Fuser:
         ``fusion="relay"``: with ``increments`` the list also carries the queued
         increments (library exchange); a sender whose lists cannot carry them
         (relloc_msgs/TrackList: fuser_node sends them in RelayIncrements) passes False.
+
+        Only confirmed components are sent (:meth:`estimates`): a tentative one, born
+        from a single fix that may be clutter, gave a receiver's registration
+        (Algorithm 1) its "track of me" and with it a relative heading 170° off with
+        a 7° σ for a few tenths of a second (default demo, fuser 2→1 ANEES 23).
         """
         if t is not None:
             self.advance(t)
@@ -823,7 +828,8 @@ class Fuser:
         data = [TrackData.from_track(self.nav, thr)]
         for rid in sorted(self.mixtures):
             for tr in self.mixtures[rid]:
-                data.append(TrackData.from_track(tr, thr))
+                if tr.confirmed:
+                    data.append(TrackData.from_track(tr, thr))
         lst = TrackList(
             self.id, self.sequence, float(self.t or 0.0), tuple(data), self.shared.frame
         )
