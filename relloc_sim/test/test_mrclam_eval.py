@@ -95,3 +95,20 @@ def test_colo_figures_are_the_same_estimates_on_a_finer_grid(summary):
             ref["mean_position_error"], rel=0.15
         ), (key, kind)
         assert c["coverage"] == pytest.approx(ref["coverage"], abs=0.1), (key, kind)
+
+
+def test_the_former_command_name_runs_the_evaluation() -> None:
+    """Issue 14 runs ``python -m relloc_fuser.mrclam_eval``: the evaluation moved to
+    relloc_sim (issue 17), the old name forwards its arguments to it."""
+    import subprocess
+    import sys
+
+    out = subprocess.run(
+        [sys.executable, "-m", "relloc_fuser.mrclam_eval", "--help"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert out.returncode == 0, out.stderr
+    assert "--calibration" in out.stdout and "--split" in out.stdout
+    assert "relloc_sim.mrclam_eval" in out.stderr
