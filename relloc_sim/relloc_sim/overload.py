@@ -31,8 +31,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-#: rejection counters that mean "received, but too late to be placed"
-LATE_KEY = re.compile(r"^rejected_.*(too_old|stale|time_backwards|late_clamped|late)\b")
+#: rejection counters that mean "received, but too late to be placed"; not
+#: fuser_node's ``measurement_late``: such a fix was applied at its own stamp (the
+#: fuser's out-of-sequence update, counted among its rejections for the record)
+LATE_KEY = re.compile(
+    r"^rejected_(?!measurement_late$).*(too_old|stale|time_backwards|late_clamped|late)\b"
+)
 #: an achieved real-time factor below this fraction of the requested one is reported
 RATE_NOTE = 0.9
 
