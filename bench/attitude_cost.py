@@ -145,21 +145,43 @@ def main(argv: list[str] | None = None) -> int:
         pass
 
     # equality: compiled vs Python step vs the numpy reference, node-default settings
+    # (the numpy Rincf has no adaptive MagDisturbance: with it, against the Python step,
+    # and the numpy reference is checked on the same settings with the fixed gates)
     ref = filter_from_settings(settings)
     assert isinstance(ref, RincfFast)
-    q_ref = run_filter(
+    ref_name = "the numpy reference `Rincf` (same settings)"
+    if ref.mag_dist is not None:
+        q_ref = node_filter(False).run(t, gyro, acc, mag).q_wxyz
+        ref_name = "the Python step (same settings; numpy `Rincf` has no adaptive detector)"
+    else:
+        q_ref = run_filter(
+            Rincf(
+                ref.noise,
+                selective=ref.selective,
+                acc_heading_compensation=ref.acc_heading_compensation,
+                extensions=ref.ext,
+            ),
+            t,
+            gyro,
+            acc,
+            mag,
+        ).q_wxyz
+    equal = {k: _angle(v, q_ref) for k, v in outputs.items()}  # every path against the reference
+    fixed = filter_from_settings({**settings, "mag_mode": "fixed"})
+    assert isinstance(fixed, RincfFast)
+    q_fixed_ref = run_filter(
         Rincf(
-            ref.noise,
-            selective=ref.selective,
-            acc_heading_compensation=ref.acc_heading_compensation,
-            extensions=ref.ext,
+            fixed.noise,
+            selective=fixed.selective,
+            acc_heading_compensation=fixed.acc_heading_compensation,
+            extensions=fixed.ext,
         ),
         t,
         gyro,
         acc,
         mag,
     ).q_wxyz
-    equal = {k: _angle(v, q_ref) for k, v in outputs.items()}  # every path against the reference
+    equal["fixed_gates_vs_numpy_Rincf"] = _angle(fixed.run(t, gyro, acc, mag).q_wxyz, q_fixed_ref)
     broad: dict[str, Any] = {}
     if a.broad:
         worst, off, hc, n_s, cpu = 0.0, [], [], 0, 0.0
@@ -204,7 +226,7 @@ def main(argv: list[str] | None = None) -> int:
                 [[k, fmt(c, 2), fmt(w, 2), f"{1e6 / c:,.0f}"] for k, (c, w) in rows.items()],
             ),
             "",
-            "Largest rotation angle against the numpy reference `Rincf` (same settings) over"
+            f"Largest rotation angle against {ref_name} over"
             " the recording [rad]: "
             + ", ".join(f"{k} {v:.1e}" for k, v in equal.items())
             + " (required ≤ 1e-9).",

@@ -287,6 +287,15 @@ def markdown(res: dict[str, Any]) -> str:
     ]
     for k, v in sorted(cv["candidate_means"].items(), key=lambda kv: kv[1]["total_rmse_deg"]):
         lines.append(f"| `{k}` | {v['total_rmse_deg']:.2f} | {v['total_hc_rmse_deg']:.2f} |")
+    shipped = res.get("shipped_candidate")
+    if shipped is not None:
+        m = cv["candidate_means"][shipped]
+        fam_of = [n for n, f in res.get("families", {}).items() if shipped in f["candidates"]]
+        lines += [
+            "",
+            f"Shipped (node YAML and presets): `{shipped}`, {m['total_rmse_deg']:.2f} / "
+            f"{m['total_hc_rmse_deg']:.2f} on all trials; family: {', '.join(fam_of) or '—'}.",
+        ]
     fam = res.get("families", {})
     if fam:
         lines += [
@@ -349,6 +358,14 @@ def main(argv: list[str] | None = None) -> int:
         "study_base": STUDY_BASE,
         "shipped_is_best": node_settings(base)
         == {**node_settings(base), **STUDY_BASE, **json.loads(cv["best_in_sample"])},
+        "shipped_candidate": next(
+            (
+                k
+                for k in results
+                if {**node_settings(base), **STUDY_BASE, **json.loads(k)} == node_settings(base)
+            ),
+            None,
+        ),
         "per_trial": results,
         "wall_time_s": time.time() - t0,
     }

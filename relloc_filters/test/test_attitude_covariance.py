@@ -60,7 +60,9 @@ def _rotate_inverse(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     return v - 2.0 * w * uv + 2.0 * np.cross(u, uv)
 
 
-def _run(cfg, seed: int) -> tuple[np.ndarray, np.ndarray]:
+def _run(
+    cfg, seed: int, disturbed: tuple[float, float] = DISTURBED
+) -> tuple[np.ndarray, np.ndarray]:
     """(NEES at TIMES (len(TIMES),), published heading σ [rad] per sample (n,))."""
     rng = np.random.default_rng(seed)
     noise = cfg.noise
@@ -92,8 +94,8 @@ def _run(cfg, seed: int) -> tuple[np.ndarray, np.ndarray]:
             w0 * z + x0 * y - y0 * x + z0 * w,
         ]
     )
-    disturbed = (t_all >= DISTURBED[0]) & (t_all < DISTURBED[1])
-    field = np.where(disturbed[:, None], 1.4, 1.0) * b_e
+    on = (t_all >= disturbed[0]) & (t_all < disturbed[1])
+    field = np.where(on[:, None], 1.4, 1.0) * b_e
     acc = _rotate_inverse(q_true, np.broadcast_to(up, (n, 3)))
     mag = _rotate_inverse(q_true, field)
     acc += n_acc
@@ -144,12 +146,18 @@ def test_node_default_covariance_is_consistent(node_default) -> None:
     assert np.all((anees >= lo) & (anees <= hi)), (dict(zip(TIMES, anees)), (lo, hi))
 
 
-def test_heading_variance_grows_while_the_magnetometer_is_disturbed(node_default) -> None:
+def test_heading_variance_is_inflated_while_the_magnetometer_is_disturbed(node_default) -> None:
+    # against the same runs without the disturbance: heading on the gyro alone for 3 s.
+    # (Not monotone within the stretch: after the start-up's raised heading gain the
+    # heading and bias errors are correlated, and the open-loop variance
+    # P_ψψ − t P_ψβ + t²/4 P_ββ first falls.) Measured: 3.70° against 3.52° at 9 s (the
+    # bias is still uncertain 9 s after start-up; the NEES at 8.9 s checks the level).
+    cfg = replace(load_node_config(), initial_gyro_bias_std=BIAS_STD0)
+    clean = np.mean([_run(cfg, seed, (0.0, 0.0))[1] for seed in range(RUNS)], axis=0)
     sigma_h = np.mean([r[1] for r in node_default], axis=0)
     k0, k1 = int(DISTURBED[0] * FS), int(DISTURBED[1] * FS) - 1
-    # measured: 2.8° before, 4.0° at the end of the 3 s disturbance (bias still uncertain)
-    assert sigma_h[k1] > 1.2 * sigma_h[k0 - 1], (sigma_h[k0 - 1], sigma_h[k1])
-    assert np.all(np.diff(sigma_h[k0 + 1 : k1]) >= 0.0)  # heading on the gyro: σ only grows
+    np.testing.assert_allclose(sigma_h[: k0 - 1], clean[: k0 - 1], rtol=1e-12)
+    assert sigma_h[k1] > clean[k1], (sigma_h[k1], clean[k1])
 
 
 def test_start_up_heading_variance_is_that_of_one_magnetometer_sample() -> None:

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -93,14 +94,22 @@ def test_fast_equals_reference_with_odometry_compensation_flag() -> None:
     assert worst < 1e-9
 
 
-@pytest.mark.parametrize("name", list(CONFIGS))
+#: the node's preset: adaptive magnetic-disturbance detector (RincfFast only, no reference)
+ADAPTIVE = {
+    "acc_heading_compensation": True,
+    "extensions": replace(ROBUST_EXTENSIONS, mag_norm_tol=None, mag_dip_tol=None),
+    "mag_disturbance": MagDisturbance(norm_tol=0.1, dip_tol=math.radians(5.0)),
+}
+
+
+@pytest.mark.parametrize("name", [*CONFIGS, "adaptive"])
 def test_compiled_step_equals_python_step(name: str) -> None:
     """The compiled step (_rincf_kernel.c, built with the package) against the Python step
     on every branch: batch (its C loop) and per call with the odometry-compensation flag
     toggled. Expected bit-identical (same operations, no fused multiply-add); 1e-12 rad."""
     assert COMPILED, "relloc_filters' _rincf_kernel was not built (C compiler missing?)"
     noise, t, gyro, acc, mag = _recording()
-    kw = CONFIGS[name]
+    kw = CONFIGS[name] if name in CONFIGS else ADAPTIVE
     py, c = RincfFast(noise, compiled=False, **kw), RincfFast(noise, compiled=True, **kw)
     assert py.kernel is None and c.kernel is not None
     for f in (py, c):
@@ -113,12 +122,15 @@ def test_compiled_step_equals_python_step(name: str) -> None:
     assert float(_angle(py.q_wxyz[None], c.q_wxyz[None])[0]) < 1e-12
     np.testing.assert_allclose(c.gyro_bias, py.gyro_bias, rtol=0.0, atol=1e-14)
     assert c.rest_duration == py.rest_duration
+    assert c.heading_gain == py.heading_gain
     run_py = RincfFast(noise, compiled=False, **kw).run(t, gyro, acc, mag)
     run_c = RincfFast(noise, compiled=True, **kw).run(t, gyro, acc, mag)
     assert run_c.rejected == run_py.rejected == 3
     assert float(_angle(run_c.q_wxyz, run_py.q_wxyz).max()) < 1e-12
     assert float(np.abs(run_c.gyro_bias - run_py.gyro_bias).max()) < 1e-14
     assert np.array_equal(run_c.mag_disturbed, run_py.mag_disturbed)
+    if name == "adaptive":
+        assert run_c.mag_disturbed[520:790].mean() > 0.8  # the detector did fire
 
 
 def test_compiled_step_rejects_bad_buffers() -> None:
@@ -132,8 +144,6 @@ def test_compiled_step_rejects_bad_buffers() -> None:
         _rincf_kernel.step(array("d", [0.0] * 3), f._P, 0.01, [0.0] * 3, [0.0, 0.0, 9.8], None, 0)
     with pytest.raises(ValueError, match="3-sequence"):
         _rincf_kernel.step(f._S, f._P, 0.01, [0.0] * 2, [0.0, 0.0, 9.8], None, 0)
-    with pytest.raises(ValueError, match="compiled step unavailable"):
-        RincfFast(AttitudeNoise(), compiled=True, mag_disturbance=MagDisturbance())
 
 
 def test_fast_estimate_is_a_regular_frozen_estimate() -> None:
@@ -227,11 +237,19 @@ def test_mag_disturbance_adopts_a_new_homogeneous_field() -> None:
         mag[k] = R.T @ field + rng.normal(0.0, 0.2, 3)
         q = quat_wxyz_multiply(q, quat_wxyz_exp([0.0, 0.0, w[k] / fs]))
     det = MagDisturbance(new_field_time=10.0)
-    f = RincfFast(AttitudeNoise(sample_rate=fs, mag_field_norm=45.0), mag_disturbance=det)
-    run = f.run(t, gyro, acc, mag)
-    assert run.mag_disturbed[(t > 1.1) & (t < 10.0)].all()
-    assert not run.mag_disturbed[t > 13.0].any()
-    assert f.new_fields == 1
+    runs = []
+    for compiled in (True, False):  # the C loop and the Python step alike
+        f = RincfFast(
+            AttitudeNoise(sample_rate=fs, mag_field_norm=45.0),
+            mag_disturbance=det,
+            compiled=compiled,
+        )
+        run = f.run(t, gyro, acc, mag)
+        assert run.mag_disturbed[(t > 1.1) & (t < 10.0)].all()
+        assert not run.mag_disturbed[t > 13.0].any()
+        assert f.new_fields == 1
+        runs.append(run)
+    assert np.array_equal(runs[0].q_wxyz, runs[1].q_wxyz)
 
 
 def test_fast_update_cost() -> None:
@@ -269,4 +287,8 @@ def test_node_code_defaults_equal_shipped_yaml() -> None:
     code = config_from_params({name: spec[1] for name, spec in PARAMS.items()})
     assert code == shipped
     assert isinstance(make_filter(shipped), RincfFast)
-    assert node_settings(shipped)["mag_mode"] == "fixed"  # the cross-validated choice
+    settings = node_settings(shipped)  # the cross-validated choice (attitude_cv.md)
+    assert settings["mag_mode"] == "adaptive" and settings["recovery_gain"] == 1.0
+    f = make_filter(shipped)
+    assert isinstance(f, RincfFast) and f.mag_dist is not None
+    assert f.kernel is not None or not COMPILED  # the compiled step runs the detector too

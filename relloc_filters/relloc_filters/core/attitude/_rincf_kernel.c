@@ -1,6 +1,7 @@
 /*
  * Compiled step of relloc_filters.core.attitude.rincf_fast.RincfFast (thesis §4.3.5 RINCF,
- * §4.4.4 selective update, the RincfExtensions of rincf.py; fixed magnetometer gates).
+ * §4.4.4 selective update, the RincfExtensions of rincf.py; fixed magnetometer gates or the
+ * adaptive MagDisturbance detector). P is written only when MagDisturbance adopts a new field.
  *
  * The same equations, written in the same order as RincfFast._step_py (the Python
  * fallback, which documents them line by line); built with -ffp-contract=off so that
@@ -27,15 +28,73 @@
 #include <math.h>
 
 enum { S_Q = 0, S_QI = 4, S_QD = 8, S_B = 12, S_AI = 15, S_WLP = 18, S_ALP = 21, S_REST = 24,
-       S_LEN = 25 };
+       S_NREF = 25, S_DREF = 26, S_NCAND = 27, S_DCAND = 28, S_CTIME = 29, S_CROT = 30,
+       S_DTIME = 31, S_RECOV = 32, S_TINIT = 33, S_HGAIN = 34, S_NEWF = 35, S_LEN = 36 };
 enum {
     P_KA = 0, P_KACC = 12, P_KB = 24, P_KB_HEADING_ONLY = 42, P_BE_C = 43, P_BE_S = 44,
     P_DT_NOM = 45, P_LOWPASS = 46, P_TAU = 47, P_ACC_GATE_ON = 48, P_ACC_GATE = 49,
     P_ACC_NORM_REF = 50, P_NORM_GATE_ON = 51, P_NORM_TOL = 52, P_NORM_REF = 53,
     P_DIP_GATE_ON = 54, P_DIP_TOL = 55, P_DIP_REF = 56, P_SELECTIVE = 57, P_REST_BIAS = 58,
     P_REST_GYRO_MAX2 = 59, P_REST_GYRO_TOL2 = 60, P_REST_ACC_TOL2 = 61, P_REST_TIME = 62,
-    P_REST_LP_TAU = 63, P_REST_BIAS_TAU = 64, P_LEN = 65
+    P_REST_LP_TAU = 63, P_REST_BIAS_TAU = 64,
+    P_MD_ON = 65, P_MD_NORM_TOL = 66, P_MD_DIP_TOL = 67, P_MD_REF_TAU = 68, P_MD_REF_BAND = 69,
+    P_MD_CAND_TAU = 70, P_MD_NF_TIME = 71, P_MD_NF_ROT = 72, P_MD_REC_TIME = 73,
+    P_MD_REC_GAIN = 74, P_MD_RATE_MAX = 75, P_MD_START = 76, P_TAU_H = 77, P_LEN = 78
 };
+
+/* MagDisturbance bookkeeping of a disturbed sample (rincf_fast._mag_disturbed_step) */
+static void mag_disturbed_step(double *S, double *P, double m_norm, double dip, double dt,
+                               double rot)
+{
+    S[S_DTIME] += dt;
+    S[S_RECOV] = 0.0;
+    double n_c = S[S_NCAND], d_c = S[S_DCAND];
+    if (fabs(m_norm - n_c) <= P[P_MD_NORM_TOL] * n_c && fabs(dip - d_c) <= P[P_MD_DIP_TOL]) {
+        S[S_CTIME] += dt;
+        S[S_CROT] += rot;
+    } else {
+        S[S_CTIME] = 0.0;
+        S[S_CROT] = 0.0;
+    }
+    double k = dt / P[P_MD_CAND_TAU];
+    if (k > 1.0)
+        k = 1.0;
+    S[S_NCAND] = n_c + k * (m_norm - n_c);
+    S[S_DCAND] = d_c + k * (dip - d_c);
+    if (S[S_CTIME] >= P[P_MD_NF_TIME] && S[S_CROT] >= P[P_MD_NF_ROT]) {
+        S[S_NREF] = S[S_NCAND];
+        S[S_DREF] = S[S_DCAND];
+        P[P_BE_C] = cos(S[S_DREF]);
+        P[P_BE_S] = sin(S[S_DREF]);
+        S[S_CTIME] = 0.0;
+        S[S_CROT] = 0.0;
+        S[S_NEWF] += 1.0;
+    }
+}
+
+/* heading-gain factor after a disturbance / at start-up (rincf_fast._mag_recovery) */
+static double mag_recovery(double *S, const double *P, double dt)
+{
+    if (S[S_DTIME] > 0.0) {
+        S[S_RECOV] = P[P_MD_REC_TIME];
+        S[S_DTIME] = 0.0;
+        S[S_NCAND] = S[S_NREF];
+        S[S_DCAND] = S[S_DREF];
+        S[S_CTIME] = 0.0;
+        S[S_CROT] = 0.0;
+    }
+    double boost = 1.0;
+    if (S[S_RECOV] > 0.0) {
+        S[S_RECOV] -= dt;
+        boost = P[P_MD_REC_GAIN];
+    }
+    if (P[P_MD_START] != 0.0 && S[S_TINIT] < P[P_TAU_H]) {
+        double v = P[P_TAU_H] / S[S_TINIT];
+        if (v > boost)
+            boost = v;
+    }
+    return boost;
+}
 
 /* exp(φ) as rincf_fast._exp */
 static void quat_exp(double p0, double p1, double p2, double *e)
@@ -51,7 +110,7 @@ static void quat_exp(double p0, double p1, double p2, double *e)
     e[0] = cos(0.5 * ang); e[1] = s * p0; e[2] = s * p1; e[3] = s * p2;
 }
 
-static int rincf_step(double *S, const double *P, double dt, const double *g, const double *a,
+static int rincf_step(double *S, double *P, double dt, const double *g, const double *a,
                       const double *m, int compensated)
 {
     double bx = S[S_B], by = S[S_B + 1], bz = S[S_B + 2];
@@ -140,6 +199,7 @@ static int rincf_step(double *S, const double *P, double dt, const double *g, co
         ea1 *= w_a;
     }
     int flags = 0;
+    double boost = 1.0;
     double mex = 0, mey = 0, mez = 0;
     if (m != NULL) {
         double mx = m[0], my = m[1], mz = m[2];
@@ -147,16 +207,38 @@ static int rincf_step(double *S, const double *P, double dt, const double *g, co
         mex = (r00 * mx + r01 * my + r02 * mz) / m_norm;
         mey = (r10 * mx + r11 * my + r12 * mz) / m_norm;
         mez = (r20 * mx + r21 * my + r22 * mz) / m_norm;
-        int disturbed = 0;
-        if (P[P_NORM_GATE_ON] != 0.0 && fabs(m_norm / P[P_NORM_REF] - 1.0) > P[P_NORM_TOL])
-            disturbed = 1;
-        if (!disturbed && P[P_DIP_GATE_ON] != 0.0) {
-            double dip = -asin(fmax(-1.0, fmin(1.0, mez)));
-            if (fabs(dip - P[P_DIP_REF]) > P[P_DIP_TOL])
+        if (P[P_MD_ON] == 0.0) {
+            int disturbed = 0;
+            if (P[P_NORM_GATE_ON] != 0.0 && fabs(m_norm / P[P_NORM_REF] - 1.0) > P[P_NORM_TOL])
                 disturbed = 1;
+            if (!disturbed && P[P_DIP_GATE_ON] != 0.0) {
+                double dip = -asin(fmax(-1.0, fmin(1.0, mez)));
+                if (fabs(dip - P[P_DIP_REF]) > P[P_DIP_TOL])
+                    disturbed = 1;
+            }
+            flags = disturbed ? 2 : 1;
+        } else {
+            S[S_TINIT] += dt;
+            double dip = -asin(fmax(-1.0, fmin(1.0, mez)));
+            double n_ref = S[S_NREF];
+            if (fabs(m_norm - n_ref) > P[P_MD_NORM_TOL] * n_ref
+                || fabs(dip - S[S_DREF]) > P[P_MD_DIP_TOL]) {
+                mag_disturbed_step(S, P, m_norm, dip, dt, ang);
+                flags = 2;
+            } else {
+                if (fabs(m_norm - n_ref) <= P[P_MD_REF_BAND] * P[P_MD_NORM_TOL] * n_ref
+                    && fabs(dip - S[S_DREF]) <= P[P_MD_REF_BAND] * P[P_MD_DIP_TOL]) {
+                    double k = dt / P[P_MD_REF_TAU];
+                    S[S_NREF] = n_ref + k * (m_norm - n_ref);
+                    S[S_DREF] += k * (dip - S[S_DREF]);
+                }
+                flags = 1;
+                if (S[S_DTIME] > 0.0 || S[S_RECOV] > 0.0 || S[S_TINIT] < P[P_TAU_H])
+                    boost = mag_recovery(S, P, dt);
+            }
         }
-        flags = disturbed ? 2 : 1;
     }
+    S[S_HGAIN] = boost;
     const double *ka = flags == 1 ? P + P_KA : P + P_KACC;
     double c2 = -2.0 * dt / P[P_DT_NOM];
     double p0 = -c2 * (ka[0] * ea0 + ka[1] * ea1);
@@ -184,6 +266,14 @@ static int rincf_step(double *S, const double *P, double dt, const double *g, co
             h5 += kb[15] * eb0 + kb[16] * eb1 + kb[17] * eb2;
         }
         p2 += p2_b;
+        if (P[P_MD_ON] != 0.0) { /* MagDisturbance: recovery gain and heading-rate cap */
+            p2 += (boost - 1.0) * p2_b;
+            double cap = P[P_MD_RATE_MAX] * dt;
+            if (p2 > cap)
+                p2 = cap;
+            else if (p2 < -cap)
+                p2 = -cap;
+        }
     }
     double e[4];
     if (P[P_SELECTIVE] != 0.0) {
@@ -331,11 +421,11 @@ static PyObject *py_step(PyObject *self, PyObject *const *args, Py_ssize_t nargs
     Py_buffer bs, bp;
     if (get_doubles(args[0], &bs, 1, S_LEN, "state") < 0)
         return NULL;
-    if (get_doubles(args[1], &bp, 0, P_LEN, "parameters") < 0) {
+    if (get_doubles(args[1], &bp, 1, P_LEN, "parameters") < 0) {
         PyBuffer_Release(&bs);
         return NULL;
     }
-    int flags = rincf_step((double *)bs.buf, (const double *)bp.buf, dt, g, a,
+    int flags = rincf_step((double *)bs.buf, (double *)bp.buf, dt, g, a,
                            has_mag ? m : NULL, comp);
     PyBuffer_Release(&bp);
     PyBuffer_Release(&bs);
@@ -360,7 +450,7 @@ static PyObject *py_run(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
     if (get_doubles(args[0], &v[0], 1, S_LEN, "state") < 0)
         goto done;
     got = 1;
-    if (get_doubles(args[1], &v[1], 0, P_LEN, "parameters") < 0)
+    if (get_doubles(args[1], &v[1], 1, P_LEN, "parameters") < 0)
         goto done;
     got = 2;
     if (get_doubles(args[2], &v[2], 0, -1, "t") < 0)
@@ -396,7 +486,7 @@ static PyObject *py_run(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
     }
     {
         double *S = (double *)v[0].buf;
-        const double *P = (const double *)v[1].buf;
+        double *P = (double *)v[1].buf; /* written on a new magnetic field (b_e) */
         const double *t = (const double *)v[2].buf;
         const double *G = (const double *)v[3].buf, *A = (const double *)v[4].buf;
         const double *M = has_mag ? (const double *)v[5].buf : NULL;

@@ -55,8 +55,13 @@ except ImportError:  # pragma: no cover - no compiler at build time: the Python 
     _rincf_kernel = None  # type: ignore[assignment]
 
 # Layout of the state S (float64): q̂, q_I, q_δ (wxyz), ω̂_b, the {I} low-passed specific
-# force, the rest-detection low-passes of ω and a, the rest duration [s].
-S_Q, S_QI, S_QD, S_B, S_AI, S_WLP, S_ALP, S_REST, S_LEN = 0, 4, 8, 12, 15, 18, 21, 24, 25
+# force, the rest-detection low-passes of ω and a, the rest duration [s]; the state of
+# MagDisturbance: reference and candidate norm/dip, candidate time and rotation,
+# disturbed time, recovery time left, time since initialisation, last heading-gain
+# factor, number of new fields adopted.
+S_Q, S_QI, S_QD, S_B, S_AI, S_WLP, S_ALP, S_REST = 0, 4, 8, 12, 15, 18, 21, 24
+(S_NREF, S_DREF, S_NCAND, S_DCAND, S_CTIME, S_CROT, S_DTIME, S_RECOV, S_TINIT) = range(25, 34)
+S_HGAIN, S_NEWF, S_LEN = 34, 35, 36
 # Layout of the parameters P (float64) of the compiled step (see _pack_params).
 (P_KA, P_KACC, P_KB, P_KB_HEADING_ONLY, P_BE_C, P_BE_S, P_DT_NOM, P_LOWPASS, P_TAU) = (
     0,
@@ -85,7 +90,11 @@ S_Q, S_QI, S_QD, S_B, S_AI, S_WLP, S_ALP, S_REST, S_LEN = 0, 4, 8, 12, 15, 18, 2
     62,
     63,
 )
-P_REST_BIAS_TAU, P_LEN = 64, 65
+P_REST_BIAS_TAU = 64
+# MagDisturbance settings (P_MD_ON 0: the fixed gates above) and the heading time constant
+(P_MD_ON, P_MD_NORM_TOL, P_MD_DIP_TOL, P_MD_REF_TAU, P_MD_REF_BAND, P_MD_CAND_TAU) = range(65, 71)
+(P_MD_NF_TIME, P_MD_NF_ROT, P_MD_REC_TIME, P_MD_REC_GAIN, P_MD_RATE_MAX) = range(71, 76)
+P_MD_START, P_TAU_H, P_LEN = 76, 77, 78
 #: whether the compiled step is available (else every RincfFast runs the Python step)
 COMPILED = _rincf_kernel is not None and (_rincf_kernel.S_LEN, _rincf_kernel.P_LEN) == (
     S_LEN,
@@ -97,6 +106,7 @@ def _initial_state() -> array:
     """S at rest: identity attitudes, zero bias, zero low-passes."""
     s = array("d", bytes(8 * S_LEN))
     s[S_Q] = s[S_QI] = s[S_QD] = 1.0
+    s[S_HGAIN] = 1.0
     return s
 
 
@@ -187,9 +197,8 @@ class RincfFast(AttitudeFilter):
             ``extensions.mag_norm_tol``/``mag_dip_tol`` (which must then be None).
         redesign_for_dip: recompute the gains at initialisation for the measured dip.
         max_dt: longest prediction step [s].
-        compiled: run the compiled step (``_rincf_kernel``, same equations, same result to
-            rounding); None = when it is available and ``mag_disturbance`` is None (the
-            adaptive detector runs in Python only); False = the Python step.
+        compiled: run the compiled step (``_rincf_kernel``, same equations, same result
+            bit for bit); None = when it is available; False = the Python step.
     """
 
     name = "rincf"
@@ -219,9 +228,9 @@ class RincfFast(AttitudeFilter):
         ):
             raise ValueError("mag_disturbance replaces the fixed gates: set them to None")
         self.redesign_for_dip = redesign_for_dip
-        if compiled and (not COMPILED or mag_disturbance is not None):
-            raise ValueError("compiled step unavailable (not built, or mag_disturbance given)")
-        use_c = COMPILED and mag_disturbance is None if compiled is None else compiled
+        if compiled and not COMPILED:
+            raise ValueError("compiled step unavailable (not built)")
+        use_c = COMPILED if compiled is None else compiled
         #: the compiled step function, or None (Python step)
         self.kernel = _rincf_kernel.step if use_c else None
         self.acc_compensated = False
@@ -233,11 +242,6 @@ class RincfFast(AttitudeFilter):
         self._rest_acc_tol2 = e.rest_acc_tol**2
         self._alpha_dt = math.nan
         self._alpha = 0.0
-        #: number of times a new homogeneous field was adopted (MagDisturbance)
-        self.new_fields = 0
-        #: factor on the magnetometer heading correction of the last step (MagDisturbance
-        #: recovery / start-up convergence; 1 otherwise), for the covariance propagation
-        self.heading_gain = 1.0
         self._reset_state()
         self._set_design(rincf_design(noise, selective=selective))
 
@@ -293,6 +297,17 @@ class RincfFast(AttitudeFilter):
         P[P_REST_TIME] = e.rest_time
         P[P_REST_LP_TAU] = e.rest_lp_tau
         P[P_REST_BIAS_TAU] = e.rest_bias_tau
+        md = self.mag_dist
+        P[P_MD_ON] = float(md is not None)
+        if md is not None:
+            P[P_MD_NORM_TOL], P[P_MD_DIP_TOL] = md.norm_tol, md.dip_tol
+            P[P_MD_REF_TAU], P[P_MD_REF_BAND] = md.ref_tau, md.ref_band
+            P[P_MD_CAND_TAU] = md.candidate_tau
+            P[P_MD_NF_TIME], P[P_MD_NF_ROT] = md.new_field_time, md.new_field_rotation
+            P[P_MD_REC_TIME], P[P_MD_REC_GAIN] = md.recovery_time, md.recovery_gain
+            P[P_MD_RATE_MAX] = md.recovery_rate_max
+            P[P_MD_START] = float(md.start_convergence)
+        P[P_TAU_H] = self._tau_h
 
     def on_initialised(self) -> None:
         if self.redesign_for_dip and self.dip_ref is not None:
@@ -323,6 +338,33 @@ class RincfFast(AttitudeFilter):
         return self._S[S_REST]
 
     @property
+    def new_fields(self) -> int:
+        """Number of times a new homogeneous field was adopted (MagDisturbance)."""
+        return int(self._S[S_NEWF])
+
+    @property
+    def heading_gain(self) -> float:
+        """Factor on the magnetometer heading correction of the last step (MagDisturbance
+        recovery / start-up convergence; 1 otherwise), for the covariance propagation."""
+        return self._S[S_HGAIN]
+
+    @property
+    def _be_c(self) -> float:  # b_e = (0, cos δ, −sin δ): cos δ, in P (the step reads it)
+        return self._P[P_BE_C]
+
+    @_be_c.setter
+    def _be_c(self, v: float) -> None:
+        self._P[P_BE_C] = v
+
+    @property
+    def _be_s(self) -> float:
+        return self._P[P_BE_S]
+
+    @_be_s.setter
+    def _be_s(self, v: float) -> None:
+        self._P[P_BE_S] = v
+
+    @property
     def at_rest(self) -> bool:
         """Whether the ZARU bias update is active."""
         return self.ext.rest_bias and self._S[S_REST] >= self.ext.rest_time
@@ -337,16 +379,7 @@ class RincfFast(AttitudeFilter):
         self.acc_norm_ref: float | None = None
         self._be_c = 1.0  # b_e = (0, cos δ, −sin δ)
         self._be_s = 0.0
-        # adaptive magnetic reference (MagDisturbance)
-        self._n_ref = 0.0
-        self._d_ref = 0.0
-        self._n_cand = 0.0
-        self._d_cand = 0.0
-        self._cand_time = 0.0
-        self._cand_rot = 0.0
-        self._disturbed_time = 0.0
-        self._recovery_left = 0.0
-        self._t_init = 0.0
+        # the MagDisturbance state (S_NREF ... S_NEWF) starts at 0 with S
 
     def initialise(self, acc: FloatArray, mag: FloatArray | None) -> None:
         q, dip = initial_attitude(acc, mag)
@@ -357,8 +390,9 @@ class RincfFast(AttitudeFilter):
             self.dip_ref = dip
             self.mag_norm_ref = float(np.linalg.norm(mag))
             self.b_e = mag_reference(dip)
-            self._n_ref = self._n_cand = self.mag_norm_ref
-            self._d_ref = self._d_cand = dip
+            S = self._S
+            S[S_NREF] = S[S_NCAND] = self.mag_norm_ref
+            S[S_DREF] = S[S_DCAND] = dip
         self._be_c = float(self.b_e[1])
         self._be_s = float(-self.b_e[2])
         a = [float(v) for v in acc]
@@ -615,28 +649,24 @@ class RincfFast(AttitudeFilter):
             if md is None:
                 flags = 2 if self._mag_gates(m_norm, mez) else 1
             else:
-                self._t_init += dt
+                S[S_TINIT] += dt
                 dip = -math.asin(max(-1.0, min(1.0, mez)))
-                n_ref = self._n_ref
-                if abs(m_norm - n_ref) > md.norm_tol * n_ref or abs(dip - self._d_ref) > md.dip_tol:
+                n_ref = S[S_NREF]
+                if abs(m_norm - n_ref) > md.norm_tol * n_ref or abs(dip - S[S_DREF]) > md.dip_tol:
                     self._mag_disturbed_step(m_norm, dip, dt, ang)
                     flags = 2
                 else:
                     if (
                         abs(m_norm - n_ref) <= md.ref_band * md.norm_tol * n_ref
-                        and abs(dip - self._d_ref) <= md.ref_band * md.dip_tol
+                        and abs(dip - S[S_DREF]) <= md.ref_band * md.dip_tol
                     ):  # clearly undisturbed: the reference follows (slowly)
                         k = dt / md.ref_tau
-                        self._n_ref = n_ref + k * (m_norm - n_ref)
-                        self._d_ref += k * (dip - self._d_ref)
+                        S[S_NREF] = n_ref + k * (m_norm - n_ref)
+                        S[S_DREF] += k * (dip - S[S_DREF])
                     flags = 1
-                    if (
-                        self._disturbed_time > 0.0
-                        or self._recovery_left > 0.0
-                        or self._t_init < self._tau_h
-                    ):
+                    if S[S_DTIME] > 0.0 or S[S_RECOV] > 0.0 or S[S_TINIT] < self._tau_h:
                         boost = self._mag_recovery(dt)
-        self.heading_gain = boost
+        S[S_HGAIN] = boost
         (ka00, ka01, ka10, ka11, ka20, ka21, ka30, ka31, ka40, ka41, ka50, ka51) = (
             self._Ka if flags == 1 else self._Kacc
         )
@@ -650,7 +680,7 @@ class RincfFast(AttitudeFilter):
         h5 = ka50 * ea0 + ka51 * ea1
         if flags == 1:
             # 𝓔_b = b_e × R̂ŷ_b, b_e = (0, c, −s)
-            c, s = self._be_c, self._be_s
+            c, s = self._P[P_BE_C], self._P[P_BE_S]
             eb0 = c * mez + s * mey
             eb1 = -s * mex
             eb2 = -c * mex
@@ -762,46 +792,48 @@ class RincfFast(AttitudeFilter):
         under rotation). ``rot`` [rad] is the gyro rotation of this step."""
         md = self.mag_dist
         assert md is not None
-        self._disturbed_time += dt
-        self._recovery_left = 0.0
-        n_c, d_c = self._n_cand, self._d_cand
+        S = self._S
+        S[S_DTIME] += dt
+        S[S_RECOV] = 0.0
+        n_c, d_c = S[S_NCAND], S[S_DCAND]
         if abs(m_norm - n_c) <= md.norm_tol * n_c and abs(dip - d_c) <= md.dip_tol:
-            self._cand_time += dt
-            self._cand_rot += rot
+            S[S_CTIME] += dt
+            S[S_CROT] += rot
         else:
-            self._cand_time = self._cand_rot = 0.0
-        k = min(1.0, dt / md.candidate_tau)
-        self._n_cand = n_c + k * (m_norm - n_c)
-        self._d_cand = d_c + k * (dip - d_c)
-        if self._cand_time >= md.new_field_time and self._cand_rot >= md.new_field_rotation:
-            self._n_ref, self._d_ref = self._n_cand, self._d_cand
-            self._set_mag_reference(self._d_ref)
-            self._cand_time = self._cand_rot = 0.0
-            self.new_fields += 1
+            S[S_CTIME] = S[S_CROT] = 0.0
+        k = dt / md.candidate_tau
+        if k > 1.0:
+            k = 1.0
+        S[S_NCAND] = n_c + k * (m_norm - n_c)
+        S[S_DCAND] = d_c + k * (dip - d_c)
+        if S[S_CTIME] >= md.new_field_time and S[S_CROT] >= md.new_field_rotation:
+            S[S_NREF], S[S_DREF] = S[S_NCAND], S[S_DCAND]
+            # new field adopted: b_e for its dip (the gains stay those of the start-up dip)
+            self._P[P_BE_C] = math.cos(S[S_DREF])
+            self._P[P_BE_S] = math.sin(S[S_DREF])
+            S[S_CTIME] = S[S_CROT] = 0.0
+            S[S_NEWF] += 1.0
 
     def _mag_recovery(self, dt: float) -> float:
         """Heading-gain factor of an accepted sample after a disturbed stretch or soon
         after initialisation (:class:`MagDisturbance`)."""
         md = self.mag_dist
         assert md is not None
-        if self._disturbed_time > 0.0:  # first accepted sample after a disturbance
-            self._recovery_left = md.recovery_time
-            self._disturbed_time = 0.0
-            self._n_cand, self._d_cand = self._n_ref, self._d_ref
-            self._cand_time = self._cand_rot = 0.0
+        S = self._S
+        if S[S_DTIME] > 0.0:  # first accepted sample after a disturbance
+            S[S_RECOV] = md.recovery_time
+            S[S_DTIME] = 0.0
+            S[S_NCAND], S[S_DCAND] = S[S_NREF], S[S_DREF]
+            S[S_CTIME] = S[S_CROT] = 0.0
         boost = 1.0
-        if self._recovery_left > 0.0:
-            self._recovery_left -= dt
+        if S[S_RECOV] > 0.0:
+            S[S_RECOV] -= dt
             boost = md.recovery_gain
-        if md.start_convergence and self._t_init < self._tau_h:
-            boost = max(boost, self._tau_h / self._t_init)
+        if md.start_convergence and S[S_TINIT] < self._tau_h:
+            v = self._tau_h / S[S_TINIT]
+            if v > boost:
+                boost = v
         return boost
-
-    def _set_mag_reference(self, dip: float) -> None:
-        """New field adopted: b_e for its dip (the gains stay those of the start-up dip)."""
-        self._be_c = math.cos(dip)
-        self._be_s = math.sin(dip)
-        self._P[P_BE_C], self._P[P_BE_S] = self._be_c, self._be_s
 
 
 _new_estimate = object.__new__

@@ -184,18 +184,19 @@ def load_node_config(path: str | Path | None = None) -> AttitudeServiceConfig:
 #: bench/results/attitude_cv.md).
 NODE_EXTENSIONS = replace(ROBUST_EXTENSIONS, mag_norm_tol=None, mag_dip_tol=None)
 #: Tolerances (and, for the adaptive mode, the other settings) of the magnetometer test.
-NODE_MAG_DISTURBANCE = MagDisturbance(norm_tol=0.15, dip_tol=math.radians(8.0))
+NODE_MAG_DISTURBANCE = MagDisturbance(norm_tol=0.15, dip_tol=math.radians(8.0), recovery_gain=1.0)
 #: ``fixed``: norm and dip against the values at start-up (gates of RincfExtensions);
-#: ``adaptive``: against the adaptively estimated reference of MagDisturbance.
+#: ``adaptive``: against the adaptively estimated reference of MagDisturbance (heading on
+#: the gyro while disturbed, heading-rate cap, start-up convergence).
 #: Leave-one-group-out CV on the 21 shared BROAD trials (bench/results/attitude_cv.md,
 #: families table): the fixed gates' tolerances 10 %/5°, 15 %/8°, 20 %/10° give 2.27° /
 #: 1.51° in-sample (20 %/10°) but 2.40° / 1.54° cross-validated (the attached-magnet
 #: fold picks 10 %/5° and loses 0.7-1.8° there); the adaptive detector's settings
-#: 2.31° / 1.50° in-sample and cross-validated (every fold picks recovery_gain 1); the
-#: shipped 15 %/8° gates 2.34° / 1.54°. Kept: the adaptive detector is better by only
-#: 0.03° / 0.04° and runs in the Python step only (27 µs per update against 8 µs
-#: compiled, issue 18 asks ≤ 10 µs); the 20 %/10° gates fail the CV rule.
-NODE_MAG_MODE = "fixed"
+#: (tolerances, reference band and time constant, recovery gain) 2.31° / 1.50°
+#: in-sample and cross-validated (every fold picks recovery_gain 1, i.e. no raised gain
+#: after a disturbance); the earlier 15 %/8° fixed gates 2.34° / 1.54°. Shipped: the
+#: adaptive detector, the family whose cross-validated figure is best on both metrics.
+NODE_MAG_MODE = "adaptive"
 
 #: Settings of :func:`filter_from_settings` that are MagDisturbance fields; angles in
 #: degrees (``*_deg``) for readability of the study tables.
