@@ -15,9 +15,10 @@ uncertainty of one accelerometer/magnetometer sample and the gyro bias std
 design value it used to be (σ 0.036° roll/pitch, 0.11° heading throughout, which gave
 per-robot NEES 204, 97 and 5.5 on this run: the start-up heading transient).
 
-Measured (25 s, errors after 8 s), mean NEES per robot and their average (band
-[0.90, 6.34]): seed 0: 3.29, 4.24, 1.04 → 2.86; seed 1: 3.18, 5.37, 2.28 → 3.61;
-seed 2: 8.24, 3.07, 3.82 → 5.04; seed 3: 5.12, 6.53, 1.94 → 4.53. Slightly optimistic
+Measured (25 s, errors after 8 s, node default with the adaptive magnetometer detector),
+mean NEES per robot and their average (band [0.90, 6.34]): seed 0: 4.08, 3.92, 1.03 →
+3.01; seed 1: 3.91, 4.34, 1.54 → 3.27; seed 2: 7.21, 3.25, 5.07 → 5.18; seed 3: 5.92,
+6.53, 1.79 → 4.75 (with the earlier fixed gates: 2.86, 3.61, 5.04, 4.53). Slightly optimistic
 on the UGVs (the odometry-compensated accelerometer carries the differenced odometry's
 noise, which the accelerometer figure does not include).
 """
