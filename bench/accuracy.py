@@ -35,7 +35,7 @@ from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
 import numpy as np
-from common import RESULTS, fmt, table, write_result
+from common import RESULTS, fmt, provenance_line, table, write_result
 
 from relloc_fuser.core.params import FuserParams
 from relloc_fuser.synthetic import Sample
@@ -45,7 +45,9 @@ from relloc_sim.studies.simrun import Exchange, run_scenario
 T_FROM = 5.0
 
 
-def _job(a: tuple[str, int, float, str]) -> tuple[list[Sample], list[Sample], float, float]:
+def _job(
+    a: tuple[str, int, float, str],
+) -> tuple[list[Sample], list[Sample], float, float, list[Sample]]:
     study, seed, t_end, fusion = a
     if study == "5_4_3":
         res = run_scenario(
@@ -56,6 +58,7 @@ def _job(a: tuple[str, int, float, str]) -> tuple[list[Sample], list[Sample], fl
             t_end=t_end,
             reference=1,
             observers=(1,),
+            central_from_fuser=True,
         )
     elif study == "5_4_2":
         res = run_scenario(
@@ -68,17 +71,25 @@ def _job(a: tuple[str, int, float, str]) -> tuple[list[Sample], list[Sample], fl
             t_end=t_end,
             reference=1,
             observers=(1,),
+            central_from_fuser=True,
         )
     else:
         res = run_scenario(
             "thesis_6_3_2_anonymous_5robots",
             seed,
-            Exchange(default_rate=2.0, start=0.5),
+            Exchange(default_rate=2.0, start=0.5, increment_rate=_increment_rate(fusion)),
+            FuserParams(fusion=fusion),
             t_end=t_end,
             range_with_scan=True,
             observers=(1,),
         )
-    return res.samples, res.central, res.cpu_fuser, res.cpu_central
+    return res.samples, res.central, res.cpu_fuser, res.cpu_central, res.central_same
+
+
+def matched(dist: list[Sample], cen: list[Sample]) -> list[Sample]:
+    """The samples of ``dist`` at a (time, target) where ``cen`` has one too (one run)."""
+    keys = {(round(s.t, 3), s.i) for s in cen}
+    return [s for s in dist if (round(s.t, 3), s.i) in keys]
 
 
 def pair_figures(runs: list[list[Sample]], l: int, i: int, t_from: float) -> dict[str, Any]:
@@ -122,7 +133,13 @@ RELAY_RATE = 10.0
 def study(
     name: str, runs: int, t_end: float, seed: int, workers: int, fusion: str = "ci"
 ) -> dict[str, Any]:
-    """Seeded runs of one study (§5.4.3, §5.4.2: fuser with ``fusion``; §6.3.2: the default)."""
+    """Seeded runs of one study with ``fusion``; figures per pair against both centralized EKFs.
+
+    ``pairs``/``pairs_steady``: against the EKF started at the true poses, after T_FROM /
+    in the second half; ``pairs_same``: against the EKF initialised like the fusers
+    (``run_scenario(central_from_fuser=True)``), both scored on the same samples from
+    that EKF's start in each run (and t ≥ T_FROM).
+    """
     jobs = [(name, seed * 100 + k, t_end, fusion) for k in range(runs)]
     if workers > 1 and runs > 1:
         with ProcessPoolExecutor(max_workers=workers) as ex:
@@ -131,8 +148,11 @@ def study(
         res = [_job(j) for j in jobs]
     dist = [r[0] for r in res]
     cen = [r[1] for r in res]
+    same = [r[4] for r in res]
+    dist_same = [matched(d, c) for d, c in zip(dist, same, strict=True)]
     targets = sorted({s.i for r in dist for s in r if s.l == 1})
     t_steady = t_end / 2.0
+    starts = [min(s.t for s in c) for c in same if c]
     return {
         "runs": runs,
         "fusion": fusion,
@@ -141,6 +161,12 @@ def study(
         "seeds": [j[1] for j in jobs],
         "pairs": {f"1->{i}": _pair_block(dist, cen, i, T_FROM) for i in targets},
         "pairs_steady": {f"1->{i}": _pair_block(dist, cen, i, t_steady) for i in targets},
+        "pairs_same": {f"1->{i}": _pair_block(dist_same, same, i, T_FROM) for i in targets},
+        "same_init_start_s": {
+            "median": float(np.median(starts)) if starts else None,
+            "max": float(max(starts)) if starts else None,
+            "runs_started": len(starts),
+        },
         "cpu_s_fusers_per_run": float(np.mean([r[2] for r in res])),
         "cpu_s_centralized_per_run": float(np.mean([r[3] for r in res])),
     }
@@ -168,6 +194,9 @@ def _rows(st: dict[str, Any], key: str = "pairs") -> list[list[str]]:
     return rows
 
 
+#: fusion modes compared (``FuserParams.fusion``; ICI: bench/fusion_modes.py)
+MODES = ("ci", "sd", "relay")
+
 HEADER = [
     "pair",
     "pos RMSE dist [m]",
@@ -180,6 +209,9 @@ HEADER = [
     "ANEES cen",
     "95 % band",
 ]
+
+
+MODE_HEADER = [HEADER[0], "mode", *HEADER[1:]]
 
 
 def mrclam_section() -> tuple[dict[str, Any] | None, list[str]]:
@@ -255,100 +287,160 @@ def mrclam_section() -> tuple[dict[str, Any] | None, list[str]]:
     return summary, lines
 
 
+def _mode_rows(sts: dict[str, dict[str, Any]], key: str) -> list[list[str]]:
+    """Rows of every mode's study, pair by pair, mode as the second column."""
+    out = []
+    pairs = next(iter(sts.values()))[key]
+    for p in pairs:
+        for mode, st in sts.items():
+            row = next(r for r in _rows(st, key) if r[0] == p)
+            out.append([row[0], mode, *row[1:]])
+    return out
+
+
+def ratio_summary(st: dict[str, Any], key: str) -> str:
+    """Worst and median position / heading RMSE ratio over the pairs of one study."""
+    rp = [v["ratio"]["position"] for v in st[key].values() if v["ratio"]]
+    rh = [v["ratio"]["heading"] for v in st[key].values() if v["ratio"]]
+    if not rp:
+        return f"{st['fusion']}: no centralized reference"
+    band = all(
+        (d := v["distributed"]).get("mc_anees") is not None
+        and d["mc_band_95"][0] <= d["mc_anees"] <= d["mc_band_95"][1]
+        for v in st[key].values()
+    )
+    return (
+        f"{st['fusion']}: RMSE ratio position median {np.median(rp):.2f} (worst {max(rp):.2f}), "
+        f"heading median {np.median(rh):.2f} (worst {max(rh):.2f}); ANEES in band on every "
+        f"pair: {'yes' if band else 'no'}"
+    )
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--modes", default=",".join(MODES), help="fusion modes, comma separated")
+    ap.add_argument(
+        "--render",
+        action="store_true",
+        help="no runs: write accuracy.md again from accuracy.json (and the MRCLAM files)",
+    )
     a = ap.parse_args(argv)
     t_start = time.monotonic()
     q = a.quick
-    s543 = study("5_4_3", 1 if q else 10, 12.0 if q else 30.0, a.seed, a.workers)
-    print("5.4.3 done", flush=True)
-    s542 = study("5_4_2", 1 if q else 6, 15.0 if q else 60.0, a.seed, a.workers)
-    print("5.4.2 done", flush=True)
-    s632 = study("6_3_2", 1 if q else 4, 15.0 if q else 60.0, a.seed, a.workers)
-    print("6.3.2 done", flush=True)
+    modes = a.modes.split(",")
+    plan = {
+        "5_4_3": (2 if q else 10, 12.0 if q else 30.0),
+        "5_4_2": (2 if q else 6, 30.0 if q else 60.0),
+        "6_3_2": (1 if q else 4, 15.0 if q else 60.0),
+    }
+    res: dict[str, dict[str, dict[str, Any]]] = {}
+    keys = {
+        "5_4_3": "thesis_5_4_3",
+        "5_4_2": "thesis_5_4_2_multi_rate",
+        "6_3_2": "thesis_6_3_2_anonymous_5robots",
+    }
+    if a.render:
+        old = json.loads((RESULTS / "accuracy.json").read_text())
+        modes = old["modes"]
+        res = {name: old[k] for name, k in keys.items()}
+    for name, (runs, t_end) in plan.items() if not a.render else ():
+        for mode in modes:
+            res.setdefault(name, {})[mode] = study(name, runs, t_end, a.seed, a.workers, mode)
+            print(f"{name} {mode} done", flush=True)
     mr, mr_lines = mrclam_section()
 
-    def ratio_summary(st: dict[str, Any], key: str = "pairs") -> str:
-        rp = [v["ratio"]["position"] for v in st[key].values() if v["ratio"]]
-        rh = [v["ratio"]["heading"] for v in st[key].values() if v["ratio"]]
-        if not rp:
-            return "no centralized reference"
-        when = f"t ≥ {T_FROM:.0f} s" if key == "pairs" else f"t ≥ {st['t_steady_s']:.0f} s"
-        return (
-            f"distributed/centralized RMSE ratio ({when}), median over pairs: position "
-            f"{np.median(rp):.2f} (range {min(rp):.2f}-{max(rp):.2f}), heading "
-            f"{np.median(rh):.2f} (range {min(rh):.2f}-{max(rh):.2f})"
-        )
-
-    def section(title: str, st: dict[str, Any], note: str) -> list[str]:
-        """Markdown of one study: after T_FROM, then the second half of each run."""
+    def section(title: str, sts: dict[str, dict[str, Any]], note: str) -> list[str]:
+        """Markdown of one study: same initialisation, then the second half vs truth-started."""
+        st0 = next(iter(sts.values()))
+        si = st0["same_init_start_s"]
         return [
             f"### {title}",
             "",
-            table(HEADER, _rows(st)),
+            note,
             "",
-            ratio_summary(st) + ".",
+            "**Same initialisation** (centralized EKF started from robot 1's fuser estimates "
+            f"once it has all robots: median {fmt(si['median'], 1)} s, latest "
+            f"{fmt(si['max'], 1)} s into a run, for the first mode; the same samples scored, "
+            f"t ≥ {T_FROM:.0f} s):",
             "",
-            f"{note}Second half of each run only (t ≥ {st['t_steady_s']:.0f} s):",
+            table(MODE_HEADER, _mode_rows(sts, "pairs_same")),
             "",
-            table(HEADER, _rows(st, "pairs_steady")),
+            *[f"* {ratio_summary(st, 'pairs_same')}" for st in sts.values()],
             "",
-            ratio_summary(st, "pairs_steady") + ".",
+            f"**Second half of each run** (t ≥ {st0['t_steady_s']:.0f} s), centralized EKF "
+            "started at the true poses:",
+            "",
+            table(MODE_HEADER, _mode_rows(sts, "pairs_steady")),
+            "",
+            *[f"* {ratio_summary(st, 'pairs_steady')}" for st in sts.values()],
             "",
         ]
 
+    s632 = res["6_3_2"]
     d632 = [
         [
             p,
+            mode,
             v["distributed"].get("n", 0),
             fmt(v["distributed"].get("rmse_position_m"), 3),
             fmt(v["distributed"].get("rmse_heading_rad"), 4),
             fmt(v["distributed"].get("mc_anees"), 2),
         ]
-        for p, v in s632["pairs"].items()
+        for p in next(iter(s632.values()))["pairs"]
+        for mode, st in s632.items()
+        for v in (st["pairs"][p],)
     ]
+    r543, r542 = res["5_4_3"], res["5_4_2"]
+    n543, n542 = next(iter(r543.values())), next(iter(r542.values()))
+    n632 = next(iter(s632.values()))
     md = "\n".join(
         [
             "# Accuracy and consistency: distributed fuser vs centralized EKF",
             "",
-            "Offline runs of `relloc_sim` thesis scenarios, one `Fuser` per robot and the §5.2 "
-            "centralized EKF on all odometry and identified measurements (relative to robot "
-            f"1). Statistics of robot 1's estimates after {T_FROM:.0f} s, pooled over seeded "
-            "runs; ANEES = time mean of the Monte Carlo mean 4-D pose NEES (ideal 4, band = "
-            "95 % χ² interval of that mean); ratio = distributed / centralized. The "
-            "centralized EKF is initialised at the true relative poses (it has no global "
-            "initialisation of its own), the fusers from nothing (§5.3.1 births, Algorithm 1 "
-            "registration): early ratios include the fusers' convergence, the second-half "
-            "tables compare steady states.",
+            "Offline runs of `relloc_sim` thesis scenarios, one `Fuser` per robot (fusion "
+            f"modes {', '.join(modes)}: `FuserParams.fusion`, library defaults; relay "
+            f"increments at {RELAY_RATE:.0f} Hz) and the §5.2 centralized EKF on all odometry "
+            "and identified measurements (relative to robot 1). Statistics of robot 1's "
+            "estimates pooled over seeded runs; ANEES = time mean of the Monte Carlo mean "
+            "4-D pose NEES (ideal 4, band = 95 % χ² interval of that mean); ratio = "
+            "distributed / centralized.",
+            "",
+            "Initialisation (issue 16 item 3). The fusers start from nothing (§5.3.1 births, "
+            "Algorithm 1 registration). Two centralized references run beside them on the "
+            "same inputs: (1) **same initialisation**: started at the first recording at "
+            "which robot 1's fuser has a heading-initialised estimate of every other robot, "
+            "from those estimates (pose and covariance blocks), and both scored on the same "
+            "samples from then on — the comparison of what each does with the same "
+            "measurements from the same start; (2) **started at the true poses** (P₀ = "
+            "10⁻⁴ I), compared in the second half of each run only, when both have converged "
+            "(the first table shows where they converge to from the same start).",
             "",
             *section(
-                f"§5.4.3 Monte Carlo (6 robots, 2 Hz exchange; {s543['runs']} runs × "
-                f"{s543['t_end_s']:.0f} s)",
-                s543,
+                f"§5.4.3 Monte Carlo (6 robots, 2 Hz exchange; {n543['runs']} runs × "
+                f"{n543['t_end_s']:.0f} s)",
+                r543,
                 "",
             ),
             *section(
-                f"§5.4.2 multi-rate exchange, CI fusion (3 robots; {s542['runs']} runs × "
-                f"{s542['t_end_s']:.0f} s)",
-                s542,
-                "The fusers start with no knowledge of the others' headings and learn them "
-                "from the 0.3-1 Hz lists (robot 3 broadcasts every 3.3 s), so in the first "
-                "tens of seconds their heading errors include convergence (and, in some "
-                "runs, a wrong heading hypothesis held for a while: see the ANEES), while "
-                "the centralized EKF starts at the true poses. ",
+                f"§5.4.2 multi-rate exchange (3 robots at 0.5/1/0.3 Hz; {n542['runs']} runs × "
+                f"{n542['t_end_s']:.0f} s)",
+                r542,
+                "Robot 3 broadcasts its list every 3.3 s; with fusion = relay the increments "
+                f"still go out at {RELAY_RATE:.0f} Hz.",
             ),
-            f"### §6.3.2 anonymous measurements, simulation 2 (5 robots; {s632['runs']} runs × "
-            f"{s632['t_end_s']:.0f} s) — distributed only",
+            f"### §6.3.2 anonymous measurements, simulation 2 (5 robots; {n632['runs']} runs × "
+            f"{n632['t_end_s']:.0f} s) — distributed only",
             "",
             "The centralized EKF of §5.2 needs identified range and bearing; here the ranges "
             "are identified but bearing comes only from anonymous scans, which it cannot "
-            "associate, so there is no centralized figure.",
+            "associate, so there is no centralized figure. The relay has no identified "
+            "sightings to relay here (only odometry): every estimate stays with CI.",
             "",
             table(
-                ["pair", "samples", "pos RMSE [m]", "heading RMSE [rad]", "ANEES"],
+                ["pair", "mode", "samples", "pos RMSE [m]", "heading RMSE [rad]", "ANEES"],
                 d632,
             ),
             "",
@@ -358,12 +450,18 @@ def main(argv: list[str] | None = None) -> int:
     out = {
         "what": __doc__,
         "t_from_s": T_FROM,
-        "thesis_5_4_3": s543,
-        "thesis_5_4_2_multi_rate": s542,
-        "thesis_6_3_2_anonymous_5robots": s632,
+        "modes": modes,
+        **{keys[name]: res[name] for name in keys},
         "mrclam_dataset6": mr,
     }
-    write_result("accuracy", out, md, seed=a.seed, quick=a.quick, t_start=t_start)
+    if a.render:  # the runs' provenance stays; only the MRCLAM part can have changed
+        old["mrclam_dataset6"] = mr
+        (RESULTS / "accuracy.json").write_text(json.dumps(old, indent=1) + "\n")
+        (RESULTS / "accuracy.md").write_text(
+            md.rstrip() + "\n\n" + provenance_line(old["meta"]) + "\n"
+        )
+    else:
+        write_result("accuracy", out, md, seed=a.seed, quick=a.quick, t_start=t_start)
     print(md)
     return 0
 

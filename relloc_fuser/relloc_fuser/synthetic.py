@@ -123,6 +123,9 @@ class RunResult:
     t_end: float
     cpu_fuser: float = 0.0
     cpu_central: float = 0.0
+    #: the centralized EKF initialised like the fusers (``central_from_fuser``): from
+    #: the reference's own fuser estimates once it has one of every robot
+    central_same: list[Sample] = field(default_factory=list)
 
 
 def run(

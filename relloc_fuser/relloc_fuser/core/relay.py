@@ -37,11 +37,11 @@ Why it stays consistent (and where it falls back):
 * a lost list (or a sender that never relays it) only removes measurements:
   the filter stays consistent. Missing odometry of robot j is covered by
   predicting j past its last known sample with the held input and input
-  noise of PSD q(τ) = a·τ² for the time τ since that sample (so the position
-  variance grows as a·τ³/3, that of a constant-velocity model with PSD a); a
-  is estimated from j's own odometry (:class:`MotionPsd`), bounded by the
-  fuser's CV model (``accel_psd``; ``turn_accel_psd`` for ω); when the
-  samples arrive later the log is replayed with them;
+  noise that adds the variance V(τ) of the held input's error for the time τ
+  since that sample, measured on j's own odometry at that horizon
+  (:class:`HoldError`; the CV model's a·τ³/3, ``accel_psd``, ``turn_accel_psd``,
+  before enough samples and beyond 1.6 s); when the samples arrive later the
+  log is replayed with them;
 * increments older than the log window (``relay_window``) are dropped and
   counted (``increment_late``): information lost, not double-counted;
 * a robot enters the filter (peer joining) from l's CI mixture estimate
@@ -69,7 +69,7 @@ import copy
 import hashlib
 import hmac
 import math
-from collections import Counter, deque
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -174,59 +174,102 @@ class IncrementPacket:
         return 24 + 2 + 8 + 8 + sum(i.wire_bytes() for i in self.increments) + 2 * len(self.peers)
 
 
-class MotionPsd:
-    """Spectral density of the change of one robot's odometry input, from its own samples.
+class HoldError:
+    """Variance of the error of holding one robot's odometry input, from its own samples.
 
-    The extrapolation past a peer's last received sample (module docstring)
-    needs how fast its input changes. The fuser's CV model (``accel_psd``) is a
-    bound for any robot; the peer's own odometry says how fast *it* changes:
-    for samples ``lag`` s apart, E[(u(t+L) − u(t))²] = a·L + σ²(t) + σ²(t+L)
-    for a random-walk input of PSD a (a deterministic acceleration b gives
-    b²L, which also bounds its extrapolation error b²τ⁴/4 by a·τ³/3 for
-    τ ≤ 4L/3). An exponential average over the newest samples (weight
-    ``alpha``) of that estimate, per component, minus the samples' own noise
-    (q / period), times ``margin``, clipped to [``floor``·bound, bound], is
-    the PSD used; the largest of the three velocity components for all three.
+    Past a peer's last received sample the filter predicts it with that input
+    held (module docstring). Holding u(0) over τ misplaces the integrated motion
+    by e(τ) = ∫₀^τ (u(s) − u(0)) ds, whose variance V(τ) the filter must add. A
+    random-walk model of u (PSD a: V = a·τ³/3) with a fitted to the input's
+    change over a fixed lag overstates V for a smooth input by far at short τ
+    (V ∝ τ⁴ there: robot 3 of §5.4.2, a figure-eight, got a heading σ 3.2× the
+    centralized one for the same error, ANEES 2.04, at the 0.1-0.2 s latency of
+    the 10 Hz increments). So V is measured, not modelled: for every new sample
+    n and each horizon h of ``HORIZONS``, the sample k latest at or before
+    t_n − h gives e = (S_n − S_k) − u_k·τ_k, τ_k = t_n − t_k, with S the
+    trapezoidal integral of the samples. White sample noise (variance σ² =
+    q/Δt, q the PSD, Δt the sample period) contributes σ²(τ_k² − Δt²/2) (the
+    held sample's coefficient Δt/2 − τ_k, the others' Δt); the rest,
+    D = e² − σ²(τ_k² − Δt²/2), is the input's own change. Exponential
+    averages (weight ``alpha``) of D and τ_k per horizon, interpolated linearly
+    in τ (D(0) = 0, non-decreasing), give V(τ) = ``margin``·D(τ) + σ²τ² − q·τ
+    (the held sample's noise; the filter's input noise adds q·τ already); the
+    largest of the three velocity components is used for all three. Beyond the
+    last horizon, and before 1/``alpha`` samples, D grows like the CV bound's
+    a_b·τ³/3 (``accel_psd``, ``turn_accel_psd``); V is never below ``floor`` times
+    that (a peer that starts moving after standing still).
+
+    ``alpha`` 0.01 (≈ 100 samples, 5 s of 20 Hz odometry) and ``margin`` 2 are
+    set a priori, not fitted to a benchmark: at the 0.1-0.2 s horizons of the
+    10 Hz increments the average holds ≈ 25-50 independent windows (relative
+    standard error √(2/25) ≈ 0.3 of a second moment), and the margin covers
+    that spread and motion changing faster than the average follows.
     """
 
-    def __init__(
-        self, lag: float = 1.0, alpha: float = 0.02, margin: float = 3.0, floor: float = 0.01
-    ) -> None:
-        self.lag, self.alpha, self.margin, self.floor = lag, alpha, margin, floor
-        self.samples: deque[tuple[float, FloatArray, FloatArray]] = deque(maxlen=100)
-        self.est: FloatArray | None = None
-        self.n = 0
+    HORIZONS = (0.05, 0.1, 0.2, 0.4, 0.8, 1.6)  #: [s]
+
+    def __init__(self, alpha: float = 0.01, margin: float = 2.0, floor: float = 0.01) -> None:
+        self.alpha, self.margin, self.floor = alpha, margin, floor
+        self.t: list[float] = []
+        self.u: list[FloatArray] = []
+        self.S: list[FloatArray] = []  # ∫ u from the first kept sample [m, rad]
+        nh = len(self.HORIZONS)
+        self.e2 = np.zeros((nh, 4))
+        self.tau = np.array(self.HORIZONS, float)
+        self.n = np.zeros(nh)
+        self.q = np.zeros(4)  # PSD of the newest sample [m²/s, rad²/s]
+        self.period = 0.0  # exponential average of the sample spacing [s]
 
     def add(self, t: float, u: FloatArray, q: FloatArray) -> None:
         """A sample u (4,) with noise PSD q (4,) at t; only samples newer than the last count."""
-        if self.samples and t <= self.samples[-1][0]:
+        u = np.asarray(u, float)
+        if self.t and t <= self.t[-1]:
             return
-        prev_t = self.samples[-1][0] if self.samples else None
-        self.samples.append((t, np.asarray(u, float), np.asarray(q, float)))
-        if prev_t is None:
-            return
-        period = t - prev_t
-        old = None
-        for s in self.samples:
-            if s[0] <= t - self.lag:
-                old = s
-            else:
-                break
-        if old is None or period <= 0.0:
-            return
-        L = t - old[0]
-        noise = (np.asarray(q, float) + old[2]) / period  # variances of the two samples
-        x = ((np.asarray(u, float) - old[1]) ** 2 - noise) / L
-        self.est = x if self.est is None else (1.0 - self.alpha) * self.est + self.alpha * x
-        self.n += 1
+        S = np.zeros(4) if not self.t else self.S[-1] + 0.5 * (self.u[-1] + u) * (t - self.t[-1])
+        q = np.asarray(q, float)
+        if self.t:
+            dt = t - self.t[-1]
+            self.period = (
+                dt if self.period == 0.0 else (1 - self.alpha) * self.period + self.alpha * dt
+            )
+        self.q = q
+        self.t.append(float(t))
+        self.u.append(u)
+        self.S.append(S)
+        for j, h in enumerate(self.HORIZONS):
+            k = bisect.bisect_right(self.t, t - h) - 1
+            if k < 0:
+                continue
+            span = t - self.t[k]
+            e = (S - self.S[k]) - self.u[k] * span
+            dt = max(self.period, 1e-3)
+            x = e**2 - q / dt * (span**2 - 0.5 * dt**2)
+            a = self.alpha if self.n[j] > 0 else 1.0
+            self.e2[j] = (1.0 - a) * self.e2[j] + a * x
+            self.tau[j] = (1.0 - a) * self.tau[j] + a * span
+            self.n[j] += 1
+        keep = bisect.bisect_left(self.t, t - 2.0 * self.HORIZONS[-1])
+        if keep > 100:
+            del self.t[:keep], self.u[:keep], self.S[:keep]
 
-    def psd(self, bound: FloatArray) -> FloatArray:
-        """PSD (4,) of the input change for the extrapolation, within the bound (4,)."""
-        if self.est is None or self.n < 1.0 / self.alpha:
-            return bound
-        e = self.margin * np.maximum(self.est, 0.0)
-        e = np.array([e[:3].max()] * 3 + [e[3]])
-        return np.clip(e, self.floor * bound, bound)
+    def variance(self, tau: float, bound: FloatArray) -> FloatArray:
+        """V(τ) (4,) [m²/s² · s², rad²] of holding the last input over τ ≥ 0 s."""
+        tau = max(float(tau), 0.0)
+        cv = np.asarray(bound, float) * tau**3 / 3.0
+        if self.n[-1] < 1.0 / self.alpha:
+            return cv
+        e = np.maximum(self.e2, 0.0)
+        e = np.column_stack([e[:, :3].max(axis=1)] * 3 + [e[:, 3]])
+        e = np.maximum.accumulate(e, axis=0)
+        ts = np.concatenate([[0.0], self.tau])
+        vs = np.vstack([np.zeros(4), e])
+        if tau <= ts[-1]:
+            d = np.array([np.interp(tau, ts, vs[:, c]) for c in range(4)])
+        else:
+            d = vs[-1] + np.asarray(bound, float) * (tau**3 - ts[-1] ** 3) / 3.0
+        q = np.array([self.q[:3].max()] * 3 + [self.q[3]])
+        held = np.maximum(q / max(self.period, 1e-3) * tau**2 - q * tau, 0.0)
+        return np.maximum(self.margin * d + held, self.floor * cv)
 
 
 @dataclass
@@ -307,7 +350,7 @@ class RelayFilter:
         self.entries: list[_Entry] = []
         self.latest_odom: dict[int, float] = {}
         #: per robot: how fast its odometry input changes (extrapolation noise)
-        self.motion: dict[int, MotionPsd] = {}
+        self.motion: dict[int, HoldError] = {}
         self.base = _State(t if t is not None else -math.inf, None, {})
         self.snapshots: list[_State] = []
         self.head: _State = _copy_state(self.base)
@@ -361,7 +404,7 @@ class RelayFilter:
         if inc.kind == ODOM:
             self.latest_odom[inc.origin] = max(self.latest_odom.get(inc.origin, -math.inf), inc.t)
             v = inc.values
-            self.motion.setdefault(inc.origin, MotionPsd()).add(
+            self.motion.setdefault(inc.origin, HoldError()).add(
                 inc.t, np.asarray(v[:4]), np.asarray(v[4:])
             )
         self.dirty_from = min(self.dirty_from, inc.t)
@@ -487,21 +530,35 @@ class RelayFilter:
             dt = min(self.max_step, t - ekf.t)
             mid = ekf.t + 0.5 * dt
             held = {}
+            bound = np.array([self.accel_psd] * 3 + [self.turn_accel_psd])
             for r in ekf.u:
                 last = self.latest_odom.get(r, -math.inf)
-                if last < mid:  # no later sample known: extrapolate with the CV noise
-                    tau = min(mid - last, self.window) if math.isfinite(last) else self.window
+                if last < mid:  # no later sample known: extrapolate, held input's error
                     q0 = h.last_u[r][2] if r in h.last_u else np.array([1e-4] * 3 + [1e-6])
                     held[r] = ekf.q[r]
-                    bound = np.array([self.accel_psd] * 3 + [self.turn_accel_psd])
-                    m = self.motion.get(r)
-                    a = bound if m is None else m.psd(bound)
-                    ekf.q[r] = q0 + a * tau**2
+                    ekf.q[r] = q0 + self._hold_rate(r, ekf.t - last, dt, bound)
             ekf.predict(ekf.t + dt, max_dt=dt + 1e-9)
             for r, q in held.items():
                 ekf.q[r] = q
         ekf.t = t
         h.t = t
+
+    def _hold_rate(self, r: int, s1: float, dt: float, bound: FloatArray) -> FloatArray:
+        """Input noise PSD (4,) that adds robot r's held-input error V (:class:`HoldError`)
+        over the step from s1 to s1 + dt [s] after its last sample: (V(s2) − V(s1)) / dt,
+        the time since the sample capped at the log window (beyond it: the CV bound's rate
+        at the window, as with no sample at all)."""
+        W = self.window
+        if not math.isfinite(s1) or s1 >= W:
+            return bound * W**2
+        m = self.motion.get(r)
+        s2 = min(max(s1, 0.0) + dt, W)
+        s1 = max(s1, 0.0)
+        if m is None:
+            dv = bound * (s2**3 - s1**3) / 3.0
+        else:
+            dv = m.variance(s2, bound) - m.variance(s1, bound)
+        return np.maximum(dv, 0.0) / dt
 
     def _sight(self, h: _State, e: Increment) -> None:
         ekf = h.ekf

@@ -86,6 +86,7 @@ def run_scenario(
     self_pose_sigma: float | None = None,
     measuring: tuple[int, ...] | None = None,
     range_with_scan: bool = False,
+    central_from_fuser: bool = False,
 ) -> RunResult:
     """Simulate and fuse; see the module docstring.
 
@@ -101,6 +102,12 @@ def run_scenario(
             whose range agrees (3σ + 5 cm) become candidate positions of the ranged
             robot at the scan's time, associated by the multi-hypothesis rules
             restricted to it; scans are not used alone.
+        central_from_fuser: with ``reference``, a second centralized EKF initialised
+            the way the fusers are (issue 16 item 3): at the first recording of the
+            reference's fuser (``reference`` in ``observers``) with a
+            heading-initialised estimate of every other robot, from those estimates
+            (pose (4,) and covariance (4, 4) blocks); it then gets the same odometry
+            and sightings as the one started at the truth (``RunResult.central_same``).
     """
     sc = load_scenario(scenario) if isinstance(scenario, str) else scenario
     for r in sc.robots:
@@ -117,6 +124,9 @@ def run_scenario(
     rng = np.random.default_rng([seed, 99])
     inc_rng = np.random.default_rng([seed, 98])  # own stream: list losses unchanged by packets
     central: CentralizedEKF | None = None
+    central_same: CentralizedEKF | None = None
+    same_samples: list[Sample] = []
+    last_input: dict[int, tuple[np.ndarray, float, np.ndarray]] = {}
     q_true: dict[int, np.ndarray] = {}
     g0: dict[int, np.ndarray] = {}
     last_pose_t: dict[int, float] = {}
@@ -167,22 +177,21 @@ def run_scenario(
 
     def flush_central() -> float:
         """Centralized prediction with the trapezoidal input of every robot's new sample."""
-        if central is None or not pending:
-            pending.clear()
-            return 0.0
         c0 = time.process_time()
-        t = pending[0].t
         new = {}
         for e in pending:
             q = np.array([e.v_var or 1e-4] * 3 + [e.omega_var or 1e-6]) * 0.05
             new[e.robot_id] = (np.asarray(e.v_body), float(e.omega_body[2]), q)
-            old = central.u[e.robot_id]
-            central.set_input(
-                e.robot_id, 0.5 * (old[:3] + e.v_body), 0.5 * (old[3] + e.omega_body[2]), q
-            )
-        central.predict(t)
-        for r, (v, w, q) in new.items():
-            central.set_input(r, v, w, q)
+        last_input.update(new)
+        for c in (central, central_same):
+            if c is None or not pending:
+                continue
+            for r, (v, w, q) in new.items():
+                old = c.u[r]
+                c.set_input(r, 0.5 * (old[:3] + v), 0.5 * (old[3] + w), q)
+            c.predict(pending[0].t)
+            for r, (v, w, q) in new.items():
+                c.set_input(r, v, w, q)
         pending.clear()
         return time.process_time() - c0
 
@@ -198,7 +207,7 @@ def run_scenario(
                 ev.t, ev.v_body, float(ev.omega_body[2]), ev.v_var, ev.omega_var
             )
             cpu_f += time.process_time() - c0
-            if central is not None:
+            if reference is not None:
                 if pending and pending[0].t != ev.t:
                     cpu_c += flush_central()
                 pending.append(ev)
@@ -222,10 +231,12 @@ def run_scenario(
             if range_with_scan:
                 pending_ranges.setdefault(ev.observer_id, []).append(ev)
                 continue
-            if central is not None and ev.target_id != 0:
+            if ev.target_id != 0:
                 c0 = time.process_time()
-                central.predict(ev.t)
-                central.correct(ev.observer_id, ev.target_id, m.z, m.R)
+                for c in (central, central_same):
+                    if c is not None:
+                        c.predict(ev.t)
+                        c.correct(ev.observer_id, ev.target_id, m.z, m.R)
                 cpu_c += time.process_time() - c0
             c0 = time.process_time()
             fusers[ev.observer_id].correct(ev.t, [m])
@@ -277,10 +288,31 @@ def run_scenario(
                                 ev.t, l, i, e.x[:4], e.P[:4, :4], ev.x[k, :4], e.heading_initialized
                             )
                         )
+                others = [i for i in ids if i != l]
+                if (
+                    central_from_fuser
+                    and central_same is None
+                    and l == reference
+                    and all(i in est and est[i].heading_initialized for i in others)
+                ):
+                    central_same = CentralizedEKF(
+                        l,
+                        ids,
+                        {i: est[i].x[:4].copy() for i in others},
+                        {i: 0.5 * (est[i].P[:4, :4] + est[i].P[:4, :4].T) for i in others},
+                    )
+                    central_same.predict(ev.t)
+                    for r, (v, w, q) in last_input.items():
+                        central_same.set_input(r, v, w, q)
+            if central_same is not None and l == central_same.l:
+                central_same.predict(ev.t)
+                for k, i in enumerate(ev.target_ids):
+                    xc, Pc = central_same.estimate(i)
+                    same_samples.append(_sample(ev.t, l, i, xc, Pc, ev.x[k, :4], True))
             if central is not None and l == central.l:
                 central.predict(ev.t)
                 for k, i in enumerate(ev.target_ids):
                     xc, Pc = central.estimate(i)
                     csamples.append(_sample(ev.t, l, i, xc, Pc, ev.x[k, :4], True))
     cpu_f += broadcasts(t_now)
-    return RunResult(samples, csamples, fusers, bytes_sent, t_now, cpu_f, cpu_c)
+    return RunResult(samples, csamples, fusers, bytes_sent, t_now, cpu_f, cpu_c, same_samples)
