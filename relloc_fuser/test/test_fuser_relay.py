@@ -282,20 +282,46 @@ def test_fuser_relays_to_a_peer_that_does_not_hear_the_origin() -> None:
     assert 0 < relay1.counters["increment_duplicate"] <= own1
 
 
-def test_motion_psd_from_the_peers_odometry() -> None:
-    """A random-walk input of PSD a is estimated as ≈ 3a (the margin), a constant one
-    at the floor; never above the bound."""
-    from relloc_fuser.core.relay import MotionPsd
+def test_hold_error_from_the_peers_odometry() -> None:
+    """HoldError measures the error of holding a peer's input: for a random-walk input of
+    PSD a it is ≈ margin·a·τ³/3; for a smooth one (a sinusoidal turn rate) it follows
+    the signal's own (ω̇τ²/2)², far below what a random walk fitted at a 1 s lag gives
+    at the 0.1 s latency of the increments; a constant input leaves only the held
+    sample's noise σ²τ² − qτ."""
+    from relloc_fuser.core.relay import HoldError
 
     rng = np.random.default_rng(5)
     bound = np.array([0.01] * 3 + [0.01])
-    for a, expect in ((1e-3, 3e-3), (0.0, 1e-4)):
-        m = MotionPsd()
-        u = np.zeros(4)
-        for k in range(400):
-            u = u + rng.normal(0.0, math.sqrt(a * DT), 4) if a > 0 else u
-            meas = u + rng.normal(0.0, 1.0, 4) * np.sqrt([1e-4, 1e-4, 1e-4, 1e-6])
-            m.add(k * DT, meas, Q_ODOM)
-        psd = m.psd(bound)
-        assert np.all(psd <= bound)
-        assert expect / 2.5 <= psd[3] <= expect * 2.5, psd
+    sig2 = np.array([1e-4] * 3 + [1e-6])
+    n = 600  # 30 s at 20 Hz
+
+    def fed(u_of_k: Callable[[int], np.ndarray]) -> HoldError:
+        m = HoldError()
+        for k in range(n):
+            m.add(k * DT, u_of_k(k) + rng.normal(0.0, 1.0, 4) * np.sqrt(sig2), Q_ODOM)
+        return m
+
+    held = lambda tau: np.maximum(sig2 * tau**2 - Q_ODOM * tau, 0.0)  # noqa: E731
+    # random walk of PSD a (all four components)
+    a = 1e-3
+    walk = np.cumsum(rng.normal(0.0, math.sqrt(a * DT), (n, 4)), axis=0)
+    m = fed(lambda k: walk[k])
+    for tau in (0.1, 0.4):
+        v = m.variance(tau, bound)[3] - held(tau)[3]
+        assert 0.3 <= v / (2.0 * a * tau**3 / 3.0) <= 3.0, (tau, v)
+    # smooth: ω = 0.5 sin(2πt/10); truth of E[(∫(ω(s) − ω(0)) ds)²] at τ = 0.1 s
+    w = lambda t: 0.5 * np.sin(2 * np.pi * t / 10.0)  # noqa: E731
+    m = fed(lambda k: np.array([0.3, 0.0, 0.0, w(k * DT)]))
+    t0 = np.arange(20.0, 30.0, 0.01)
+    s = np.linspace(0.0, 0.1, 101)
+    e = np.trapezoid(w(t0[:, None] + s) - w(t0)[:, None], s, axis=1)
+    truth = float(np.mean(e**2))
+    v = m.variance(0.1, bound)[3] - held(0.1)[3]
+    assert 0.5 * 2.0 * truth <= v <= 3.0 * 2.0 * truth, (v, truth)
+    rw = 3.0 * np.mean((w(t0 + 1.0) - w(t0)) ** 2) * 0.1**3 / 3.0  # MotionPsd's model, ×3
+    assert v < rw / 5.0, (v, rw)
+    # constant input: only the held sample's noise (never below the floor)
+    m = fed(lambda k: np.array([0.3, 0.0, 0.0, 0.1]))
+    v = m.variance(0.2, bound)
+    floor = 0.01 * bound * 0.2**3 / 3.0
+    np.testing.assert_allclose(v, np.maximum(held(0.2), floor), rtol=0.5, atol=floor.max())

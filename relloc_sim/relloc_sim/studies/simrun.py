@@ -302,8 +302,8 @@ def run_scenario(
                         {i: 0.5 * (est[i].P[:4, :4] + est[i].P[:4, :4].T) for i in others},
                     )
                     central_same.predict(ev.t)
-                    for r, (v, w, q) in last_input.items():
-                        central_same.set_input(r, v, w, q)
+                    for rid, (v, w, q) in last_input.items():
+                        central_same.set_input(rid, v, w, q)
             if central_same is not None and l == central_same.l:
                 central_same.predict(ev.t)
                 for k, i in enumerate(ev.target_ids):
