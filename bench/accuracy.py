@@ -35,7 +35,7 @@ from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
 import numpy as np
-from common import RESULTS, fmt, provenance_line, table, write_result
+from common import RESULTS, fmt, machine, provenance_line, table, write_result
 
 from relloc_fuser.core.params import FuserParams
 from relloc_fuser.synthetic import Sample
@@ -327,6 +327,12 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="no runs: write accuracy.md again from accuracy.json (and the MRCLAM files)",
     )
+    ap.add_argument(
+        "--merge",
+        action="store_true",
+        help="keep the other modes/studies of accuracy.json; run --modes of --studies only",
+    )
+    ap.add_argument("--studies", default="5_4_3,5_4_2,6_3_2")
     a = ap.parse_args(argv)
     t_start = time.monotonic()
     q = a.quick
@@ -342,18 +348,33 @@ def main(argv: list[str] | None = None) -> int:
         "5_4_2": "thesis_5_4_2_multi_rate",
         "6_3_2": "thesis_6_3_2_anonymous_5robots",
     }
-    if a.render:
+    run_modes = modes
+    if a.render or a.merge:
         old = json.loads((RESULTS / "accuracy.json").read_text())
-        modes = old["modes"]
-        res = {name: old[k] for name, k in keys.items()}
+        if "modes" not in old:  # a file of the single-mode version: nothing to keep
+            old = {"modes": []}
+        res = {name: old.get(k, {}) for name, k in keys.items()}
+        modes = [m for m in MODES if m in set(old.get("modes", [])) | set(modes)]
+    wanted = a.studies.split(",")
     for name, (runs, t_end) in plan.items() if not a.render else ():
-        for mode in modes:
-            res.setdefault(name, {})[mode] = study(name, runs, t_end, a.seed, a.workers, mode)
+        for mode in run_modes if name in wanted else ():
+            st = study(name, runs, t_end, a.seed, a.workers, mode)
+            mach = machine()
+            st["made"] = {"commit": mach["commit"], "load": mach["load_average_at_start"]}
+            res.setdefault(name, {})[mode] = st
             print(f"{name} {mode} done", flush=True)
+            if a.merge:  # each study/mode kept as soon as it is done
+                part = {"modes": modes, **{keys[n]: res[n] for n in keys}}
+                write_result("accuracy", {**old, **part}, "(partial)", seed=a.seed,
+                             quick=a.quick, t_start=t_start)  # fmt: skip
+                old = json.loads((RESULTS / "accuracy.json").read_text())
+    res = {n: {m: res[n][m] for m in modes if m in res[n]} for n in res}
     mr, mr_lines = mrclam_section()
 
     def section(title: str, sts: dict[str, dict[str, Any]], note: str) -> list[str]:
         """Markdown of one study: same initialisation, then the second half vs truth-started."""
+        if not sts:
+            return [f"### {title}", "", "(not run)", ""]
         st0 = next(iter(sts.values()))
         si = st0["same_init_start_s"]
         return [
@@ -389,13 +410,12 @@ def main(argv: list[str] | None = None) -> int:
             fmt(v["distributed"].get("rmse_heading_rad"), 4),
             fmt(v["distributed"].get("mc_anees"), 2),
         ]
-        for p in next(iter(s632.values()))["pairs"]
+        for p in (next(iter(s632.values()))["pairs"] if s632 else ())
         for mode, st in s632.items()
         for v in (st["pairs"][p],)
     ]
     r543, r542 = res["5_4_3"], res["5_4_2"]
-    n543, n542 = next(iter(r543.values())), next(iter(r542.values()))
-    n632 = next(iter(s632.values()))
+    n543, n542, n632 = ({"runs": r, "t_end_s": t} for r, t in plan.values())
     md = "\n".join(
         [
             "# Accuracy and consistency: distributed fuser vs centralized EKF",
@@ -436,8 +456,9 @@ def main(argv: list[str] | None = None) -> int:
             "",
             "The centralized EKF of §5.2 needs identified range and bearing; here the ranges "
             "are identified but bearing comes only from anonymous scans, which it cannot "
-            "associate, so there is no centralized figure. The relay has no identified "
-            "sightings to relay here (only odometry): every estimate stays with CI.",
+            "associate, so there is no centralized figure. With fusion = relay no robot "
+            "enters the relay filter (entry needs identified sightings of it, and anonymous "
+            "scans are not relayed): every estimate is CI's.",
             "",
             table(
                 ["pair", "mode", "samples", "pos RMSE [m]", "heading RMSE [rad]", "ANEES"],

@@ -251,6 +251,9 @@ class Settings:
     """Everything the run used besides the calibration (recorded in the results)."""
 
     exchange_rate: float = 1.0  # [Hz] track lists between fusers
+    #: [Hz] increment packets between fusers with fusion="relay" (0: none; fuser_node
+    #: relay_rate 10 Hz), as bench/fusion_mrclam.py runs the relay on this data
+    increment_rate: float = 0.0
     fuser_odom_rate: float = 10.0  # [Hz] odometry to the fusers (block averages)
     sample_rate: float = 1.0  # [Hz] evaluation samples (offset by half a period)
     gate_probability: float = 0.999  # self-localization and screening gates
@@ -408,7 +411,13 @@ def run(ds: Any, calib: Calibration, settings: Settings, log: Any = None) -> dic
         cw = settings.colo_window or settings.score_window
         if cw is not None:
             tc = tc[(tc >= t_start + cw[0]) & (tc < t_start + cw[1])]
-    for arr, kind in ((tx, K_EXCH), (ts, K_SAMPLE), (tc, K_COLO)):
+    K_INC = 7
+    t_inc = (
+        np.arange(t0 + 0.5 / settings.increment_rate, t_end, 1.0 / settings.increment_rate)
+        if settings.increment_rate > 0.0
+        else np.zeros(0)
+    )
+    for arr, kind in ((tx, K_EXCH), (ts, K_SAMPLE), (tc, K_COLO), (t_inc, K_INC)):
         ev_t.append(arr)
         ev_k.append(np.full(arr.size, kind))
         ev_r.append(np.zeros(arr.size, dtype=int))
@@ -612,6 +621,13 @@ def run(ds: Any, calib: Calibration, settings: Settings, log: Any = None) -> dic
                         cen.set_input(
                             j, np.array([v, 0.0, 0.0]), w, np.array([qv, 1e-2 * qv, 1e-10, qw])
                         )
+        elif kind == K_INC:
+            for c in configs:
+                pkts = [rb.fuser.increment_packet() for rb in teams[c].values()]
+                for rb in teams[c].values():
+                    for pkt in pkts:
+                        if pkt is not None and pkt.sender_id != rb.rid:
+                            rb.fuser.receive_increments(pkt)
         elif kind == K_SAMPLE:
             record(t, rel, absol)
         elif kind == K_COLO:

@@ -1058,13 +1058,19 @@ class Fuser:
         )
 
     def _relay_enter(self) -> None:
-        """Robots the relay filter can take over: CI estimate converged, odometry relayed."""
+        """Robots the relay filter can take over: CI estimate converged, odometry and
+        identified sightings relayed."""
         assert self.relay is not None and self.t is not None
         inside = set(self.relay.robots)
         thr = self.params.heading_init_var
         blocks = {}
         for rid, mix in self.mixtures.items():
-            if rid in inside or not mix or not self.relay.has_odometry(rid, self.t):
+            if (
+                rid in inside
+                or not mix
+                or not self.relay.has_odometry(rid, self.t)
+                or not self.relay.has_sightings(rid, self.t)
+            ):
                 continue
             b = max(mix, key=lambda tr: tr.w)
             if (
@@ -1627,6 +1633,10 @@ class Fuser:
         if self.relay is not None and self.t is not None and not exclusive:
             for rid, (x4, P4) in self.relay.estimate(self.t).items():
                 e = out.get(rid)
+                if e is not None and e.heading_initialized and _more_certain(e.P[:4, :4], P4):
+                    # CI knows more (e.g. anonymous scans, which the relay does not carry;
+                    # a robot the relay only predicts): both are consistent, serve CI
+                    continue
                 x = np.zeros(8) if e is None else e.x.copy()
                 P = np.diag([0.0] * 4 + [1.0] * 4) if e is None else e.P.copy()
                 x[:4] = x4
@@ -1638,6 +1648,15 @@ class Fuser:
 
     def n_tracks(self) -> int:
         return sum(len(m) for m in self.mixtures.values())
+
+
+def _more_certain(Pa: FloatArray, Pb: FloatArray) -> bool:
+    """Pose covariance Pa (4, 4) smaller than Pb: position and heading variances both.
+
+    Comparing blocks, not a determinant, keeps [m²] and [rad²] apart; an estimate
+    less certain in one and more in the other is not "more certain".
+    """
+    return bool(np.trace(Pa[:3, :3]) < np.trace(Pb[:3, :3]) and Pa[3, 3] < Pb[3, 3])
 
 
 #: bounds of a Cartesian measurement (issue 20): |z| [m], eigenvalues of R [m²]

@@ -349,6 +349,8 @@ class RelayFilter:
         self.events: list[tuple[tuple[float, int, int, int], Increment]] = []
         self.entries: list[_Entry] = []
         self.latest_odom: dict[int, float] = {}
+        #: per robot: newest identified sighting it took or was the target of
+        self.latest_sight: dict[int, float] = {}
         #: per robot: how fast its odometry input changes (extrapolation noise)
         self.motion: dict[int, HoldError] = {}
         self.base = _State(t if t is not None else -math.inf, None, {})
@@ -401,6 +403,9 @@ class RelayFilter:
         self.seen.add(inc.key)
         key = (inc.t, inc.kind, inc.origin, inc.sequence)
         bisect.insort(self.events, (key, inc), key=lambda e: e[0])
+        if inc.kind == SIGHT:
+            for r in (inc.origin, inc.target):
+                self.latest_sight[r] = max(self.latest_sight.get(r, -math.inf), inc.t)
         if inc.kind == ODOM:
             self.latest_odom[inc.origin] = max(self.latest_odom.get(inc.origin, -math.inf), inc.t)
             v = inc.values
@@ -431,6 +436,12 @@ class RelayFilter:
 
     def has_odometry(self, r: int, t: float, max_age: float = 0.5) -> bool:
         return t - self.latest_odom.get(r, -math.inf) <= max_age
+
+    def has_sightings(self, r: int, t: float, max_age: float = 2.0) -> bool:
+        """An identified sighting by or of r logged within ``max_age`` s: without any,
+        the filter would only predict r (anonymous scans are not relayed) and CI,
+        which has them, knows more."""
+        return t - self.latest_sight.get(r, -math.inf) <= max_age
 
     # -- filter ------------------------------------------------------------------
 
