@@ -51,9 +51,12 @@ Why it stays consistent (and where it falls back):
   for any cross-covariance; sightings of the robot from before its entry are
   never fused (they are in the mixture estimate already). A robot whose
   position σ exceeds ``max_position_std`` (peer left) is marginalized out;
-* whatever the filter does not cover — robots without increments, relayed
+* whatever the filter does not cover — robots without increments or without
+  identified sightings (anonymous scans are not relayed: a robot only
+  predicted does not enter, :meth:`RelayFilter.has_sightings`), relayed
   tracks without provenance, old lists — stays with the CI fuser of §5.3,
-  which keeps running beside it and serves its estimates there; a declared
+  which keeps running beside it and serves its estimates there (and wherever
+  its estimate is the more certain, :meth:`Fuser.estimates`); a declared
   divergence (:class:`~relloc_fuser.core.centralized.DivergenceMonitor`)
   empties the filter and it starts again from the CI estimates.
 
