@@ -284,6 +284,58 @@ def mrclam_section() -> tuple[dict[str, Any] | None, list[str]]:
         f"coverage {fmt(mc.get('coverage'), 2)}; median per-pair position ratio "
         f"{fmt(summary['median_pair_position_ratio'], 2)}.",
     ]
+    fm = RESULTS / "fusion_mrclam.json"
+    if fm.is_file():
+        f = json.loads(fm.read_text())
+        rows = []
+        for m in f["modes"]:
+            r = f["runs"][m]
+            mean = r["mean"]
+            ratios = [
+                r["pairs"][p]["rmse_position"] / c["rmse_position"]
+                for p, c in r["centralized_pairs"].items()
+                if r["pairs"].get(p, {}).get("rmse_position") and c.get("rmse_position")
+            ]
+            rows.append(
+                [
+                    m,
+                    fmt(mean.get("coverage"), 2),
+                    fmt(mean.get("rmse_position"), 3),
+                    fmt(mean.get("rmse_heading"), 3),
+                    fmt(mean.get("anees_median_of_pairs"), 2),
+                    fmt(float(np.median(ratios)) if ratios else None, 2),
+                ]
+            )
+        cm = f["runs"][f["modes"][0]]["centralized_mean"]
+        rows.append(
+            [
+                "centralized",
+                fmt(cm.get("coverage"), 2),
+                fmt(cm.get("rmse_position"), 3),
+                fmt(cm.get("rmse_heading"), 3),
+                fmt(cm.get("anees_median_of_pairs"), 2),
+                "—",
+            ]
+        )
+        summary["fusion_modes"] = rows
+        lines += [
+            "",
+            f"Per fusion mode (`bench/fusion_mrclam.py`, configuration (a), first "
+            f"{fmt(f['runs'][f['modes'][0]]['duration_s'], 0)} s; per pair: "
+            "`fusion_mrclam.md`):",
+            "",
+            table(
+                [
+                    "mode",
+                    "coverage",
+                    "pos RMSE [m]",
+                    "heading RMSE [rad]",
+                    "ANEES (median of pairs)",
+                    "median pair pos ratio",
+                ],
+                rows,
+            ),
+        ]
     return summary, lines
 
 

@@ -205,10 +205,21 @@ def registry(seed: int) -> list[Bench]:
             md="mrclam_dataset6_calib_second.md",
         ),
         Bench(
+            "fusion_mrclam",
+            "issue 16 item 3: MRCLAM dataset 6 robot-to-robot (configuration a) per fusion mode "
+            "(ci, sd, relay) beside the centralized EKF",
+            [py, f"{b}/fusion_mrclam.py"],
+            ["--quick"],
+            needs_data=str(mrclam),
+            timeout_s=3600.0,
+        ),
+        Bench(
             "accuracy",
-            "distributed fuser vs centralized EKF: thesis §5.4.3 MC, §5.4.2, §6.3.2, MRCLAM 6",
+            "distributed fuser (fusion ci, sd, relay) vs centralized EKF (same initialisation "
+            "and truth-started): thesis §5.4.3 MC, §5.4.2, §6.3.2, MRCLAM 6",
             [py, f"{b}/accuracy.py", "--workers", "1", *s],
             ["--quick"],
+            timeout_s=5400.0,
         ),
         Bench(
             "fusion_modes",
