@@ -478,7 +478,11 @@ def main(argv: list[str] | None = None) -> int:
             "and identified measurements (relative to robot 1). Statistics of robot 1's "
             "estimates pooled over seeded runs; ANEES = time mean of the Monte Carlo mean "
             "4-D pose NEES (ideal 4, band = 95 % χ² interval of that mean); ratio = "
-            "distributed / centralized.",
+            "distributed / centralized. Commands: `python bench/accuracy.py` (every mode "
+            "and study; this file was made one mode at a time, `--merge --modes M --studies "
+            "5_4_3,5_4_2`, each study's commit and load in `accuracy.json` under `made`), "
+            "`python bench/fusion_mrclam.py --duration 240 --modes ci,relay` for the MRCLAM "
+            "modes, `--render` to write this file again from the JSON files.",
             "",
             "Initialisation (issue 16 item 3). The fusers start from nothing (§5.3.1 births, "
             "Algorithm 1 registration). Two centralized references run beside them on the "
