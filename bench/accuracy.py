@@ -35,7 +35,17 @@ from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
 import numpy as np
-from common import RESULTS, fmt, machine, provenance_line, table, write_result
+from common import (
+    RESULTS,
+    fmt,
+    machine,
+    mean_cells,
+    pair_cells,
+    provenance_line,
+    rmse_ratio,
+    table,
+    write_result,
+)
 
 from relloc_fuser.core.params import FuserParams
 from relloc_fuser.synthetic import Sample
@@ -226,26 +236,10 @@ def mrclam_section() -> tuple[dict[str, Any] | None, list[str]]:
     rows, ratios = [], []
     for p in sorted(a):
         da, dc = a[p], c.get(p, {})
-        rp = (
-            da["rmse_position"] / dc["rmse_position"]
-            if da.get("rmse_position") and dc.get("rmse_position")
-            else math.nan
-        )
+        rp = rmse_ratio(da, dc)
         if math.isfinite(rp):
             ratios.append(rp)
-        rows.append(
-            [
-                p,
-                fmt(da.get("coverage"), 2),
-                fmt(da.get("rmse_position"), 3),
-                fmt(dc.get("rmse_position"), 3),
-                fmt(rp, 2),
-                fmt(da.get("rmse_heading"), 3),
-                fmt(dc.get("rmse_heading"), 3),
-                fmt(da.get("anees"), 2),
-                fmt(dc.get("anees"), 2),
-            ]
-        )
+        rows.append([p, *pair_cells(da, dc)])
     ma = cfg.get("a_r2r", {}).get("relative_mean", {})
     mc = cfg.get("centralized", {}).get("relative_mean", {})
     summary = {
@@ -292,31 +286,16 @@ def mrclam_section() -> tuple[dict[str, Any] | None, list[str]]:
             r = f["runs"][m]
             mean = r["mean"]
             ratios = [
-                r["pairs"][p]["rmse_position"] / c["rmse_position"]
-                for p, c in r["centralized_pairs"].items()
-                if r["pairs"].get(p, {}).get("rmse_position") and c.get("rmse_position")
+                x
+                for x in (
+                    rmse_ratio(r["pairs"].get(p, {}), c) for p, c in r["centralized_pairs"].items()
+                )
+                if math.isfinite(x)
             ]
-            rows.append(
-                [
-                    m,
-                    fmt(mean.get("coverage"), 2),
-                    fmt(mean.get("rmse_position"), 3),
-                    fmt(mean.get("rmse_heading"), 3),
-                    fmt(mean.get("anees_median_of_pairs"), 2),
-                    fmt(float(np.median(ratios)) if ratios else None, 2),
-                ]
-            )
+            median_ratio = float(np.median(ratios)) if ratios else None
+            rows.append([m, *mean_cells(mean), fmt(median_ratio, 2)])
         cm = f["runs"][f["modes"][0]]["centralized_mean"]
-        rows.append(
-            [
-                "centralized",
-                fmt(cm.get("coverage"), 2),
-                fmt(cm.get("rmse_position"), 3),
-                fmt(cm.get("rmse_heading"), 3),
-                fmt(cm.get("anees_median_of_pairs"), 2),
-                "—",
-            ]
-        )
+        rows.append(["centralized", *mean_cells(cm), "—"])
         summary["fusion_modes"] = rows
         lines += [
             "",

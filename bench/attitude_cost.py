@@ -66,6 +66,17 @@ def _best(fn: Callable[[], Any], n: int, repeats: int) -> tuple[float, float]:
     return min(cpu) / n * 1e6, min(wall) / n * 1e6
 
 
+def _numpy_twin(f: RincfFast, t: Any, gyro: Any, acc: Any, mag: Any) -> Any:
+    """Quaternions (N, 4) of the numpy ``Rincf`` with the settings of ``f``."""
+    twin = Rincf(
+        f.noise,
+        selective=f.selective,
+        acc_heading_compensation=f.acc_heading_compensation,
+        extensions=f.ext,
+    )
+    return run_filter(twin, t, gyro, acc, mag).q_wxyz
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--samples", type=int, default=20000)
@@ -154,33 +165,11 @@ def main(argv: list[str] | None = None) -> int:
         q_ref = node_filter(False).run(t, gyro, acc, mag).q_wxyz
         ref_name = "the Python step (same settings; numpy `Rincf` has no adaptive detector)"
     else:
-        q_ref = run_filter(
-            Rincf(
-                ref.noise,
-                selective=ref.selective,
-                acc_heading_compensation=ref.acc_heading_compensation,
-                extensions=ref.ext,
-            ),
-            t,
-            gyro,
-            acc,
-            mag,
-        ).q_wxyz
+        q_ref = _numpy_twin(ref, t, gyro, acc, mag)
     equal = {k: _angle(v, q_ref) for k, v in outputs.items()}  # every path against the reference
     fixed = filter_from_settings({**settings, "mag_mode": "fixed"})
     assert isinstance(fixed, RincfFast)
-    q_fixed_ref = run_filter(
-        Rincf(
-            fixed.noise,
-            selective=fixed.selective,
-            acc_heading_compensation=fixed.acc_heading_compensation,
-            extensions=fixed.ext,
-        ),
-        t,
-        gyro,
-        acc,
-        mag,
-    ).q_wxyz
+    q_fixed_ref = _numpy_twin(fixed, t, gyro, acc, mag)
     equal["fixed_gates_vs_numpy_Rincf"] = _angle(fixed.run(t, gyro, acc, mag).q_wxyz, q_fixed_ref)
     broad: dict[str, Any] = {}
     if a.broad:

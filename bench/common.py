@@ -140,6 +140,39 @@ def fmt(v: Any, digits: int = 2) -> str:
     return f"{f:.{digits}f}"
 
 
+def rmse_ratio(d: dict[str, Any], c: dict[str, Any]) -> float:
+    """Position RMSE of ``d`` over that of ``c`` (NaN when either is missing or 0)."""
+    if d.get("rmse_position") and c.get("rmse_position"):
+        return float(d["rmse_position"] / c["rmse_position"])
+    return math.nan
+
+
+def pair_cells(d: dict[str, Any], c: dict[str, Any]) -> list[str]:
+    """Cells of one pair, distributed ``d`` beside centralized ``c`` (MRCLAM tables):
+    coverage, position RMSE d / c / ratio, heading RMSE d / c, ANEES d / c."""
+    return [
+        fmt(d.get("coverage"), 2),
+        fmt(d.get("rmse_position"), 3),
+        fmt(c.get("rmse_position"), 3),
+        fmt(rmse_ratio(d, c), 2),
+        fmt(d.get("rmse_heading"), 3),
+        fmt(c.get("rmse_heading"), 3),
+        fmt(d.get("anees"), 2),
+        fmt(c.get("anees"), 2),
+    ]
+
+
+def mean_cells(mean: dict[str, Any]) -> list[str]:
+    """Cells of a configuration's mean over pairs: coverage, position and heading RMSE,
+    median pair ANEES."""
+    return [
+        fmt(mean.get("coverage"), 2),
+        fmt(mean.get("rmse_position"), 3),
+        fmt(mean.get("rmse_heading"), 3),
+        fmt(mean.get("anees_median_of_pairs"), 2),
+    ]
+
+
 def table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]

@@ -23,7 +23,7 @@ import time
 from dataclasses import asdict
 from typing import Any
 
-from common import DATA, fmt, table, write_result
+from common import DATA, fmt, mean_cells, pair_cells, table, write_result
 
 from relloc_sim.mrclam.loader import load_dataset
 from relloc_sim.mrclam_eval import Settings, calibrate, run, summarize
@@ -80,48 +80,9 @@ def main(argv: list[str] | None = None) -> int:
     for p in first["pairs"]:
         c = first["centralized_pairs"].get(p, {})
         for m in modes:
-            d = out[m]["pairs"][p]
-            rp = (
-                d["rmse_position"] / c["rmse_position"]
-                if d.get("rmse_position") and c.get("rmse_position")
-                else None
-            )
-            rows.append(
-                [
-                    p,
-                    m,
-                    fmt(d.get("coverage"), 2),
-                    fmt(d.get("rmse_position"), 3),
-                    fmt(c.get("rmse_position"), 3),
-                    fmt(rp, 2),
-                    fmt(d.get("rmse_heading"), 3),
-                    fmt(c.get("rmse_heading"), 3),
-                    fmt(d.get("anees"), 2),
-                    fmt(c.get("anees"), 2),
-                ]
-            )
-    means = [
-        [
-            m,
-            fmt(out[m]["mean"].get("coverage"), 2),
-            fmt(out[m]["mean"].get("rmse_position"), 3),
-            fmt(out[m]["mean"].get("rmse_heading"), 3),
-            fmt(out[m]["mean"].get("anees_median_of_pairs"), 2),
-            fmt(out[m]["wall_s"], 0),
-        ]
-        for m in modes
-    ]
-    cm = first["centralized_mean"]
-    means.append(
-        [
-            "centralized",
-            fmt(cm.get("coverage"), 2),
-            fmt(cm.get("rmse_position"), 3),
-            fmt(cm.get("rmse_heading"), 3),
-            fmt(cm.get("anees_median_of_pairs"), 2),
-            "—",
-        ]
-    )
+            rows.append([p, m, *pair_cells(out[m]["pairs"][p], c)])
+    means = [[m, *mean_cells(out[m]["mean"]), fmt(out[m]["wall_s"], 0)] for m in modes]
+    means.append(["centralized", *mean_cells(first["centralized_mean"]), "—"])
     md = "\n".join(
         [
             f"# MRCLAM dataset 6 ({fmt(first['duration_s'], 0)} s), robot-to-robot: fusion modes",

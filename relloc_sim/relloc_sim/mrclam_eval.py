@@ -93,6 +93,8 @@ REFERENCE = {
 }
 
 CONFIGS = ("a_r2r", "b_map", "c_slam")
+#: row order of the report tables (configurations and the references beside them)
+REPORT_ORDER = ("a_r2r", "b_map", "b_composed", "c_slam", "centralized", "dead_reckoning")
 
 
 # ---------------------------------------------------------------------------
@@ -1018,7 +1020,7 @@ def markdown(summary: dict[str, Any]) -> str:
         "rel. ANEES (median of pairs) | rel. coverage |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for key in ("a_r2r", "b_map", "b_composed", "c_slam", "centralized", "dead_reckoning"):
+    for key in REPORT_ORDER:
         e = cfg.get(key, {})
         a = e.get("absolute_mean", {})
         r = e.get("relative_mean", {})
@@ -1044,7 +1046,7 @@ def markdown(summary: dict[str, Any]) -> str:
             "rel. avg. location deviation [m] | rel. RMSE [m] | rel. coverage |",
             "|---|---|---|---|---|---|",
         ]
-        for key in ("a_r2r", "b_map", "b_composed", "c_slam", "centralized", "dead_reckoning"):
+        for key in REPORT_ORDER:
             e = colo.get(key)
             if not e:
                 continue
