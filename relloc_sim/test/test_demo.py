@@ -69,12 +69,14 @@ def test_short_demo_prints_finite_table_and_cleans_up(tmp_path: Path) -> None:
     fuser = out.split("## fuser_node", 1)[1].split("##", 1)[0]
     rows = re.findall(r"^\| (\d)→(\d) \|(.*)$", fuser, flags=re.M)
     assert {(a, b) for a, b, _ in rows} == {(a, b) for a in "123" for b in "123" if a != b}, fuser
-    whole_run_rmse = []
+    whole_run_rmse, converged_rmse = [], []
     for _, _, rest in rows:
         cells = [c.strip() for c in rest.split("|")]
         pos_rmse, theta_rmse, anees = cells[1], cells[2], cells[5].split()[0]
         assert all(math.isfinite(float(x)) for x in (pos_rmse, theta_rmse, anees)), rest
         whole_run_rmse.append(float(pos_rmse))
+        if cells[3] != "—":  # after t_conv ("—": the pair did not converge in the run)
+            converged_rmse.append(float(cells[3]))
     # Measured at --rate 2 (20 s, seed 1) with three helpers' jobs on the 2 cores
     # (load 8-14, main at b0e4d97), fuser whole-run position RMSE per pair: 0.030-0.145,
     # 0.024-0.051, 0.019-0.177 and 0.021-0.067 m (medians 0.04-0.08 m); one run with
@@ -82,10 +84,15 @@ def test_short_demo_prints_finite_table_and_cleans_up(tmp_path: Path) -> None:
     # b0e4d97 idle fresh clones gave 0.08-1.83 m (median 0.51): the node clock lagged
     # the inputs' stamps, so drains refused 50-200 odometry messages as stamp_future,
     # and batches spanning a lagging imu/data stream were left unsorted and reset the
-    # fuser (relloc_filters.rosinputs). Bounds: 0.5 m per pair, 0.15 m median (about
-    # 2x the worst measured median).
-    assert max(whole_run_rmse) < 0.5, fuser
+    # fuser (relloc_filters.rosinputs). With two busy loops beside a fresh clone's suite
+    # (main at e8f5fcb) one pair had 0.82 m over the whole run from its first 6.5 s
+    # (0.023 m after convergence), the others 0.03-0.04 m. Bounds: whole-run median
+    # 0.15 m (about 2x the worst measured median), 1.5 m for any pair's whole run (a
+    # start-up episode), and 0.15 m after convergence on every pair that converged
+    # (measured: at most 0.08 m).
     assert sorted(whole_run_rmse)[len(whole_run_rmse) // 2] < 0.15, fuser
+    assert max(whole_run_rmse) < 1.5, fuser
+    assert converged_rmse and max(converged_rmse) < 0.15, fuser
     bag = next(tmp_path.glob("*/bag"))
     _evaluate_gives_the_demo_tables(bag, out, tmp_path)
     from relloc_sim.bag.reader import BagReader
