@@ -23,6 +23,7 @@ import argparse
 import math
 import os
 import random
+import re
 import shutil
 import signal
 import sys
@@ -35,6 +36,10 @@ from typing import Any, NoReturn
 from relloc_sim.procs import NodeProcess, ProcessGroup, wait_for
 
 DEFAULT_SCENARIO = "demo_3robots"
+#: [s] wall time without simulated progress after which the demo gives up (a stalled or
+#: hung simulator); a slowed one keeps publishing progress and is waited for
+SIM_STALL_S = 60.0
+_PROGRESS = re.compile(r"progress: sim time ([0-9.]+)/")
 
 #: The per-robot pipeline of DESIGN.md §1, in start order: (package, executable).
 ROBOT_NODES: tuple[tuple[str, str], ...] = (
@@ -389,17 +394,26 @@ class Demo:
         return record_topics(self.robot_ids)
 
     def wait(self) -> bool:
-        """Wait for the simulator to finish, printing progress; False if a node died."""
+        """Wait for the simulator to finish, printing progress; False if a node died.
+
+        On a loaded machine the simulator slows its clock rather than drop samples
+        (achieved rate in the overload report), so there is no wall-time budget for the
+        run: the demo gives up only when the simulated time, read from the simulator's
+        ``progress:`` log lines, has not advanced for ``SIM_STALL_S`` of wall time.
+        """
         assert self.sim is not None
         t0 = time.monotonic()
-        # on a loaded machine the simulator slows its clock rather than drop samples
-        # (achieved rate in the overload report): allow 4x the nominal wall time
-        budget = 4.0 * self.cfg.duration / self.cfg.rate + 60.0
-        last_print = 0.0
+        last_print, sim_t, advanced_at = 0.0, 0.0, t0
         while self.sim.alive and not self.interrupted:
-            elapsed = time.monotonic() - t0
-            if elapsed > budget:
-                say("simulator did not finish in time; stopping")
+            now = time.monotonic()
+            reported = simulated_time(self.sim.output())
+            if reported > sim_t:
+                sim_t, advanced_at = reported, now
+            if now - advanced_at > SIM_STALL_S:
+                say(
+                    f"simulator stalled: simulated time stuck at {sim_t:.1f} s for "
+                    f"{now - advanced_at:.0f} s of wall time; stopping"
+                )
                 return False
             dead = [p for p in self.group.processes if not p.alive and p is not self.sim]
             if dead:
@@ -409,10 +423,9 @@ class Demo:
                         f"last lines:\n{tail(p.output(), 15)}"
                     )
                 return False
-            if elapsed - last_print >= 5.0:
-                last_print = elapsed
-                sim_t = min(self.cfg.duration, max(0.0, (elapsed - 2.0) * self.cfg.rate))
-                say(f"  {elapsed:5.0f} s wall, ~{sim_t:5.1f}/{self.cfg.duration:.0f} s simulated")
+            if now - t0 - last_print >= 5.0:
+                last_print = now - t0
+                say(f"  {now - t0:5.0f} s wall, {sim_t:5.1f}/{self.cfg.duration:.0f} s simulated")
             time.sleep(0.2)
         return not self.interrupted and self.sim.returncode == 0
 
@@ -435,6 +448,12 @@ def run_info(cfg: DemoConfig, robot_ids: Sequence[int]) -> dict[str, Any]:
         "robots": list(robot_ids),
         "made_by": "relloc_sim.demo",
     }
+
+
+def simulated_time(sim_log: str) -> float:
+    """Latest simulated time [s] in sim_node's log (its ``progress:`` lines), 0 if none."""
+    found = _PROGRESS.findall(sim_log)
+    return float(found[-1]) if found else 0.0
 
 
 def tail(text: str, n: int) -> str:

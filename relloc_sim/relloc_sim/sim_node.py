@@ -37,6 +37,7 @@ paces it and turns events into messages.
 from __future__ import annotations
 
 import collections
+import math
 import sys
 import time
 from collections.abc import Iterator
@@ -71,6 +72,8 @@ _BATCH_WALL_S = 0.02  # longest time one timer callback may publish for
 #: [s of sim time × rate_factor⁻¹, i.e. wall] the schedule may run ahead of what has been
 #: published before the simulator slows its clock instead of catching up in a burst
 _MAX_BEHIND_WALL_S = 0.25
+_PROGRESS_STEP_S = 5.0  # sim seconds between progress lines in the log ...
+_PROGRESS_WALL_S = 10.0  # ... or wall seconds, whichever is shorter
 
 
 def _events_of(sim: Simulator, t_end: float) -> Iterator[Event]:
@@ -220,6 +223,8 @@ class SimNode(Node):
         self.done = False
         self.max_lag = 0.0
         self.slowed_s = 0.0  # wall seconds the schedule was moved back (clock slowed)
+        self.next_progress = _PROGRESS_STEP_S  # sim time [s] of the next progress line
+        self.progress_wall = self._wall()  # wall time of the last progress line
         self.wall_start = self._wall() + self.start_delay_s
         if self.start_wall_time > 0.0:
             # sim time 0 is a system-clock instant shared by every instance
@@ -339,6 +344,8 @@ class SimNode(Node):
             if ev.t > self.sim_now:
                 self.sim_now = ev.t
                 self._publish_clock(ev.t)
+                if ev.t >= self.next_progress or now - self.progress_wall >= _PROGRESS_WALL_S:
+                    self._log_progress(now)
             self._publish(ev)
             self.pending = None
             if self._wall() > deadline:
@@ -367,6 +374,16 @@ class SimNode(Node):
             now = self.finished_at
         elapsed = now - (self.wall_start - self.slowed_s)
         return self.sim_now / elapsed if elapsed > 0.0 else float("nan")
+
+    def _log_progress(self, now: float) -> None:
+        """A ``progress:`` line every ``_PROGRESS_STEP_S`` of sim time or ``_PROGRESS_WALL_S``
+        of wall time, whichever comes first (the demo reads them to tell slow from stalled)."""
+        self.progress_wall = now
+        self.next_progress = (math.floor(self.sim_now / _PROGRESS_STEP_S) + 1) * _PROGRESS_STEP_S
+        self.get_logger().info(
+            f"progress: sim time {self.sim_now:.1f}/{self.t_end:.1f} s, achieved rate factor "
+            f"{self.achieved_rate(now):.2f}"
+        )
 
     def _finish(self, now: float) -> None:
         self.done = True

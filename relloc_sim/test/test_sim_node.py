@@ -87,7 +87,13 @@ def test_sim_node_publishes_expected_topics_and_exits_cleanly() -> None:
     statuses = [s for a in got["diag"] for s in a.status]
     assert any(s.name == "relloc_sim: sim_node" for s in statuses)
     out = proc.output()
-    assert "done" in out and out.count("[sim_node]") <= 3, out  # quiet: two info lines
+    # quiet: the start and done lines and a progress line per 5 s of sim time (or 10 s
+    # of wall time), which the demo reads to tell a slowed simulator from a stalled one
+    lines = [ln for ln in out.splitlines() if "[sim_node]" in ln]
+    assert "done" in out and sum("progress:" not in ln for ln in lines) <= 3, out
+    from relloc_sim.demo import simulated_time
+
+    assert 5.0 <= simulated_time(out) <= 8.0, out
 
 
 def test_sim_node_rejects_a_bad_scenario(tmp_path: Path) -> None:
