@@ -20,6 +20,17 @@
                                     #   init; heading observable only with their velocity, so list
                                     #   them in target_odom_ids too (S1/S3, Table 3.3); [0] = none
     nonholonomic_variance: 0.0001   # [m^2/s^2]
+    # relative height of a fix without measured elevation (ultrasonic azimuth only, the IR
+    # marker out of the image): robots whose odometry pose z is their altitude above the ground
+    # (own odom, or relloc/target_odom/robot<M>; e.g. a MAV's height sensor), and robots on
+    # flat ground with their body origin at ground_height; [0] = none (the fix is then
+    # placed at the prediction's elevation)
+    altitude_ids: [0]
+    ground_ids: [0]
+    ground_height: 0.0              # [m]
+    ground_height_variance: 0.0001  # [m^2]
+    altitude_variance: 0.0001       # [m^2] of an altitude whose pose covariance is 0
+    altitude_timeout: 0.5           # [s] an altitude farther than this from the fix is not used
     initial_speed: 0.0              # [m/s] prior forward speed of a new target (0 = unknown)
     initial_speed_variance: 1.0     # [m^2/s^2]
     init_window: 1.0                # [s] heading/speed of a new target from a line fit to its first

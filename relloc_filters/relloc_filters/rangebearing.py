@@ -36,13 +36,23 @@ docs/calibration.md and config/calibration_default.yaml, thesis §2.3.3):
 * elevation: 25° → 0.19 rad², the driver's figure for a bearing without elevation
   (the planar array does not observe it), for the same reason.
 
+A fix without a measured elevation (the ultrasonic array's azimuth only: the IR marker
+outside the camera's image, e.g. a MAV looking down at a ground robot) is placed with the
+target's *relative height* when the caller knows it (``height`` of
+:meth:`RangeBearingConverter.to_stabilized`, from :class:`AltitudeBook`: the robots'
+exchanged altitudes, thesis §2.3.2's height sensors of the aerial robots, and ground robots
+at a known height), otherwise at the elevation of the caller's prediction.
+
 Before this module relative_pose_node used 9e-4 m² / 3e-4 rad² and fuser_node
 1e-4 m² / 4e-6 rad² for the same message (issue 17).
 """
 
 from __future__ import annotations
 
+import bisect
 import math
+from collections import deque
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -73,6 +83,16 @@ ELEVATION_UNMEASURED_VARIANCE = math.radians(20.0) ** 2
 #: information (r × 1 rad of spread across the line of sight), so that it does not
 #: confirm the prediction's own height at every fix
 ELEVATION_FREE_VARIANCE = 1.0
+
+#: [m²] floor of a relative height's variance (two ground robots at exactly known heights)
+MIN_HEIGHT_VARIANCE = 1e-6
+#: defaults of the altitude inputs (both nodes' parameters, :class:`AltitudeBook`):
+#: [m²] variance of a ground robot's height (1 cm: floor and suspension), [m²] of an
+#: altitude whose message gives none (1 cm, a sonar height sensor), [s] farthest an
+#: altitude sample may be from a fix's time
+DEFAULT_GROUND_HEIGHT_VARIANCE = 1e-4
+DEFAULT_ALTITUDE_VARIANCE = 1e-4
+DEFAULT_ALTITUDE_TIMEOUT = 0.5
 
 #: default frame names; ``{id}`` is the robot id (:func:`frame_name`)
 DEFAULT_BASE_FRAME = "robot{id}/base_link"
@@ -291,6 +311,7 @@ class RangeBearingConverter:
         R_level: FloatArray,
         tilt_cov: FloatArray | None = None,
         predicted: tuple[FloatArray, FloatArray] | None = None,
+        height: tuple[float, float] | None = None,
     ) -> tuple[FloatArray, FloatArray]:
         """(y (3,) [m], R (3x3) [m²]) in {L*} of a fix (eq. 3.11 → 3.12, §3.3.4).
 
@@ -318,19 +339,47 @@ class RangeBearingConverter:
         prediction's own elevation error δ (variance σ² from its covariance) splits the
         slant range wrongly by r(1 − cos δ) ≈ rδ²/2 along the line of sight, so that
         direction gets (r σ²/√2)² more variance (a robot whose height is unknown is not
-        placed to centimetres by a slant range). Raises ``Rejected`` (``unknown_frame``,
-        ``non_finite``) for a fix that cannot be placed.
+        placed to centimetres by a slant range).
+
+        ``height``: the target's height above the observer in {L*}, (Δz [m], variance
+        [m²]), when the caller knows it (:class:`AltitudeBook`). A fix without a measured
+        elevation is then a (range, azimuth, relative height) measurement and is placed
+        exactly: its elevation is the one at which the slant range reaches Δz
+        (:func:`elevation_for_height`), and R = J diag(σ_r², σ_az², σ_Δz²) Jᵀ with J the
+        Jacobian of the levelled point in (r, az, Δz). This takes precedence over
+        ``predicted``: a prediction's height is only as good as the fixes before it (a MAV
+        observing ground robots by ultrasound alone: 1.0-1.7 m RMSE in the
+        hardware-emulation demo), the exchanged altitudes are measured.
+
+        Raises ``Rejected`` (``unknown_frame``, ``non_finite``) for a fix that cannot be
+        placed.
         """
         kind = self.frames.kind(frame_id)
         var_el = var_el or unknown.elevation_variance
+        if height is not None and var_el >= ELEVATION_UNMEASURED_VARIANCE:
+            dz, var_dz = float(height[0]), max(float(height[1]), MIN_HEIGHT_VARIANCE)
+            if math.isfinite(dz) and math.isfinite(var_dz):
+                A, b = self._from_stabilized(kind, R_level)
+                y, R = fix_with_height(
+                    r,
+                    azimuth,
+                    dz,
+                    var_r or unknown.range_variance,
+                    var_az or unknown.azimuth_variance,
+                    var_dz,
+                    A,
+                    b,
+                )
+                if kind != FRAME_STABILIZED and tilt_cov is not None and np.any(tilt_cov):
+                    Y = skew(y)
+                    R = R + Y @ tilt_cov @ Y.T
+                if not (np.all(np.isfinite(y)) and np.all(np.isfinite(R))):
+                    raise validation.Rejected("non_finite", "fix overflows in Cartesian form")
+                return y, R
         split_var = 0.0  # [m²] along the line of sight, from the prediction's elevation
         if predicted is not None and var_el >= ELEVATION_UNMEASURED_VARIANCE:
             # the prediction in the fix's frame: q = A p + b
-            A, b = np.eye(3), np.zeros(3)
-            if kind != FRAME_STABILIZED:
-                A = R_level.T
-            if kind == FRAME_SENSOR:
-                A, b = self.mount.rotation.T @ A, -self.mount.rotation.T @ self.mount.translation
+            A, b = self._from_stabilized(kind, R_level)
             q = A @ np.asarray(predicted[0], dtype=float) + b
             P = np.asarray(predicted[1], dtype=float)
             h2 = q[0] * q[0] + q[1] * q[1]
@@ -363,6 +412,168 @@ class RangeBearingConverter:
             raise validation.Rejected("non_finite", "fix overflows in Cartesian form")
         return y, R
 
+    def _from_stabilized(self, kind: str, R_level: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """(A (3x3), b (3,)): a point p in {L*} is q = A p + b in the fix's frame ``kind``."""
+        A, b = np.eye(3), np.zeros(3)
+        if kind != FRAME_STABILIZED:
+            A = np.asarray(R_level, dtype=float).T
+        if kind == FRAME_SENSOR:
+            A, b = self.mount.rotation.T @ A, -self.mount.rotation.T @ self.mount.translation
+        return A, b
+
     def needs_attitude(self, frame_id: str) -> bool:
         """True when a fix in ``frame_id`` is levelled with the attitude."""
         return self.frames.kind(frame_id) != FRAME_STABILIZED
+
+
+def elevation_for_height(
+    r: float, azimuth: float, dz: float, A: FloatArray, b: FloatArray
+) -> float:
+    """[rad] elevation in the fix's frame at which the point (r, azimuth, el) lies ``dz`` [m]
+    above {L*}'s origin, where a point p in {L*} is q = A p + b in the fix's frame.
+
+    p_z = aᵀ(q − b) with a = A e_z (the up axis in the fix's frame), q = r u(az, el):
+    m cos el + a_z sin el = s with m = a_x cos az + a_y sin az and s = (dz + aᵀb) / r, so
+    el = φ − acos(s / ρ), ρ = hypot(m, a_z), φ = atan2(a_z, m): the root that is
+    asin(dz / r) for a level frame. |s| > ρ (a relative height larger than the range,
+    e.g. range noise under a robot straight above) is clipped to the nearest elevation.
+    """
+    a = np.asarray(A, dtype=float) @ np.array([0.0, 0.0, 1.0])
+    m = a[0] * math.cos(azimuth) + a[1] * math.sin(azimuth)
+    rho = math.hypot(m, a[2])
+    s = (dz + float(a @ np.asarray(b, dtype=float))) / max(r, 1e-12)
+    return math.atan2(a[2], m) - math.acos(max(-1.0, min(1.0, s / max(rho, 1e-12))))
+
+
+def fix_with_height(
+    r: float,
+    azimuth: float,
+    dz: float,
+    var_r: float,
+    var_az: float,
+    var_dz: float,
+    A: FloatArray,
+    b: FloatArray,
+) -> tuple[FloatArray, FloatArray]:
+    """Position (3,) [m] in {L*} and covariance (3x3) [m²] of a (range, azimuth, relative
+    height) fix: the point at ``r``, ``azimuth`` and :func:`elevation_for_height` in the fix's
+    frame (q = A p + b), moved to {L*}; R = J diag(var_r, var_az, var_dz) Jᵀ with J the
+    Jacobian of that point in (r, az, Δz) (central differences: the elevation is implicit)."""
+    At = np.asarray(A, dtype=float).T
+    bb = np.asarray(b, dtype=float)
+
+    def point(rr: float, az: float, h: float) -> FloatArray:
+        el = elevation_for_height(rr, az, h, A, bb)
+        ce = math.cos(el)
+        q = rr * np.array([ce * math.cos(az), ce * math.sin(az), math.sin(el)])
+        return At @ (q - bb)
+
+    y = point(r, azimuth, dz)
+    steps = (1e-6 * max(r, 1.0), 1e-6, 1e-6 * max(r, 1.0))
+    J = np.empty((3, 3))
+    for k, hk in enumerate(steps):
+        d = np.zeros(3)
+        d[k] = hk
+        J[:, k] = (
+            point(r + d[0], azimuth + d[1], dz + d[2]) - point(r - d[0], azimuth - d[1], dz - d[2])
+        ) / (2 * hk)
+    R = J @ np.diag([var_r, var_az, var_dz]) @ J.T
+    return y, 0.5 * (R + R.T)
+
+
+class AltitudeBook:
+    """Altitudes of the team's robots, for the relative height of a fix (no rclpy).
+
+    A robot in ``altitude_ids`` reports its altitude [m] (the height of its body origin
+    above the ground, in a gravity-aligned frame: an aerial robot's height sensor,
+    thesis §2.3.2) with :meth:`update`, its own or, communicated, a neighbour's; a robot
+    in ``ground_ids`` stands on flat ground with its body origin at ``ground_height``
+    (variance ``ground_variance``). :meth:`relative_height` gives the target's height
+    above the observer, Δz = h_target − h_observer, both at the fix's time (linear
+    interpolation between the samples around it, the nearest one up to ``timeout`` [s]
+    away), or None when either is unknown. Samples older than ``history`` [s] behind a
+    robot's newest are forgotten.
+    """
+
+    def __init__(
+        self,
+        altitude_ids: Iterable[int] = (),
+        ground_ids: Iterable[int] = (),
+        ground_height: float = 0.0,
+        ground_variance: float = DEFAULT_GROUND_HEIGHT_VARIANCE,
+        timeout: float = DEFAULT_ALTITUDE_TIMEOUT,
+        history: float = 2.0,
+    ) -> None:
+        self.altitude_ids = frozenset(int(i) for i in altitude_ids if int(i) > 0)
+        self.ground_ids = frozenset(int(i) for i in ground_ids if int(i) > 0)
+        both = self.altitude_ids & self.ground_ids
+        if both:
+            raise ValueError(f"robots {sorted(both)} are in both altitude_ids and ground_ids")
+        if not (math.isfinite(ground_height) and math.isfinite(ground_variance)):
+            raise ValueError("ground_height and ground_variance must be finite")
+        if ground_variance < 0.0 or not timeout >= 0.0 or not history > 0.0:
+            raise ValueError("ground_variance, timeout must be >= 0 and history > 0")
+        self.ground_height = float(ground_height)
+        self.ground_variance = float(ground_variance)
+        self.timeout = float(timeout)
+        self.history = float(history)
+        self._samples: dict[int, deque[tuple[float, float, float]]] = {}
+
+    @property
+    def active(self) -> bool:
+        """True when some robot's altitude can be known."""
+        return bool(self.altitude_ids or self.ground_ids)
+
+    def clear(self) -> None:
+        self._samples.clear()
+
+    def update(self, robot_id: int, t: float, z: float, var: float) -> bool:
+        """Altitude ``z`` [m] (variance ``var`` [m²] ≥ 0) of ``robot_id`` at ``t`` [s];
+        False (ignored) for a robot not in ``altitude_ids`` or a non-finite value."""
+        rid = int(robot_id)
+        if rid not in self.altitude_ids:
+            return False
+        if not (math.isfinite(t) and math.isfinite(z) and math.isfinite(var) and var >= 0.0):
+            return False
+        h = self._samples.setdefault(rid, deque())
+        if h and t <= h[-1][0]:
+            if t < h[-1][0] - self.history:  # time jumped back (bag loop): start again
+                h.clear()
+            elif t < h[-1][0]:
+                return False  # out of order: the samples around it are kept
+            else:
+                h.pop()  # same stamp: the newer value wins
+        h.append((float(t), float(z), float(var)))
+        while h and h[0][0] < t - self.history:
+            h.popleft()
+        return True
+
+    def altitude(self, robot_id: int, t: float) -> tuple[float, float] | None:
+        """(h [m], variance [m²]) of ``robot_id`` at ``t`` [s], or None if unknown."""
+        rid = int(robot_id)
+        if rid in self.ground_ids:
+            return self.ground_height, self.ground_variance
+        h = self._samples.get(rid)
+        if not h:
+            return None
+        ts = [s[0] for s in h]
+        k = bisect.bisect_left(ts, t)
+        if 0 < k < len(h):
+            (t0, z0, v0), (t1, z1, v1) = h[k - 1], h[k]
+            if t1 - t0 <= 2.0 * self.timeout:
+                a = (t - t0) / (t1 - t0)
+                return z0 + a * (z1 - z0), max(v0, v1)
+        near = min((h[max(k - 1, 0)], h[min(k, len(h) - 1)]), key=lambda s: abs(s[0] - t))
+        if abs(near[0] - t) > self.timeout:
+            return None
+        return near[1], near[2]
+
+    def relative_height(
+        self, observer_id: int, target_id: int, t: float
+    ) -> tuple[float, float] | None:
+        """(Δz = h_target − h_observer [m], variance [m²]) at ``t`` [s], or None."""
+        own = self.altitude(observer_id, t)
+        other = self.altitude(target_id, t) if own is not None else None
+        if own is None or other is None:
+            return None
+        return other[0] - own[0], max(own[1] + other[1], MIN_HEIGHT_VARIANCE)

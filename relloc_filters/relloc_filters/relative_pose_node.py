@@ -180,6 +180,25 @@ _TRACKER_PARAMS: dict[str, tuple[int, str, tuple[float, float] | None, bool]] = 
         (1e-12, 10.0),
         False,
     ),
+    "ground_height": (
+        _D,
+        "[m] height of the body origin above the ground of the robots in ground_ids",
+        (-100.0, 100.0),
+        True,
+    ),
+    "ground_height_variance": (_D, "[m^2] variance of ground_height", (0.0, 100.0), True),
+    "altitude_variance": (
+        _D,
+        "[m^2] variance of an altitude (odometry pose z) whose covariance is 0",
+        (1e-12, 100.0),
+        True,
+    ),
+    "altitude_timeout": (
+        _D,
+        "[s] an altitude farther than this from a fix's time is not used",
+        (0.0, 10.0),
+        True,
+    ),
     "initial_speed": (
         _D,
         "[m/s] prior forward speed of a new target (0 = unknown)",
@@ -417,11 +436,26 @@ class RelativePoseNode(Node):
         cfg["holonomic_target_ids"] = tuple(
             int(i) for i in self.get_parameter("holonomic_target_ids").value if int(i) > 0
         )
+        for name, desc in (
+            (
+                "altitude_ids",
+                "ids whose altitude above the ground is their odometry pose z (own odom, or "
+                "relloc/target_odom/robot<M>): a fix without measured elevation is placed at "
+                "the relative height; [0] = none",
+            ),
+            ("ground_ids", "ids of robots on flat ground at ground_height; [0] = none"),
+        ):
+            self.declare_parameter(
+                name, [0], ParameterDescriptor(type=_IA, read_only=True, description=desc)
+            )
+            cfg[name] = tuple(int(i) for i in self.get_parameter(name).value if int(i) > 0)
         self.robot_id = int(self.get_parameter("robot_id").value)
         self.frames = declare_frame_parameters(
             self, self.robot_id, RELPOSE_NEIGHBOUR_FRAME, RELPOSE_NEIGHBOUR_ODOM
         )
-        self.tracker = RelPoseTracker(TrackerConfig(**cfg), self.frames.converter())
+        self.tracker = RelPoseTracker(
+            TrackerConfig(**cfg), self.frames.converter(), observer_id=self.robot_id
+        )
         self.frame_id = self.frames.names.stabilized
 
         #: monitored inputs, queues of rate × MAX_STALL_S, waiting messages in stamp order
@@ -591,6 +625,7 @@ class RelativePoseNode(Node):
     @guarded("odom")
     def _on_odom(self, m: Odometry) -> None:
         t, now = self._admit("odom", m)
+        self._altitude(t, self.robot_id, m, now)
         tw = m.twist.twist
         self.tracker.on_odom(
             t,
@@ -616,6 +651,7 @@ class RelativePoseNode(Node):
     @guarded("target_velocity")
     def _on_target_odom(self, tid: int, m: Odometry) -> None:
         t, now = self._admit("target_velocity", m)
+        self._altitude(t, tid, m, now)
         tw = m.twist.twist
         C = np.array(m.twist.covariance, dtype=float).reshape(6, 6)
         Rv = C[:3, :3].copy()
@@ -637,6 +673,13 @@ class RelativePoseNode(Node):
             w_body=[tw.angular.x, tw.angular.y, tw.angular.z] if has_q else None,
         )
         self._log_reset()
+
+    def _altitude(self, t: float, rid: int, m: Odometry, now: float | None) -> None:
+        """A robot in ``altitude_ids``: its odometry's pose z (gravity-aligned frame, origin
+        on the ground) is its altitude, variance from the pose covariance (0: default)."""
+        if rid in self.tracker.cfg.altitude_ids:
+            var = float(m.pose.covariance[14])
+            self.tracker.on_altitude(t, rid, float(m.pose.pose.position.z), var, now)
 
     @guarded("target_velocity")
     def _on_track_list(self, m: TrackList) -> None:

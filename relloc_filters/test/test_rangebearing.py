@@ -263,3 +263,132 @@ def test_an_unknown_height_leaves_a_slant_range_uncertain_along_the_line_of_sigh
     assert u @ R_known @ u == pytest.approx(1e-4, rel=0.01)
     s2 = 16.0 / r**2
     assert math.sqrt(u @ R_unknown @ u - 1e-4) == pytest.approx(r * s2 / math.sqrt(2), rel=0.01)
+
+
+# ------------------------------------------------------------- relative height (issue 15)
+
+
+@pytest.mark.parametrize(
+    "frame,mount,q_body",
+    [
+        ("robot3/base_link", None, (1.0, 0.0, 0.0, 0.0)),
+        ("robot3/base_link", None, tuple(Q_TILT)),
+        ("robot3/relloc_sensor", SensorMount.from_xyz_rpy(0.1, 0.02, 0.05, 0.0, 0.05, 0.3), None),
+    ],
+)
+def test_a_fix_without_elevation_is_placed_exactly_at_a_known_relative_height(frame, mount, q_body):
+    """A MAV 1.4 m above a ground robot (the hardware-emulation demo's 3->1: IR marker out
+    of the camera's image, ultrasonic azimuth only, elevation reported 0 with (25 deg)^2):
+    with the relative height from the exchanged altitudes the noise-free fix lands on the
+    target in {L*} whatever the tilt and mounting; at elevation 0 it is 0.3 m too far and
+    1.4 m too high, at a prediction 0.3 m too low it is 0.1 m off horizontally."""
+    conv = RangeBearingConverter(FRAMES, mount or SensorMount())
+    q = q_body if q_body is not None else quat_wxyz_from_rpy(0.03, -0.02, 0.0)
+    L = leveling_rotation(np.asarray(q))  # R_{l*,l}
+    target = np.array([3.0, -1.2, -1.4])  # in {L*}
+    m = mount or SensorMount()
+    in_f = m.rotation.T @ (L.T @ target - m.translation)
+    r, az = float(np.linalg.norm(in_f)), math.atan2(in_f[1], in_f[0])
+    args = (frame, r, az, 0.0, 1e-4, DEFAULT_AZIMUTH_VARIANCE, DEFAULT_ELEVATION_VARIANCE, UNK, L)
+    y, R = conv.to_stabilized(*args, None, None, (-1.4, 1e-4))
+    np.testing.assert_allclose(y, target, atol=1e-9)
+    # the relative height's variance is the z variance; the azimuth's 5.8 deg across
+    assert math.sqrt(R[2, 2]) == pytest.approx(0.01, rel=0.05)
+    across = np.array([-target[1], target[0], 0.0]) / np.linalg.norm(target[:2])
+    assert math.sqrt(across @ R @ across) == pytest.approx(
+        np.linalg.norm(target[:2]) * math.sqrt(DEFAULT_AZIMUTH_VARIANCE), rel=0.05
+    )
+    y0, _ = conv.to_stabilized(*args)
+    assert np.linalg.norm(y0[:2]) - np.linalg.norm(target[:2]) > 0.25
+    low = target + np.array([0.0, 0.0, -0.3])
+    y1, _ = conv.to_stabilized(*args, None, (low, 0.01 * np.eye(3)))
+    assert abs(np.linalg.norm(y1[:2]) - np.linalg.norm(target[:2])) > 0.08
+    # a measured elevation is kept as it is: the height is not used
+    measured = (frame, r, az, 0.3, 1e-4, 1e-4, 1e-5, UNK, L)
+    np.testing.assert_allclose(
+        conv.to_stabilized(*measured, None, None, (-1.4, 1e-4))[0],
+        conv.to_stabilized(*measured)[0],
+    )
+
+
+def test_relative_height_fix_covariance_matches_monte_carlo():
+    """R = J diag(σ_r², σ_az², σ_Δz²) Jᵀ against 4000 noisy (r, az, Δz) draws (5 % on the
+    standard deviations; the point is implicit in the elevation)."""
+    conv = RangeBearingConverter(FRAMES)
+    target = np.array([2.0, 0.8, -1.5])
+    r, az = float(np.linalg.norm(target)), math.atan2(target[1], target[0])
+    s = (0.01, math.radians(5.8), 0.05)
+    _, R = conv.to_stabilized(
+        "", r, az, 0.0, s[0] ** 2, s[1] ** 2, DEFAULT_ELEVATION_VARIANCE, UNK, np.eye(3),
+        None, None, (target[2], s[2] ** 2),
+    )  # fmt: skip
+    rng = np.random.default_rng(5)
+    ys = np.array(
+        [
+            conv.to_stabilized(
+                "", r + s[0] * a, az + s[1] * b, 0.0, 1e-4, 1e-4, DEFAULT_ELEVATION_VARIANCE,
+                UNK, np.eye(3), None, None, (target[2] + s[2] * c, 1e-4),
+            )[0]
+            for a, b, c in rng.standard_normal((4000, 3))
+        ]
+    )  # fmt: skip
+    np.testing.assert_allclose(np.sqrt(np.diag(np.cov(ys.T))), np.sqrt(np.diag(R)), rtol=0.05)
+
+
+def test_altitude_book_interpolates_and_knows_ground_robots():
+    from relloc_filters.rangebearing import MIN_HEIGHT_VARIANCE, AltitudeBook
+
+    book = AltitudeBook(altitude_ids=[3, 0], ground_ids=[1, 2], ground_height=0.1, timeout=0.2)
+    assert book.relative_height(3, 1, 1.0) is None  # the MAV's altitude not yet known
+    assert book.relative_height(1, 2, 1.0) == (0.0, 2e-4)  # both on the ground
+    assert not book.update(1, 1.0, 5.0, 1e-4)  # a ground robot reports no altitude
+    book.update(3, 1.0, 1.5, 1e-4)
+    book.update(3, 1.1, 1.7, 4e-4)
+    dz, var = book.relative_height(3, 1, 1.05)  # type: ignore[misc]
+    assert dz == pytest.approx(0.1 - 1.6) and var == pytest.approx(5e-4)
+    assert book.relative_height(1, 3, 1.25)[0] == pytest.approx(1.6)  # type: ignore[index]
+    assert book.relative_height(1, 3, 1.35) is None  # 0.25 s past the newest: too old
+    assert book.relative_height(3, 4, 1.05) is None  # robot 4: unknown
+    zero = AltitudeBook(ground_ids=[1, 2], ground_variance=0.0)
+    assert zero.relative_height(1, 2, 0.0) == (0.0, MIN_HEIGHT_VARIANCE)
+    with pytest.raises(ValueError):
+        AltitudeBook(altitude_ids=[3], ground_ids=[3])
+
+
+def test_tracker_places_ultrasonic_fixes_at_the_exchanged_relative_height():
+    """The tracker of a MAV (robot 3) hovering 1.5 m above a still ground robot (1) that it
+    sees by ultrasound alone (elevation unmeasured, σ_az 5.8°): with its own altitude and
+    the ground robot's known height the estimate's z is the relative height to 1 cm and the
+    position is within 5 cm after 10 s; placed at the prediction's elevation instead, the
+    height is never found (0.7 m off: the start at elevation 0 is kept) and the position
+    is 0.5 m off."""
+    target = np.array([3.0, 1.0, -1.5])
+    r0 = float(np.linalg.norm(target))
+    az0 = math.atan2(target[1], target[0])
+    errors = {}
+    for with_altitude in (True, False):
+        cfg = TrackerConfig(
+            nonholonomic=False,
+            init_window=0.0,
+            altitude_ids=(3,),
+            ground_ids=(1, 2),
+        )
+        trk = RelPoseTracker(cfg, observer_id=3 if with_altitude else 0)
+        rng = np.random.default_rng(1)
+        for k in range(101):
+            t = 0.1 * k
+            trk.on_odom(t, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+            trk.on_altitude(t, 3, 1.5 + 0.01 * rng.standard_normal(), 1e-4)
+            trk.on_range_bearing(
+                t, 1, r0 + 0.01 * rng.standard_normal(),
+                az0 + math.radians(5.8) * rng.standard_normal(), 0.0,
+                1e-4, math.radians(5.8) ** 2, DEFAULT_ELEVATION_VARIANCE,
+            )  # fmt: skip
+        (est,) = trk.estimates(10.0)
+        e = est.x[:3] - target
+        # height error and horizontal error along the line of sight (across it the 5.8°
+        # azimuth of the ultrasonic array limits both alike)
+        errors[with_altitude] = (e[2], e[:2] @ target[:2] / np.linalg.norm(target[:2]))
+        print(with_altitude, e, errors[with_altitude])
+    assert abs(errors[True][0]) < 0.02 and abs(errors[True][1]) < 0.03
+    assert abs(errors[False][0]) > 0.3 or abs(errors[False][1]) > 0.1

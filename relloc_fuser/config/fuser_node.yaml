@@ -48,6 +48,15 @@
     neighbourhood_range: 0.0     # [m] only robots within this distance; 0 = any distance
     neighbourhood_keep: [0]      # robot ids always tracked and fused; [0] = none
     neighbourhood_slack: 0       # a member is dropped when it ranks beyond k + slack
+    # relative height of a fix without measured elevation (ultrasonic azimuth only), as in
+    # relative_pose_node: robots whose odometry pose z is their altitude above the ground (here
+    # only this robot's own odom is read), robots on flat ground at ground_height; [0] = none
+    altitude_ids: [0]
+    ground_ids: [0]
+    ground_height: 0.0           # [m]
+    ground_height_variance: 0.0001  # [m^2]
+    altitude_variance: 0.0001    # [m^2] of an altitude whose pose covariance is 0
+    altitude_timeout: 0.5        # [s] an altitude farther than this from the fix is not used
     list_budget: 16.0            # [lists/s] peer lists fused per second, fair over senders; 0 = all
     list_encoding: float32       # float32 (CompactTrack, ~3.3x smaller) | float64 (Track)
     delta_threshold: 0.0         # [sigma] delta lists: resend a robot's tracks that moved this far; 0 = off

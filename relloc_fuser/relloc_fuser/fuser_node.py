@@ -93,9 +93,13 @@ from relloc_filters.node_frames import (
 from relloc_filters.rangebearing import (
     ATTITUDE_IMU,
     ATTITUDE_STALE,
+    DEFAULT_ALTITUDE_TIMEOUT,
+    DEFAULT_ALTITUDE_VARIANCE,
     DEFAULT_AZIMUTH_VARIANCE,
     DEFAULT_ELEVATION_VARIANCE,
+    DEFAULT_GROUND_HEIGHT_VARIANCE,
     DEFAULT_RANGE_VARIANCE,
+    AltitudeBook,
     AttitudeLevel,
     UnknownVariances,
     orientation_covariance,
@@ -318,6 +322,33 @@ _PARAMETERS: list[tuple[str, object, str, object]] = [
     ("neighbourhood_range", 0.0, "[m] only robots within this distance; 0 = any", _POS),
     ("neighbourhood_keep", [0], "robot ids always tracked and fused ([0] = none)", None),
     (
+        "altitude_ids",
+        [0],
+        "ids whose odometry pose z is their altitude above the ground (own odom): a fix "
+        "without measured elevation is placed at the relative height ([0] = none)",
+        None,
+    ),
+    ("ground_ids", [0], "ids of robots on flat ground at ground_height ([0] = none)", None),
+    ("ground_height", 0.0, "[m] body origin height above the ground of ground_ids", None),
+    (
+        "ground_height_variance",
+        DEFAULT_GROUND_HEIGHT_VARIANCE,
+        "[m^2] variance of ground_height",
+        _POS,
+    ),
+    (
+        "altitude_variance",
+        DEFAULT_ALTITUDE_VARIANCE,
+        "[m^2] variance of an altitude (odometry pose z) whose covariance is 0",
+        _POS,
+    ),
+    (
+        "altitude_timeout",
+        DEFAULT_ALTITUDE_TIMEOUT,
+        "[s] an altitude farther than this from a fix's time is not used",
+        _POS,
+    ),
+    (
         "neighbourhood_slack",
         0,
         "a member is dropped when it ranks beyond k + slack",
@@ -469,6 +500,15 @@ class FuserNode(Node):
             self, self.robot_id, FUSER_NEIGHBOUR_FRAME, FUSER_NEIGHBOUR_ODOM
         )
         self.converter = self.frames.converter()
+        #: altitudes for fixes without a measured elevation (own odometry pose z)
+        self.altitudes = AltitudeBook(
+            [int(i) for i in g("altitude_ids").value],
+            [int(i) for i in g("ground_ids").value],
+            float(g("ground_height").value),
+            float(g("ground_height_variance").value),
+            float(g("altitude_timeout").value),
+        )
+        self.altitude_variance = float(g("altitude_variance").value) or DEFAULT_ALTITUDE_VARIANCE
         self.frame = self.frames.names.stabilized
         self.attitude = AttitudeLevel()
         self.rejected: Counter = Counter()
@@ -634,11 +674,18 @@ class FuserNode(Node):
                 self.attitude.rotation(t, self.attitude_timeout),
                 self.attitude.tilt(t, self.attitude_timeout),
                 self._predicted(int(m.target_id)),
+                self._relative_height(int(m.target_id), t),
             )
         except validation.Rejected as exc:
             self.rejected[f"measurement_{exc.reason}"] += 1
             return None
         return Measurement(int(m.target_id), z, R)
+
+    def _relative_height(self, target_id: int, t: float) -> tuple[float, float] | None:
+        """(Δz [m], var [m²]) of an identified target above this robot at ``t``, or None."""
+        if target_id <= 0 or not self.altitudes.active:
+            return None
+        return self.altitudes.relative_height(self.robot_id, target_id, t)
 
     def _predicted(self, target_id: int) -> tuple[np.ndarray, np.ndarray] | None:
         """Position (3,) in {L*} and covariance (3x3) of the heaviest component tracking
@@ -694,6 +741,11 @@ class FuserNode(Node):
         t = self._time(msg.header.stamp, "odom")
         if t is None:
             return
+        if self.robot_id in self.altitudes.altitude_ids:  # own altitude: pose z
+            var_z = float(msg.pose.covariance[14])
+            z = float(msg.pose.pose.position.z)
+            if math.isfinite(var_z) and 0.0 <= var_z < 1e6 and abs(z) < 1e4:
+                self.altitudes.update(self.robot_id, t, z, var_z or self.altitude_variance)
         C = np.asarray(msg.twist.covariance, dtype=float).reshape(6, 6)
         var_v = float(np.mean(np.diag(C)[:3])) if np.all(np.diag(C)[:3] > 0) else 0.0
         var_w = float(C[5, 5]) if C[5, 5] > 0 else 0.0

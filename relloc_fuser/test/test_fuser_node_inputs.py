@@ -201,3 +201,35 @@ def test_selfloc_node_magnitude_repro_publishes_only_finite(ros) -> None:
             assert abs(p.x) < 10.0
     finally:
         node.destroy_node()
+
+
+def test_fuser_node_places_an_ultrasonic_fix_at_the_own_altitude() -> None:
+    """altitude_ids / ground_ids: a MAV's fuser (robot 3) takes its altitude from its own
+    odometry pose z; a fix of a ground robot without measured elevation (ultrasonic
+    azimuth only, (25 deg)^2) is then placed at the relative height instead of at
+    elevation 0 (there 0.3 m too far horizontally and 1.4 m too high)."""
+    rclpy.init(
+        args=["--ros-args", "-p", "robot_id:=3", "-p", "altitude_ids:=[3]",
+              "-p", "ground_ids:=[1, 2]"]
+    )  # fmt: skip
+    try:
+        node = FuserNode()
+        t = now_of(node)
+        m = odom(t, v=0.0, w=0.0)
+        m.pose.pose.orientation.w = 1.0
+        m.pose.pose.position.z = 1.4
+        m.pose.covariance = [4e-4 if i == 14 else 0.0 for i in range(36)]
+        node._on_odom(m)
+        target = np.array([3.0, -1.2, -1.4])
+        fix = rb(t, target=1, r=float(np.linalg.norm(target)), az=math.atan2(-1.2, 3.0))
+        fix.header.frame_id = "robot3/base_stabilized"
+        fix.observer_id = 3
+        fix.range_variance, fix.azimuth_variance = 1e-4, math.radians(5.8) ** 2
+        fix.elevation_variance = math.radians(25.0) ** 2
+        meas = node._measurement(fix, t)
+        assert meas is not None
+        np.testing.assert_allclose(meas.z, target, atol=1e-6)
+        assert meas.R[2, 2] == pytest.approx(5e-4, rel=0.01)
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown()

@@ -11,12 +11,13 @@ parser and the calibrated models exactly as on the real system.
 
 The emulator runs on the node clock (sim time under ``use_sim_time``, as in the
 demo): it measures the true poses interpolated at the node-clock time it handles
-a sync (position linearly, yaw on the circle, from the ``/truth`` stamps; the array
-is level), and ``sensor_node`` schedules its TDMA slots and stamps its
-measurements on the same clock. So a simulator that runs slower than real time
-on a loaded machine (it slows its ``/clock`` rather than drop samples) gives the
-same measurements as one in real time, up to the /clock delay between the two
-processes.
+a sync (position linearly, attitude by normalised quaternion interpolation, from the
+``/truth`` stamps; the array is the body frame, so a tilted MAV's array tilts with it
+and ``sensor_node``'s ``base_link`` fixes are levelled downstream), and ``sensor_node``
+schedules its TDMA slots and stamps its measurements on the same clock. So a simulator
+that runs slower than real time on a loaded machine (it slows its ``/clock`` rather
+than drop samples) gives the same measurements as one in real time, up to the /clock
+delay between the two processes.
 """
 
 from __future__ import annotations
@@ -32,12 +33,15 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 
 from relloc_filters import validation
-from relloc_filters.geometry import quat_wxyz_yaw
 from relloc_filters.rosutil import callback_guard, guarded, spin
-from relloc_sensor_driver.core.calibration import NodeCalibration
+from relloc_sensor_driver.core.calibration import (
+    NodeCalibration,
+    default_calibration_path,
+    load_calibration_files,
+)
 from relloc_sensor_driver.core.emulator import Faults, Noise, PtyLink, build_emulator, pump
 
-Pose = tuple[tuple[float, float, float], float]
+Pose = tuple[tuple[float, float, float], tuple[float, float, float, float]]
 MAX_WORLD_COORDINATE = 1e6  # [m] a true position beyond this is rejected (implausible)
 #: [s] of /truth kept per robot for the interpolation
 TRUTH_HISTORY_S = 2.0
@@ -65,20 +69,36 @@ class EmulatorBridge(Node):
         self.declare_parameter(
             "seed", 0, ParameterDescriptor(description="Seed of the measurement noise.", **ro)
         )
+        self.declare_parameter(
+            "calibration_files",
+            [""],
+            ParameterDescriptor(
+                description="per-node calibration YAML files as 'id=path' (as sensor_node's: "
+                "the emulated node's camera and arrays are the ones the driver inverts); "
+                "others get the package's config/calibration_default.yaml",
+                **ro,
+            ),
+        )
         self.node_ids = [int(n) for n in self.get_parameter("node_ids").value]
         if len(self.node_ids) < 2:
             raise ValueError("node_ids needs at least two robots")
         self.poses: dict[int, Pose] = {}
-        #: per robot: (stamp [s], xyz, yaw) of the last TRUTH_HISTORY_S of /truth
-        self.history: dict[int, deque[tuple[float, tuple[float, float, float], float]]] = {}
+        #: per robot: (stamp [s], xyz, q_wxyz) of the last TRUTH_HISTORY_S of /truth
+        self.history: dict[
+            int, deque[tuple[float, tuple[float, float, float], tuple[float, float, float, float]]]
+        ] = {}
         fmt = str(self.get_parameter("truth_topic_format").value)
         for rid in self.node_ids:
             self.create_subscription(Odometry, fmt.format(id=rid), self._truth_callback(rid), 10)
-        cal = NodeCalibration()
+        default_path = default_calibration_path()
+        cal = NodeCalibration.load(default_path) if default_path else NodeCalibration()
+        own = load_calibration_files(
+            [str(e) for e in self.get_parameter("calibration_files").value]
+        )
         self.emu = build_emulator(
             self.node_ids,
             self._geometry,
-            {n: cal for n in self.node_ids},
+            {n: own.get(n, cal) for n in self.node_ids},
             Noise(),
             Faults(),
             seed=int(self.get_parameter("seed").value),
@@ -99,7 +119,10 @@ class EmulatorBridge(Node):
         if not all(math.isfinite(v) for v in values):
             return
         validation.bounded_array(values[:3], "truth position", MAX_WORLD_COORDINATE)
-        pose = ((p.x, p.y, p.z), quat_wxyz_yaw([q.w, q.x, q.y, q.z]))
+        n = math.sqrt(q.w * q.w + q.x * q.x + q.y * q.y + q.z * q.z)
+        if not n > 0.0:
+            return
+        pose = ((p.x, p.y, p.z), (q.w / n, q.x / n, q.y / n, q.z / n))
         self.poses[rid] = pose
         t = float(msg.header.stamp.sec) + 1e-9 * float(msg.header.stamp.nanosec)
         h = self.history.setdefault(rid, deque())
@@ -128,11 +151,13 @@ class EmulatorBridge(Node):
                 _, xyz_end, yaw_end = samples[0 if k <= 0 else -1]
                 out[rid] = (xyz_end, yaw_end)
                 continue
-            (t0, p0, y0), (t1, p1, y1) = samples[k - 1], samples[k]
+            (t0, p0, q0), (t1, p1, q1) = samples[k - 1], samples[k]
             a = (t - t0) / (t1 - t0)
             x, y, z = (u + a * (v - u) for u, v in zip(p0, p1, strict=True))
-            dyaw = math.atan2(math.sin(y1 - y0), math.cos(y1 - y0))
-            out[rid] = ((x, y, z), y0 + a * dyaw)
+            sign = 1.0 if sum(u * v for u, v in zip(q0, q1, strict=True)) >= 0.0 else -1.0
+            qi = [u + a * (sign * v - u) for u, v in zip(q0, q1, strict=True)]
+            nq = math.sqrt(sum(c * c for c in qi))
+            out[rid] = ((x, y, z), (qi[0] / nq, qi[1] / nq, qi[2] / nq, qi[3] / nq))
         return out
 
     def _run(self) -> None:

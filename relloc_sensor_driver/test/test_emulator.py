@@ -116,6 +116,21 @@ def test_geometry_sources():
     assert relative_position(p, 1, 3) == pytest.approx([-2.0, 0.0, -3.0], abs=1e-12)
 
 
+def test_a_tilted_observer_measures_in_its_body_frame():
+    """A pose with a quaternion: the array is the body frame (a MAV pitched 2 deg sees a
+    target 4 m ahead 14 cm off its level line of sight, as the real one does); the driver's
+    base_link fix is levelled downstream. A yaw alone keeps the array level."""
+    from relloc_filters.geometry import quat_wxyz_from_rpy, quat_wxyz_to_rotmat
+
+    q = quat_wxyz_from_rpy(0.01, 2.0 * DEG, 0.5)
+    poses = {1: ((0.0, 0.0, 1.5), tuple(q)), 2: ((4.0, 1.0, 0.0), 0.0)}
+    rel = relative_position(poses, 1, 2)
+    R = quat_wxyz_to_rotmat(q)
+    np.testing.assert_allclose(R @ rel, [4.0, 1.0, -1.5], atol=1e-12)
+    level = relative_position({1: ((0.0, 0.0, 1.5), 0.5), 2: poses[2]}, 1, 2)
+    assert np.linalg.norm(rel - level) > 0.1
+
+
 def test_pty_link_unplug_replaces_the_device(tmp_path):
     link = PtyLink(tmp_path / "tty0")
     path = link.plug()

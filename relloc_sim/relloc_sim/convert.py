@@ -222,6 +222,10 @@ def to_msg(
             cov[7 * i] = float(event.v_var)
             cov[7 * (i + 3)] = float(event.omega_var)
         m.twist.covariance = cov
+        if event.z_var > 0.0:  # z measured by a height sensor (altitude above the ground)
+            pose_cov = [0.0] * 36
+            pose_cov[14] = float(event.z_var)
+            m.pose.covariance = pose_cov
         return m
     if isinstance(event, TruthEvent):
         from nav_msgs.msg import Odometry
@@ -351,5 +355,6 @@ def from_msg(msg: Any, topic: str = "", stamp_offset: float = 0.0) -> Event:
             omega_var=float(cov[35]),
             p_odom=_xyz(msg.pose.pose.position),
             q_odom_wxyz=q / np.linalg.norm(q),
+            z_var=float(msg.pose.covariance[14]),
         )
     raise TypeError(f"no event for a message of type {type(msg).__name__}")

@@ -49,6 +49,46 @@ ROBOT_NODES: tuple[tuple[str, str], ...] = (
 )
 
 
+#: [deg] IR camera pitch (cR_s) of a MAV's sensor node in the hardware emulation: the
+#: thesis' node (pitch 7.0 deg, §2.3.3.3) looks about level, and its camera (PixArt,
+#: ±15-17 deg vertically, pan only) would not see a ground robot below a MAV flying at
+#: 1-2 m (demo_3robots: -8 to -65 deg; 93 % of those fixes ultrasonic azimuth only, 5.8 deg,
+#: no elevation). The thesis' elevated aerial node measured the ground nodes to millimetres
+#: in z (Table 2.4, node 3), i.e. it saw them: a MAV's node is mounted with the camera
+#: looking down. -20 deg (27 deg down from the thesis' calibration) gives 3->1 100 % and
+#: 3->2 90 % IR sightings over the demo's 60 s (ours; -10: 100 %/80 %, -30: 49 %/65 %).
+MAV_CAMERA_PITCH_DEG = -20.0
+
+
+def mav_calibration_files(out: Path, types: dict[int, str]) -> list[str]:
+    """sensor_node / emulator_bridge ``calibration_files`` entries (``'id=path'``): for
+    every MAV the default calibration with the camera pitched to
+    :data:`MAV_CAMERA_PITCH_DEG`, written to ``out``; [""] when there is no MAV."""
+    from dataclasses import replace
+
+    from relloc_sensor_driver.core.calibration import DEG, NodeCalibration, default_calibration_path
+
+    path = default_calibration_path()
+    base = NodeCalibration.load(path) if path else NodeCalibration()
+    entries = []
+    for m, kind in sorted(types.items()):
+        if kind != "mav":
+            continue
+        roll, _, yaw = base.camera.rpy
+        cam = replace(base.camera, rpy=(roll, MAV_CAMERA_PITCH_DEG * DEG, yaw))
+        cal = replace(
+            base,
+            camera=cam,
+            node_id=m,
+            source=f"{base.source}; camera pitch "
+            f"{MAV_CAMERA_PITCH_DEG:g} deg (MAV mounting, relloc_sim.demo)",
+        )
+        f = out / f"calibration_node{m}.yaml"
+        cal.save(f)
+        entries.append(f"{m}={f}")
+    return entries or [""]
+
+
 @dataclass
 class DemoConfig:
     scenario: str
@@ -181,6 +221,18 @@ def scenario_robot_types(scenario: str, robot_ids: Sequence[int]) -> dict[int, s
     return {rid: sc.robot(rid).type for rid in robot_ids}
 
 
+def altitude_setup(types: dict[int, str]) -> dict[str, list[int]]:
+    """``altitude_ids`` / ``ground_ids`` of relative_pose_node and fuser_node in a simulated
+    team: every MAV's odometry pose z is its height sensor's altitude (scenario
+    ``altimeter_sigma``), every UGV stands on the ground with its body origin at z = 0.
+    With both a fix without a measured elevation (the IR marker out of the camera's image,
+    as for a MAV looking down at a ground robot through the sensor emulation) is placed at
+    the relative height. [0] = none."""
+    mavs = [m for m, kind in sorted(types.items()) if kind == "mav"]
+    ugvs = [m for m, kind in sorted(types.items()) if kind != "mav"]
+    return {"altitude_ids": mavs or [0], "ground_ids": ugvs or [0]}
+
+
 def relative_pose_setup(
     rid: int, types: dict[int, str]
 ) -> tuple[dict[str, list[int]], dict[str, str]]:
@@ -196,10 +248,12 @@ def relative_pose_setup(
     for communication: on real robots ``/robot<M>/odom`` is not reachable and
     the MAV's velocity must be relayed to ``relloc/target_odom/robot<M>`` over the
     team's link. UGV targets keep the non-holonomic constraint and get no
-    velocities. [0] = none.
+    velocities. [0] = none. Altitudes: :func:`altitude_setup` (a MAV target's altitude
+    comes with its odometry, as its velocity does).
     """
     mavs = [m for m, kind in sorted(types.items()) if kind == "mav" and m != rid]
     params = {"holonomic_target_ids": mavs or [0], "target_odom_ids": mavs or [0]}
+    params.update(altitude_setup(types))
     remaps = {f"relloc/target_odom/robot{m}": f"/robot{m}/odom" for m in mavs}
     return params, remaps
 
@@ -335,6 +389,8 @@ class Demo:
                     params.update(extra)
                 elif exe == "attitude_node":
                     params.update(attitude_setup(cfg.scenario, rid))
+                elif exe == "fuser_node":
+                    params.update(altitude_setup(self.robot_types))
                 self._start(
                     package,
                     exe,
@@ -347,6 +403,7 @@ class Demo:
             # measurements through the real driver: emulated sensor nodes on a pty,
             # one sensor_node as TDMA coordinator (Mesh) publishing per observer
             link = str(cfg.out.resolve() / "ttyRELLOC0")
+            cal_files = mav_calibration_files(cfg.out.resolve(), self.robot_types)
             self._start(
                 "relloc_sensor_driver",
                 "emulator_bridge",
@@ -356,6 +413,7 @@ class Demo:
                     "link": link,
                     "seed": cfg.seed,
                     "use_sim_time": True,  # emulated nodes on the simulator's clock
+                    "calibration_files": cal_files,  # the same cameras in both
                 },
             )
             self._start(
@@ -366,6 +424,7 @@ class Demo:
                     "port": link,
                     "node_ids": self.robot_ids,
                     "configuration": "mesh",
+                    "calibration_files": cal_files,
                     "range_bearing_topic_format": "/robot{id}/relloc/range_bearing",
                     "frame_id_format": "robot{id}/base_link",
                     "use_sim_time": True,

@@ -477,6 +477,20 @@ class NodeCalibration:
         return replace(self, node_id=node_id)
 
 
+def load_calibration_files(entries: Sequence[str]) -> dict[int, NodeCalibration]:
+    """Per-node calibrations from ``'id=path'`` entries (sensor_node's and emulator_bridge's
+    ``calibration_files``); empty entries are skipped, others must be ``'<digits>=<path>'``."""
+    out: dict[int, NodeCalibration] = {}
+    for e in entries:
+        if not e.strip():
+            continue
+        nid_s, sep, path = e.partition("=")
+        if not sep or not nid_s.strip().isdigit():
+            raise ValueError(f"calibration_files entry {e!r} is not 'id=path'")
+        out[int(nid_s)] = NodeCalibration.load(path.strip()).with_node_id(int(nid_s))
+    return out
+
+
 def _plain(v: Any) -> Any:
     """YAML-safe copy: numpy scalars/arrays to Python, floats to 10 significant digits."""
     if isinstance(v, Mapping):

@@ -22,9 +22,12 @@ Faults on demand (:class:`Faults`): report dropouts, IR misses, gross outliers
 bursts (early false pulses on some receivers, sometimes flagged by the node),
 corrupted bytes and garbage between frames.
 
-Geometry is a callback ``geometry(t) -> {robot_id: (position xyz [m], yaw [rad])}``
-in a common world frame (z up); a node's array frame {S} is its robot's pose
-(position, yaw; array level). ``relloc_sim`` can pass its own callback.
+Geometry is a callback ``geometry(t) -> {robot_id: (position xyz [m], attitude)}``
+in a common world frame (z up); the attitude is a yaw [rad] (array level) or the body's
+unit quaternion (w, x, y, z) in the world frame, and a node's array frame {S} is its
+robot's body frame: a tilted MAV's array tilts with it, as on the real robot, and
+the driver's fixes (frame ``base_link``) are levelled downstream with the attitude
+estimate. ``relloc_sim`` can pass its own callback.
 
 Nothing here does I/O except :class:`PtyLink`, which owns a pseudo-terminal.
 """
@@ -46,7 +49,7 @@ import numpy as np
 import yaml
 from numpy.typing import NDArray
 
-from relloc_filters.geometry import cartesian_to_polar, rot_z
+from relloc_filters.geometry import cartesian_to_polar, quat_wxyz_to_rotmat, rot_z
 
 from .calibration import DEG, NodeCalibration
 from .protocol import (
@@ -62,7 +65,7 @@ from .xbee import ApiDecoder, encode_api, parse_transmit_request, receive_packet
 
 FloatArray = NDArray[np.float64]
 XBEE_ADDRESS_BASE = 0x0013A20000000000  # Digi OUI; node id in the low bits
-Pose = tuple[Sequence[float], float]
+Pose = tuple[Sequence[float], float | Sequence[float]]
 Geometry = Callable[[float], Mapping[int, Pose]]
 
 
@@ -71,10 +74,15 @@ Geometry = Callable[[float], Mapping[int, Pose]]
 
 def relative_position(poses: Mapping[int, Pose], observer: int, target: int) -> FloatArray:
     """(3,) [m] target's array origin in the observer's array frame {S}:
-    ``R_z(yaw_o)ᵀ (p_t − p_o)``."""
-    p_o, yaw_o = poses[observer]
+    ``R_oᵀ (p_t − p_o)`` with R_o = R_z(yaw_o), or the rotation of the observer's
+    quaternion (w, x, y, z) when its pose carries one (module docstring)."""
+    p_o, att_o = poses[observer]
     p_t, _ = poses[target]
-    return rot_z(yaw_o).T @ (np.asarray(p_t, dtype=float) - np.asarray(p_o, dtype=float))
+    if isinstance(att_o, int | float):
+        R_o = rot_z(float(att_o))
+    else:
+        R_o = quat_wxyz_to_rotmat(np.asarray(att_o, dtype=float))
+    return R_o.T @ (np.asarray(p_t, dtype=float) - np.asarray(p_o, dtype=float))
 
 
 def relative_polar(poses: Mapping[int, Pose], observer: int, target: int) -> FloatArray:

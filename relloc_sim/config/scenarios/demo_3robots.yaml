@@ -19,7 +19,11 @@ sensor_defaults:
     range_max: 12.0
   imu: {rate: 100.0}
   mag: {rate: 50.0}
-  odom: {rate: 20.0, sigma_v: 0.01, sigma_omega: 0.001}
+  # altimeter_sigma: the MAV's height sensor (thesis §2.3.2: ultrasonic height measurement
+  # of the aerial robots; 1 cm is our figure): its odom pose z is its altitude above the
+  # ground, which relative_pose_node and fuser_node use to place fixes without a measured
+  # elevation (the IR marker out of the camera's image: ultrasonic azimuth only)
+  odom: {rate: 20.0, sigma_v: 0.01, sigma_omega: 0.001, altimeter_sigma: 0.01}
   truth: {rate: 50.0}
 robots:
   - id: 1

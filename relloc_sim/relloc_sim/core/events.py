@@ -219,6 +219,9 @@ class OdomEvent(_ArrayEq):
             ``robotN/odom`` (its zero-roll-pitch frame at start), or None if the
             source gives velocities only.
         q_odom_wxyz: dead-reckoned attitude (4,) in ``robotN/odom``, or None.
+        z_var: variance [m²] of ``p_odom``'s z when a height sensor measures it (the
+            altitude above the ground, :class:`~relloc_sim.core.scenario.OdomConfig`
+            ``altimeter_sigma``); 0: z dead-reckoned (unknown variance).
     """
 
     t: float
@@ -229,6 +232,7 @@ class OdomEvent(_ArrayEq):
     omega_var: float = 0.0
     p_odom: NDArray[np.float64] | None = None
     q_odom_wxyz: NDArray[np.float64] | None = None
+    z_var: float = 0.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "v_body", _vec3(self.v_body, "v_body"))

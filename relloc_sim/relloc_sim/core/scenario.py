@@ -320,11 +320,17 @@ class OdomConfig:
     """Own velocities (``odom`` twist): ṽ = v_body + ν_v, ω̃ = ω_body + ν_ω, per axis.
 
     Thesis §5.4 process noise: σ_vx = 0.01 m/s, σ_ω = 0.001 rad/s.
+
+    ``altimeter_sigma`` [m] > 0 gives a MAV a height sensor (thesis §2.3.2: the aerial
+    robots' ultrasonic height measurement): its odometry pose z is then the measured
+    altitude above the ground (z = 0), σ per sample, instead of dead-reckoned from the
+    start; 0 = none. UGVs ignore it (planar odometry).
     """
 
     rate: float = 20.0
     sigma_v: float = 0.01
     sigma_omega: float = 0.001
+    altimeter_sigma: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -358,6 +364,7 @@ _ODOM_SCHEMA = {
     "rate": _F("float", 20.0, _pos),
     "sigma_v": _F("float", 0.01, _pos),
     "sigma_omega": _F("float", 0.001, _pos),
+    "altimeter_sigma": _F("float", 0.0, _nonneg),
 }
 _TRUTH_SCHEMA = {"rate": _F("float", 50.0, _pos)}
 

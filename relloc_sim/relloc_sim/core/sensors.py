@@ -219,6 +219,9 @@ class OdomModel:
 
     ``planar`` (UGV wheel odometry) measures only v_x and ω_z; the other axes
     are reported as exactly 0, which is what a differential drive constrains.
+    Otherwise, with ``altimeter_sigma`` > 0, the pose z is the height sensor's altitude
+    above the ground (true z + σ n, its own stream of draws after the velocities'), with
+    variance σ² in ``z_var``.
     """
 
     def __init__(self, cfg: OdomConfig, rng: np.random.Generator, planar: bool = False) -> None:
@@ -226,6 +229,7 @@ class OdomModel:
         self.rng = rng
         self._mask_v = np.array([1.0, 0.0, 0.0]) if planar else np.ones(3)
         self._mask_w = np.array([0.0, 0.0, 1.0]) if planar else np.ones(3)
+        self._altimeter = 0.0 if planar else float(cfg.altimeter_sigma)
         self._t_last: float | None = None
         self._p = np.zeros(3)
         self._yaw = 0.0
@@ -245,6 +249,9 @@ class OdomModel:
         # velocities levelled with this sample's attitude, used over the next interval
         self._last = (L @ v, L @ w)
         roll, pitch, _ = quat_wxyz_to_rpy(s.q_wxyz)
+        p_odom = self._p.copy()
+        if self._altimeter > 0.0:
+            p_odom[2] = float(s.p_world[2]) + self._altimeter * float(self.rng.standard_normal())
         return OdomEvent(
             t=t,
             robot_id=robot_id,
@@ -252,8 +259,9 @@ class OdomModel:
             omega_body=w,
             v_var=self.cfg.sigma_v**2,
             omega_var=self.cfg.sigma_omega**2,
-            p_odom=self._p.copy(),
+            p_odom=p_odom,
             q_odom_wxyz=quat_wxyz_from_rpy(roll, pitch, self._yaw),
+            z_var=self._altimeter**2,
         )
 
 

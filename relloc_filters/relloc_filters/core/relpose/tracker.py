@@ -21,7 +21,11 @@ detection and dropped after ``drop_after`` seconds without a fix. It
   :class:`relloc_filters.rangebearing.RangeBearingConverter` (eq. 3.11 → 3.12; the
   fix's frame decides: sensor frame → mounting then levelling, base frame →
   levelling, stabilized frame → as is; variance 0 meaning "use the configured
-  default", whose defaults are the sensor's measured figures);
+  default", whose defaults are the sensor's measured figures); a fix without a measured
+  elevation (ultrasonic azimuth only) is placed with the target's height relative to the
+  observer when both altitudes are known (``altitude_ids``: :meth:`RelPoseTracker.on_altitude`,
+  the robot's own or a neighbour's exchanged altitude; ``ground_ids``: on the ground at
+  ``ground_height``), else at the elevation of the target's prediction;
 * applies the non-holonomic pseudo-measurement v_iy = 0 with every fix when
   configured (Table 3.3 note 1) and communicated target velocities when they
   arrive;
@@ -81,9 +85,13 @@ from relloc_filters.geometry import (
 from relloc_filters.rangebearing import (
     ATTITUDE_IMU,
     ATTITUDE_NONE,
+    DEFAULT_ALTITUDE_TIMEOUT,
+    DEFAULT_ALTITUDE_VARIANCE,
     DEFAULT_AZIMUTH_VARIANCE,
     DEFAULT_ELEVATION_VARIANCE,
+    DEFAULT_GROUND_HEIGHT_VARIANCE,
     DEFAULT_RANGE_VARIANCE,
+    AltitudeBook,
     AttitudeLevel,
     RangeBearingConverter,
     UnknownVariances,
@@ -138,6 +146,17 @@ class TrackerConfig:
     # they get no forward-motion initialisation, whatever ``nonholonomic`` says.
     # Ids <= 0 are ignored (the node's [0] = none).
     holonomic_target_ids: tuple[int, ...] = ()
+    # Relative height of a fix without measured elevation (relloc_filters.rangebearing
+    # AltitudeBook): robots whose altitude [m] above the ground arrives (own odometry or a
+    # neighbour's, pose z in a gravity-aligned frame whose origin is on the ground), and
+    # robots standing on flat ground with their body origin at ground_height [m]
+    # (variance ground_height_variance [m²]). Ids <= 0 are ignored.
+    altitude_ids: tuple[int, ...] = ()
+    ground_ids: tuple[int, ...] = ()
+    ground_height: float = 0.0
+    ground_height_variance: float = DEFAULT_GROUND_HEIGHT_VARIANCE
+    altitude_variance: float = DEFAULT_ALTITUDE_VARIANCE  # [m²] of an altitude given as 0
+    altitude_timeout: float = DEFAULT_ALTITUDE_TIMEOUT  # [s] farther from a fix: not used
     initial_speed: float = 0.0
     initial_speed_variance: float = 1.0
     init_window: float = 1.0
@@ -190,6 +209,17 @@ class TrackerConfig:
         if any(i > 65535 for i in ids):
             raise ValueError("holonomic_target_ids must be robot ids 1..65535 (0 = none)")
         self.holonomic_target_ids = ids
+        for name in ("altitude_ids", "ground_ids"):
+            got = tuple(sorted({int(i) for i in getattr(self, name) if int(i) > 0}))
+            if any(i > 65535 for i in got):
+                raise ValueError(f"{name} must be robot ids 1..65535 (0 = none)")
+            setattr(self, name, got)
+        if set(self.altitude_ids) & set(self.ground_ids):
+            raise ValueError("a robot cannot be in both altitude_ids and ground_ids")
+        if not (self.ground_height_variance >= 0.0 and self.altitude_variance > 0.0):
+            raise ValueError("ground_height_variance must be >= 0, altitude_variance > 0")
+        if not (math.isfinite(self.ground_height) and self.altitude_timeout >= 0.0):
+            raise ValueError("ground_height must be finite, altitude_timeout >= 0")
         for name in ("max_targets", "max_pending", "max_pending_fixes"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be >= 1")
@@ -346,9 +376,15 @@ class RelPoseTracker:
     """One filter per target id; see the module docstring."""
 
     def __init__(
-        self, config: TrackerConfig | None = None, converter: RangeBearingConverter | None = None
+        self,
+        config: TrackerConfig | None = None,
+        converter: RangeBearingConverter | None = None,
+        observer_id: int = 0,
     ) -> None:
+        """``observer_id``: this robot's id, for the relative height of fixes without a
+        measured elevation (0: unknown, not used)."""
         self.cfg = config or TrackerConfig()
+        self.observer_id = int(observer_id)
         #: frames and sensor mounting of the fixes (default: every fix in the base frame)
         self.converter = converter or RangeBearingConverter()
         self.rejected: Counter[str] = Counter()
@@ -383,6 +419,15 @@ class RelPoseTracker:
         # communicated velocities (t, v (3) in {I*}, ω, var of v along x, y) of
         # holonomic targets, kept for their initialisation (also before their first fix)
         self._v_hist: dict[int, deque[tuple[float, FloatArray, float, float]]] = {}
+        c = self.cfg
+        self.altitudes = AltitudeBook(
+            c.altitude_ids,
+            c.ground_ids,
+            c.ground_height,
+            c.ground_height_variance,
+            c.altitude_timeout,
+            history=max(2.0, 2.0 * c.buffer_horizon),
+        )
 
     def reconfigure(self, **changes: object) -> TrackerConfig:
         """Change :data:`LIVE_FIELDS` of the configuration while tracking.
@@ -621,6 +666,7 @@ class RelPoseTracker:
                 self._leveling(t),
                 self.attitude.tilt(t, self.cfg.attitude_timeout),
                 None if tr is None else _position_of(tr.buf),
+                self._relative_height(target_id, t),
             )
         except validation.Rejected as e:  # unknown frame, huge values overflowing
             return self._reject(f"range_bearing_{e.reason}")
@@ -655,6 +701,35 @@ class RelPoseTracker:
         _cap_unknown_heading(tr.buf.filter)
         if target_id in self._heading_windows:
             self._reinit_heading(t, target_id, y, R)
+        return True
+
+    def _relative_height(self, target_id: int, t: float) -> tuple[float, float] | None:
+        """(Δz [m], var [m²]) of ``target_id`` above this robot at ``t``, or None."""
+        if self.observer_id <= 0 or not self.altitudes.active:
+            return None
+        return self.altitudes.relative_height(self.observer_id, target_id, t)
+
+    def on_altitude(
+        self, t: float, robot_id: int, z: float, var: float = 0.0, now: float | None = None
+    ) -> bool:
+        """Altitude ``z`` [m] above the ground of ``robot_id`` (this robot or a neighbour in
+        ``altitude_ids``) at ``t`` [s], variance ``var`` [m²] (0: ``altitude_variance``).
+        Not a filter input: it places later fixes without a measured elevation."""
+        try:
+            z = validation.bounded_scalar(z, "altitude", -1e4, 1e4)
+            var = validation.finite_scalar(var, "altitude variance")
+            validation.finite_scalar(t, "altitude stamp")
+        except validation.Rejected as e:
+            return self._reject(f"altitude_{e.reason}")
+        if var < 0.0 or var > validation.MAX_VARIANCE:
+            return self._reject("altitude_implausible")
+        if now is not None and not (
+            float(now) - self.cfg.max_stamp_age <= t <= float(now) + self.cfg.max_stamp_future
+        ):
+            return self._reject("altitude_stamp_out_of_range")
+        if not self.altitudes.update(robot_id, float(t), z, var or self.cfg.altitude_variance):
+            return self._reject("altitude_not_used")
+        self.accepted["altitude"] += 1
         return True
 
     # ------------------------------------------------------ initialisation
