@@ -345,6 +345,7 @@ def from_msg(msg: Any, topic: str = "", stamp_offset: float = 0.0) -> Event:
                 t, rid(child), _xyz(msg.pose.pose.position), q / np.linalg.norm(q), v, w
             )
         cov = list(msg.twist.covariance)
+        pose_cov = list(getattr(msg.pose, "covariance", ()))  # z_var: height sensor
         q = _wxyz(msg.pose.pose.orientation)
         return OdomEvent(
             t,
@@ -355,6 +356,6 @@ def from_msg(msg: Any, topic: str = "", stamp_offset: float = 0.0) -> Event:
             omega_var=float(cov[35]),
             p_odom=_xyz(msg.pose.pose.position),
             q_odom_wxyz=q / np.linalg.norm(q),
-            z_var=float(msg.pose.covariance[14]),
+            z_var=float(pose_cov[14]) if len(pose_cov) == 36 else 0.0,
         )
     raise TypeError(f"no event for a message of type {type(msg).__name__}")
