@@ -275,3 +275,45 @@ def test_attitude_setup_levels_the_simulated_imu() -> None:
     }
     assert tilt_rms(demo) < 0.3
     assert tilt_rms({r: shipped for r in (1, 2, 3)}) > 0.6  # what the check guards against
+
+
+def test_hardware_emulation_setup_gives_mavs_a_downward_camera_and_altitudes(tmp_path: Path):
+    """--hardware-emulation: a MAV's node calibration (written for both emulator_bridge and
+    sensor_node) has the camera pitched down, so the emulated MAV sees the ground robots'
+    IR markers (demo_3robots seed 0, 60 s: 3->1 100 %, 3->2 >= 85 % IR, against 4 % / 10 %
+    with the thesis' level camera); both nodes get altitude_ids = MAVs, ground_ids = UGVs."""
+    import numpy as np
+
+    from relloc_sensor_driver.core.calibration import MeasurementModel, NodeCalibration
+    from relloc_sensor_driver.core.emulator import EmulatedNode, relative_position
+    from relloc_sim.core.world import Simulator
+    from relloc_sim.demo import (
+        MAV_CAMERA_PITCH_DEG,
+        altitude_setup,
+        mav_calibration_files,
+        relative_pose_setup,
+        scenario_robot_types,
+    )
+
+    types = scenario_robot_types("demo_3robots", [1, 2, 3])
+    assert altitude_setup(types) == {"altitude_ids": [3], "ground_ids": [1, 2]}
+    assert relative_pose_setup(1, types)[0]["altitude_ids"] == [3]
+    (entry,) = mav_calibration_files(tmp_path, types)
+    nid, path = entry.split("=")
+    cal3 = NodeCalibration.load(path)
+    assert nid == "3" and math.degrees(cal3.camera.rpy[1]) == pytest.approx(MAV_CAMERA_PITCH_DEG)
+    assert mav_calibration_files(tmp_path, {1: "ugv"}) == [""]
+    sim = Simulator("demo_3robots")
+    ir: dict[tuple[str, int], int] = {}
+    for name, cal in (("down", cal3), ("level", NodeCalibration())):
+        node = EmulatedNode(3, cal, rng=np.random.default_rng(0))
+        model = MeasurementModel({3: cal})
+        for k in range(0, 600, 3):
+            st = sim.states(0.1 * k)
+            poses = {r: (tuple(s.p_world), float(s.yaw)) for r, s in st.items()}
+            for tx in (1, 2):
+                rep, _ = node.measure(relative_position(poses, 3, tx), k, 0, tx, 0.1 * k)
+                m, _ = model.process(rep, 0.1 * k)  # type: ignore[arg-type]
+                ir[name, tx] = ir.get((name, tx), 0) + int(m is not None and m.bearing_source == 1)
+    assert ir["down", 1] >= 195 and ir["down", 2] >= 170
+    assert ir["level", 1] <= 30 and ir["level", 2] <= 40
