@@ -66,7 +66,7 @@ def _fuser_counters(out: str, tmp_path: Path) -> str:
                 for st in reader.deserialize(m).status:
                     if st.name.startswith("relloc_fuser:"):
                         last[st.name] = {kv.key: kv.value for kv in st.values}
-    except Exception as exc:  # noqa: BLE001 - only for the message of a failing test
+    except Exception as exc:  # only for the message of a failing test
         return f"(no diagnostics: {exc!r})"
     lines = [
         f"{name}: " + ", ".join(f"{k}={v}" for k, v in kv.items() if v not in ("0", "0.0", ""))
@@ -78,9 +78,7 @@ def _fuser_counters(out: str, tmp_path: Path) -> str:
 @pytest.mark.timeout(600)
 def test_short_demo_prints_finite_table_and_cleans_up(tmp_path: Path) -> None:
     duration = 20.0
-    demo = _start_demo(
-        tmp_path, "--duration", f"{duration:g}", "--rate", "2", "--domain-id", "135"
-    )
+    demo = _start_demo(tmp_path, "--duration", f"{duration:g}", "--rate", "2", "--domain-id", "135")
     seen: dict[int, psutil.Process] = {}
     # no wall budget of our own: the demo gives up when the simulator stalls (it slows
     # its clock under load: 0.24x of the asked 2x at load 28 took 86 s of wall time)
