@@ -28,8 +28,14 @@ What is taken from ground truth (Vicon) and where:
 * **calibration** (before the run, like the residual statistics of
   relloc_sim.mrclam): odometry latency and noise spectral densities, range
   and bearing noise models and their AR(1) correlation — see
-  :mod:`relloc_fuser.selfloc.calibration`; ``--calibration DIR`` takes them
-  from another sub-dataset instead;
+  :mod:`relloc_fuser.selfloc.calibration`. Never on the data scored
+  (:func:`protocols`): by default the shipped figures
+  (:data:`SHIPPED_CALIBRATION`, fit once on all of dataset 6, the
+  selfloc_node.yaml defaults) score any other sub-dataset out of sample by
+  construction; dataset 6 itself, their source, is scored by the half split
+  in both directions (calibrate on one half, score the other).
+  ``--split first|second|both``, ``--calibration DIR`` (another sub-dataset),
+  ``--calibration in-sample`` (the former default, flagged in the report);
 * **metrics only**: errors are computed against Vicon; SLAM's start frame is
   placed in the room with the Vicon start pose to score its absolute error;
   dead reckoning starts at the Vicon start pose.
@@ -56,7 +62,7 @@ import math
 import sys
 import time
 from collections import Counter
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -176,6 +182,136 @@ class Calibration:
 #: [m²/s], [rad²/s] floor of the motion model's intercepts (the fit may give 0:
 #: MRCLAM's robots at rest do not move; a positive floor keeps P well-posed)
 Q_FLOOR = (1e-6, 1e-6)
+
+
+#: The package's noise figures: :func:`calibrate` on all of MRCLAM dataset 6 (900 s, the
+#: figures of relloc_fuser/config/selfloc_node.yaml). The evaluation's default on any other
+#: sub-dataset: the scored data never fit them (out of sample by construction). The
+#: MRCLAM robots, cameras and Vicon room are the same in every sub-dataset; the figures are
+#: sensor properties a robot carries, not something it can fit at run time (no Vicon).
+SHIPPED_CALIBRATION = Calibration(
+    source="shipped: calibrate() on all of MRCLAM_Dataset6 (900 s)",
+    latency=0.2,
+    q_v=2.859e-4,
+    q_omega=7.228e-4,
+    odometry_window=5.0,
+    lm_sigma_range0=0.07482,
+    lm_range_per_m=0.03711,
+    lm_sigma_bearing=0.01135,
+    lm_rho_range=0.9529,
+    lm_rho_bearing=0.6343,
+    rr_sigma_range0=0.05615,
+    rr_range_per_m=0.03330,
+    rr_sigma_bearing=0.008992,
+    rr_rho_range=0.9582,
+    rr_rho_bearing=0.5567,
+    q_v0=0.0,
+    q_v_per_m=0.006409,
+    q_omega0=2.402e-4,
+    q_omega_per_rad=0.007136,
+)
+#: [s, Unix] recording start of the shipped figures' source (MRCLAM dataset 6): a dataset
+#: with this start is the calibration source, scored by the half split instead
+SHIPPED_SOURCE_START = 1248444175.103
+
+
+def same_recording(ds: Any, start: float) -> bool:
+    """Whether ``ds`` is the recording that started at ``start`` [s, Unix] (1 ms)."""
+    return abs(float(ds.start_time) - start) < 1e-3
+
+
+@dataclass(frozen=True)
+class Protocol:
+    """One scored run: noise figures, the window scored and the sentence stating it."""
+
+    name: str
+    calib: Calibration
+    score_window: tuple[float, float] | None
+    statement: str
+    in_sample: bool = False
+
+
+def protocols(
+    ds: Any, calibration: str | None = None, split: str | None = None, load: Any = None
+) -> list[Protocol]:
+    """The runs of the evaluation protocol for ``ds`` (issue 14, item 6).
+
+    * ``split`` ``first`` / ``second``: calibrate on that half of ``ds``, score the other
+      (the filters run from the start, as a robot would); ``both``: the two directions;
+    * ``calibration`` a directory: calibrate on that sub-dataset (``in-sample`` if it is
+      the scored recording itself); ``shipped``: :data:`SHIPPED_CALIBRATION`;
+      ``in-sample``: calibrate on ``ds`` itself (flagged, for comparison only);
+    * neither (the default): the shipped figures, unless ``ds`` is their source
+      (dataset 6), which is then scored by the half split in both directions.
+    """
+    length = ds.end_time - ds.start_time
+    half = 0.5 * length
+    name = Path(str(ds.path)).name
+
+    def halves(which: str) -> Protocol:
+        if which == "first":
+            c, w = calibrate(crop(ds, 0.0, half)), (half, length + 1.0)
+        else:
+            c, w = calibrate(crop(ds, half, length + 1.0)), (0.0, half)
+        return Protocol(
+            f"calib_{which}",
+            c,
+            w,
+            f"noise figures calibrated on the {which} half of {name}, the other half "
+            f"[{w[0]:.0f}, {min(w[1], length):.0f}) s scored (out of sample; the filters "
+            "run from the start)",
+        )
+
+    if split is not None and calibration is not None:
+        raise ValueError("--split and --calibration exclude each other")
+    if split in ("first", "second"):
+        return [halves(split)]
+    if split == "both":
+        return [halves("first"), halves("second")]
+    if split is not None:
+        raise ValueError(f"split: first, second or both, got {split!r}")
+    if calibration is None:
+        if same_recording(ds, SHIPPED_SOURCE_START):
+            return [halves("first"), halves("second")]
+        calibration = "shipped"
+    if calibration == "shipped":
+        insample = same_recording(ds, SHIPPED_SOURCE_START)
+        return [
+            Protocol(
+                "shipped",
+                SHIPPED_CALIBRATION,
+                None,
+                "shipped noise figures (relloc_sim.mrclam_eval.SHIPPED_CALIBRATION, calibrated "
+                f"on all of MRCLAM dataset 6), all of {name} scored "
+                + ("(IN-SAMPLE: this is their source)" if insample else "(out of sample)"),
+                insample,
+            )
+        ]
+    if calibration == "in-sample":
+        return [
+            Protocol(
+                "in_sample",
+                calibrate(ds),
+                None,
+                f"noise figures calibrated on {name} itself and all of it scored (IN-SAMPLE, "
+                "for comparison only)",
+                True,
+            )
+        ]
+    if load is None:
+        from relloc_sim.mrclam.loader import load_dataset as load
+    other = load(calibration)
+    insample = same_recording(other, float(ds.start_time))
+    return [
+        Protocol(
+            "calibration_dir",
+            calibrate(other),
+            None,
+            f"noise figures calibrated on {Path(calibration).name}, all of {name} scored "
+            + ("(IN-SAMPLE: the same recording)" if insample else "(out of sample)"),
+            insample,
+        )
+    ]
 
 
 def crop(ds: Any, t0: float, t1: float) -> Any:
@@ -886,18 +1022,26 @@ def _pair_stats(err: Any, n_samples: int, with_cov: bool = True) -> dict[str, An
     return out
 
 
-def summarize(res: dict[str, Any], calib: Calibration, settings: Settings) -> dict[str, Any]:
-    """Metrics per configuration: per ordered pair, per robot, and averages."""
+def summarize(
+    res: dict[str, Any], calib: Calibration, settings: Settings, protocol: str | None = None
+) -> dict[str, Any]:
+    """Metrics per configuration: per ordered pair, per robot, and averages.
+
+    ``protocol``: the sentence stating where the noise figures come from and what is
+    scored (:class:`Protocol`); by default inferred from the calibration's source.
+    """
     n_samples = int(res["n_samples"])
     out: dict[str, Any] = {
-        "dataset": calib.source,
+        "dataset": str(res.get("dataset", calib.source)),
+        "calibration_source": calib.source,
         "duration_s": res["t_end"] - res["t_start"],
         "wall_time_s": res["wall_time_s"],
         "reference_dataset6": REFERENCE,
         "calibration": asdict(calib),
         "selfloc_params": calib.landmark_params(settings.gate_probability, settings.seed).as_dict(),
         "settings": asdict(settings),
-        "protocol": (
+        "protocol": protocol
+        or (
             f"noise figures calibrated on {calib.source}; scored "
             + (
                 "on the same data (in-sample)"
@@ -1009,11 +1153,11 @@ def markdown(summary: dict[str, Any]) -> str:
     lines = [
         f"# MRCLAM evaluation — {Path(summary['dataset']).name}",
         "",
+        f"**Protocol: {summary['protocol']}.**",
+        "",
         f"Duration {summary['duration_s']:.0f} s, wall time {summary['wall_time_s']:.0f} s. "
         "Heading estimated by every filter (never taken from ground truth). Ground truth is used "
         "for: " + "; ".join(summary["ground_truth_use"]) + ".",
-        "",
-        f"Protocol: {summary['protocol']}.",
         "",
         "| configuration | abs. mean err [m] | abs. RMSE [m] | abs. heading RMSE [rad] | "
         "abs. ANEES | rel. mean err [m] | rel. RMSE [m] | rel. heading RMSE [rad] | "
@@ -1193,11 +1337,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--duration", type=float, default=None, help="seconds of data from the start")
     ap.add_argument("--quick", action="store_true", help="same as --duration 120")
     ap.add_argument(
-        "--calibration", default=None, help="calibrate noise figures on this sub-dataset instead"
+        "--calibration",
+        default=None,
+        metavar="DIR|shipped|in-sample",
+        help="noise figures: calibrated on sub-dataset DIR, the shipped ones (calibrated on "
+        "dataset 6), or in-sample (fit on the scored data: comparison only). Default: shipped, "
+        "or on dataset 6 (their source) the half split in both directions",
     )
     ap.add_argument(
         "--split",
-        choices=("first", "second"),
+        choices=("first", "second", "both"),
         default=None,
         help="honest protocol on one sub-dataset: calibrate on this half, score the other",
     )
@@ -1242,17 +1391,7 @@ def main(argv: list[str] | None = None) -> int:
     from relloc_sim.mrclam.loader import load_dataset
 
     ds = load_dataset(args.dataset)
-    length = ds.end_time - ds.start_time
-    half = 0.5 * length
-    score_window = None
-    if args.split == "first":
-        calib = calibrate(crop(ds, 0.0, half))
-        score_window = (half, length + 1.0)
-    elif args.split == "second":
-        calib = calibrate(crop(ds, half, length + 1.0))
-        score_window = (0.0, half)
-    else:
-        calib = calibrate(load_dataset(args.calibration) if args.calibration else ds)
+    runs = protocols(ds, args.calibration, args.split)
     settings = Settings(
         duration=120.0 if args.quick else args.duration,
         centralized=not args.no_centralized,
@@ -1260,7 +1399,6 @@ def main(argv: list[str] | None = None) -> int:
         max_position_std=args.max_position_std,
         exchange_rate=args.exchange_rate,
         configs=tuple(c for c in args.configs.split(",") if c),
-        score_window=score_window,
         colo_rate=args.colo_rate,
         colo_window=(
             tuple(float(v) for v in args.colo_window.split(","))  # type: ignore[arg-type]
@@ -1275,23 +1413,92 @@ def main(argv: list[str] | None = None) -> int:
     def log(msg: str) -> None:
         print(msg, file=sys.stderr, flush=True)
 
-    res = run(ds, calib, settings, log)
-    summary = summarize(res, calib, settings)
-    if args.relpose_target_velocities != "off":
-        summary["relative_pose_node"] = relpose_section(
-            ds, calib, settings, args.relpose_target_velocities, log
-        )
+    summaries: dict[str, dict[str, Any]] = {}
+    mds: list[str] = []
+    for prot in runs:
+        log(f"protocol: {prot.statement}")
+        st = replace(settings, score_window=prot.score_window)
+        res = run(ds, prot.calib, st, log)
+        summary = summarize(res, prot.calib, st, prot.statement)
+        if args.relpose_target_velocities != "off":
+            summary["relative_pose_node"] = relpose_section(
+                ds, prot.calib, st, args.relpose_target_velocities, log
+            )
+        md = markdown(summary)
+        if "relative_pose_node" in summary:
+            from relloc_sim.mrclam_relpose import markdown_relpose
+
+            md += "\n".join(markdown_relpose(summary["relative_pose_node"])) + "\n"
+        summaries[prot.name] = summary
+        mds.append(md)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    write_json(out.with_suffix(".json"), summary)
-    md = markdown(summary)
-    if "relative_pose_node" in summary:
-        from relloc_sim.mrclam_relpose import markdown_relpose
-
-        md += "\n".join(markdown_relpose(summary["relative_pose_node"])) + "\n"
+    if len(runs) == 1:
+        write_json(out.with_suffix(".json"), summaries[runs[0].name])
+        md = mds[0]
+    else:
+        write_json(
+            out.with_suffix(".json"),
+            {"protocol": [p.statement for p in runs], "runs": summaries},
+        )
+        md = "\n".join([*protocol_table(runs, summaries), *mds])
     out.with_suffix(".md").write_text(md)
     print(md)
     return 0
+
+
+def protocol_table(runs: list[Protocol], summaries: dict[str, dict[str, Any]]) -> list[str]:
+    """Header of a several-run report: the protocol of each run and its main figures."""
+
+    def g(s: dict[str, Any], cfg: str, part: str, key: str) -> str:
+        v = s.get("configs", {}).get(cfg, {}).get(part, {}).get(key)
+        return "—" if v is None or not math.isfinite(v) else f"{v:.3f}"
+
+    name = Path(str(next(iter(summaries.values()))["dataset"])).name
+    lines = [
+        f"# MRCLAM evaluation — {name}, {len(runs)} runs",
+        "",
+        "**Protocol: the noise figures are never fit on the data scored.**",
+        "",
+    ]
+    lines += [f"* run {k + 1}: {p.statement}." for k, p in enumerate(runs)]
+    lines += ["", "| figure | " + " | ".join(f"run {k + 1}" for k in range(len(runs))) + " |"]
+    lines.append("|---|" + "---|" * len(runs))
+    rows = (
+        ("(b) relative RMSE [m]", "b_map", "relative_mean", "rmse_position"),
+        (
+            "(b') composed self-poses, relative RMSE [m]",
+            "b_composed",
+            "relative_mean",
+            "rmse_position",
+        ),
+        ("(b) relative ANEES, median of pairs", "b_map", "relative_mean", "anees_median_of_pairs"),
+        (
+            "(b') relative ANEES, median of pairs",
+            "b_composed",
+            "relative_mean",
+            "anees_median_of_pairs",
+        ),
+        ("(b) absolute mean error [m]", "b_map", "absolute_mean", "mean_position_error"),
+        ("centralized EKF relative RMSE [m]", "centralized", "relative_mean", "rmse_position"),
+        ("(c) SLAM absolute RMSE [m]", "c_slam", "absolute_mean", "rmse_position"),
+        ("(c) SLAM absolute ANEES", "c_slam", "absolute_mean", "anees_mean_of_pairs"),
+        ("(a) relative RMSE [m]", "a_r2r", "relative_mean", "rmse_position"),
+    )
+    for label, cfg, part, key in rows:
+        lines.append(
+            f"| {label} | " + " | ".join(g(summaries[p.name], cfg, part, key) for p in runs) + " |"
+        )
+    lines += [
+        "| centralized divergences detected | "
+        + " | ".join(
+            str(summaries[p.name]["counters"].get("centralized", {}).get("divergences", "—"))
+            for p in runs
+        )
+        + " |",
+        "",
+    ]
+    return lines
 
 
 if __name__ == "__main__":
