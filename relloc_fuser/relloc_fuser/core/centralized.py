@@ -24,6 +24,16 @@ its frame {I} (eq. 5.2), with the Joseph form of the covariance update.
 Cost per prediction step is O(N³) (dense 4N×4N products); that is the
 scaling the distributed fuser avoids.
 
+Odometry scale errors (our addition, issue 14, optional: ``scales``): real
+odometry is off by a few to 20 % (MRCLAM's is the commanded velocity; the
+known-map filters estimate δ_ω of −5 to −13 % on dataset 6). Taken as is, a
+robot's relative heading drifts by δ_ω·∫ω between sightings while the filter
+believes its white input noise, and it gates the sightings that would
+correct it. With ``scales`` the state is followed by (δ_v, δ_ω) of every
+robot (u_true = (1 + δ) u_odom, random walk ``scale_psd``): f uses the
+corrected inputs and F carries ∂f/∂δ, so the sightings estimate the scale
+errors and the covariance carries their effect.
+
 Initial covariance (our addition, issue 14): per robot, or the full joint
 matrix — initial poses computed from one reference (e.g. every robot's
 known-map fix composed with robot l's) are correlated through that
@@ -110,6 +120,10 @@ class CentralizedEKF:
             or the joint (4(N−1), 4(N−1)) matrix of the robot blocks in the
             order of ``robot_ids`` without l.
         monitor: divergence monitor (default :class:`DivergenceMonitor`).
+        scales: odometry scale errors (δ_v, δ_ω) of every robot, id → (estimate (2,),
+            covariance (2, 2)): the state then carries them (see the module
+            docstring); None (default): the thesis' filter, odometry taken as is.
+        scale_psd: [1/s] random-walk spectral density of the scale errors.
     """
 
     def __init__(
@@ -119,14 +133,23 @@ class CentralizedEKF:
         x0: dict[int, FloatArray],
         P0: FloatArray | dict[int, FloatArray],
         monitor: DivergenceMonitor | None = None,
+        scales: dict[int, tuple[FloatArray, FloatArray]] | None = None,
+        scale_psd: float = 0.0,
     ) -> None:
         self.l = local_id
         self.order = [NAV] + [r for r in robot_ids if r != local_id]
         self.index = {r: 4 * k for k, r in enumerate(self.order)}
         n = 4 * len(self.order)
+        #: state row of robot r's (δ_v, δ_ω) (empty without scale states)
+        self.scale_index: dict[int, int] = {}
+        if scales is not None:
+            self.scale_index = {r: n + 2 * k for k, r in enumerate(robot_ids)}
+            n += 2 * len(robot_ids)
+        self.scale_psd = float(scale_psd)
         self.x = np.zeros(n)
         self.P = np.zeros((n, n))
         self._set_state(x0, P0)
+        self._set_scales(scales)
         self.u: dict[int, FloatArray] = {r: np.zeros(4) for r in robot_ids}
         self.q: dict[int, FloatArray] = {r: np.array([1e-6] * 3 + [1e-8]) for r in robot_ids}
         self.t: float | None = None
@@ -136,18 +159,30 @@ class CentralizedEKF:
         self.n_reinitializations = 0
 
     def reinitialize(
-        self, x0: dict[int, FloatArray], P0: FloatArray | dict[int, FloatArray]
+        self,
+        x0: dict[int, FloatArray],
+        P0: FloatArray | dict[int, FloatArray],
+        scales: dict[int, tuple[FloatArray, FloatArray]] | None = None,
     ) -> None:
-        """Start again from poses x0 (id → (4,)) in {L} with covariance P0 (see the class)."""
+        """Start again from poses x0 (id → (4,)) in {L} with covariance P0 (see the class).
+
+        With scale states: from ``scales`` if given, else the current scale estimates
+        and their covariance (uncorrelated with the new poses).
+        """
+        kept = {
+            r: (self.x[k : k + 2].copy(), self.P[k : k + 2, k : k + 2].copy())
+            for r, k in self.scale_index.items()
+        }
         self._set_state(x0, P0)
+        self._set_scales(scales if scales is not None else (kept or None))
         self.monitor.reset()
         self.diverged = False
         self.n_reinitializations += 1
 
     def _set_state(self, x0: dict[int, FloatArray], P0: FloatArray | dict[int, FloatArray]) -> None:
-        n = len(self.x)
-        self.x = np.zeros(n)
-        self.P = np.zeros((n, n))
+        n = 4 * len(self.order)  # the pose blocks (scale states follow, _set_scales)
+        self.x = np.zeros(len(self.x))
+        self.P = np.zeros((len(self.x), len(self.x)))
         self.P[:4, :4] = 1e-10 * np.eye(4)
         robots = self.order[1:]
         if isinstance(P0, dict):
@@ -161,12 +196,27 @@ class CentralizedEKF:
                     k = self.index[r]
                     self.P[k : k + 4, k : k + 4] = P0
             elif P0.shape == (n - 4, n - 4):
-                self.P[4:, 4:] = 0.5 * (P0 + P0.T)
+                self.P[4:n, 4:n] = 0.5 * (P0 + P0.T)
             else:
                 raise ValueError(f"P0 must be (4, 4) or ({n - 4}, {n - 4}), got {P0.shape}")
         for r in robots:
             k = self.index[r]
             self.x[k : k + 4] = np.asarray(x0[r], float).reshape(4)
+
+    def _set_scales(self, scales: dict[int, tuple[FloatArray, FloatArray]] | None) -> None:
+        if not self.scale_index or scales is None:
+            return
+        for r, k in self.scale_index.items():
+            d, Pd = scales[r]
+            self.x[k : k + 2] = np.asarray(d, float).reshape(2)
+            self.P[k : k + 2, :] = 0.0
+            self.P[:, k : k + 2] = 0.0
+            self.P[k : k + 2, k : k + 2] = np.asarray(Pd, float).reshape(2, 2)
+
+    def scale(self, robot_id: int) -> tuple[FloatArray, FloatArray]:
+        """(δ_v, δ_ω) (2,) of robot i and their covariance (2, 2) (scale states only)."""
+        k = self.scale_index[robot_id]
+        return self.x[k : k + 2].copy(), self.P[k : k + 2, k : k + 2].copy()
 
     def set_input(self, robot_id: int, v: FloatArray, omega: float, q: FloatArray) -> None:
         """Odometry u^i = (v [m/s] (3,), ω [rad/s]) of robot i with noise PSD q (4,)."""
@@ -181,12 +231,13 @@ class CentralizedEKF:
         f = np.zeros(n)
         F = np.zeros((n, n))
         G = np.zeros((n, m))
-        ul = self.u[self.l]
+        uc = self._inputs()
+        ul = uc[self.l]
         cl = col[self.l]
         for r in self.order:
             k = self.index[r]
             p, th = self.x[k : k + 3], self.x[k + 3]
-            ui = np.zeros(4) if r == NAV else self.u[r]
+            ui = np.zeros(4) if r == NAV else uc[r]
             R = rot_z(th)
             f[k : k + 3] = R @ ui[:3] - ul[:3] - ul[3] * (_EZ @ p)
             f[k + 3] = ui[3] - ul[3]
@@ -199,8 +250,32 @@ class CentralizedEKF:
                 ci = col[r]
                 G[k : k + 3, ci : ci + 3] = R
                 G[k + 3, ci + 3] = 1.0
+        if self.scale_index:
+            # u_true = (1 + δ) u_odom: f uses the corrected inputs, F gets ∂f/∂δ
+            raw_l = self.u[self.l]
+            sl = self.scale_index[self.l]
+            for r in self.order:
+                k = self.index[r]
+                p, th = self.x[k : k + 3], self.x[k + 3]
+                F[k : k + 3, sl] -= raw_l[:3]
+                F[k : k + 3, sl + 1] -= raw_l[3] * (_EZ @ p)
+                F[k + 3, sl + 1] -= raw_l[3]
+                if r != NAV:
+                    si = self.scale_index[r]
+                    F[k : k + 3, si] += rot_z(th) @ self.u[r][:3]
+                    F[k + 3, si + 1] += self.u[r][3]
         Q = np.diag(np.concatenate([self.q[r] for r in ids]))
         return f, F, G, Q
+
+    def _inputs(self) -> dict[int, FloatArray]:
+        """Every robot's input (4,), corrected by its scale estimate when the state has one."""
+        if not self.scale_index:
+            return self.u
+        out = {}
+        for r, u in self.u.items():
+            k = self.scale_index[r]
+            out[r] = np.concatenate([u[:3] * (1.0 + self.x[k]), [u[3] * (1.0 + self.x[k + 1])]])
+        return out
 
     def predict(self, t: float, max_dt: float = 0.1) -> None:
         """Prediction to t [s], eq. (5.1)/(5.3), in steps ≤ max_dt."""
@@ -223,6 +298,9 @@ class CentralizedEKF:
             Qc = G @ Q @ G.T
             FQ = F @ Qc
             Qd = Qc * dt + 0.5 * (FQ + FQ.T) * dt**2
+            for k in self.scale_index.values():
+                Qd[k, k] += self.scale_psd * dt
+                Qd[k + 1, k + 1] += self.scale_psd * dt
             self.P = Phi @ self.P @ Phi.T + Qd
             self.P = 0.5 * (self.P + self.P.T)
             self.t += dt
