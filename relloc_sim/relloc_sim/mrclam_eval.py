@@ -19,7 +19,8 @@ their track lists at ``exchange_rate`` (1 Hz). Configurations:
 * ``centralized`` — the centralized EKF of §5.2 (relloc_fuser.core.centralized)
   over all robots' odometry and robot-to-robot sightings, relative to robot 1,
   initialized from the known-map self-localization fixes of all robots (no
-  ground truth);
+  ground truth), with every robot's odometry scale errors in its state,
+  started from that robot's known-map filter estimate (``centralized_scales``);
 * ``dead_reckoning`` — odometry integrated from the Vicon start pose (the
   baseline figure of the CoLo benchmark, 1.92 m RMSE on dataset 6).
 
@@ -398,6 +399,9 @@ class Settings:
     seed: int = 0
     duration: float | None = None  # [s] from the dataset start; None = all
     centralized: bool = True
+    #: the centralized EKF carries every robot's odometry scale errors (δ_v, δ_ω),
+    #: started from its known-map filter's estimates (CentralizedEKF ``scales``)
+    centralized_scales: bool = True
     #: fuser parameters: the library defaults (Schmidt update of the heading while a
     #: neighbour's velocity is unknown) plus the partial CI of velocity-only lists
     #: (``ci_partial``: with eq. 5.10 each 1 Hz velocity list multiplied the unobserved
@@ -568,6 +572,18 @@ def run(ds: Any, calib: Calibration, settings: Settings, log: Any = None) -> dic
 
     # ---- centralized EKF (started from the b_map fixes) -------------------
     cen: CentralizedEKF | None = None
+
+    def _scales(team: dict[int, _Robot]) -> dict[int, tuple[FloatArray, FloatArray]] | None:
+        """Odometry scale errors (δ_v, δ_ω) and covariance of every known-map filter."""
+        if not settings.centralized_scales:
+            return None
+        out = {}
+        for rid2, rb in team.items():
+            if rb.selfloc is None:
+                return None
+            out[rid2] = (rb.selfloc.x[3:5].copy(), rb.selfloc.P[3:5, 3:5].copy())
+        return out
+
     cen_rejected: Counter = Counter()
     cen_fused = 0
     cen_reinit: list[float] = []  # [s from the start] re-initializations after divergence
@@ -735,7 +751,7 @@ def run(ds: Any, calib: Calibration, settings: Settings, log: Any = None) -> dic
                 if cen.diverged:
                     init = _centralized_initial(teams["b_map"], ids)
                     if init is not None:
-                        cen.reinitialize(*init)
+                        cen.reinitialize(*init, scales=_scales(teams["b_map"]))
                         cen_reinit.append(t - t_start)
         elif kind == K_EXCH:
             n_exch += 1
@@ -752,7 +768,9 @@ def run(ds: Any, calib: Calibration, settings: Settings, log: Any = None) -> dic
             if cen is None and settings.centralized and "b_map" in teams:
                 init = _centralized_initial(teams["b_map"], ids)
                 if init is not None:
-                    cen = CentralizedEKF(ids[0], ids, *init)
+                    cen = CentralizedEKF(
+                        ids[0], ids, *init, scales=_scales(teams["b_map"]), scale_psd=slp.scale_psd
+                    )
                     cen.predict(t)
                     for j, (v, w) in last_u.items():
                         qv, qw = calib.psd(v, w)
