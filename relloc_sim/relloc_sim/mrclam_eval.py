@@ -141,6 +141,12 @@ class Calibration:
     q_v_per_m: float = 0.0
     q_omega0: float = 0.0
     q_omega_per_rad: float = 0.0
+    #: correlation of the relative range / bearing errors of different landmarks in one
+    #: camera frame and the mean landmark sightings per frame (cal.frame_correlation;
+    #: 0, 0, 1 in records without them: no frame inflation)
+    lm_rho_frame_range: float = 0.0
+    lm_rho_frame_bearing: float = 0.0
+    lm_frame_size: float = 1.0
 
     def psd(self, v: float, omega: float) -> tuple[float, float]:
         """(q_v [m²/s], q_ω [rad²/s]) of the odometry noise at input (v [m/s], ω [rad/s])."""
@@ -152,9 +158,15 @@ class Calibration:
         )
 
     def landmark_params(self, gate_probability: float, seed: int) -> SelfLocParams:
-        """Self-localization parameters: σ² inflated by the AR(1) factors."""
-        fr = math.sqrt(cal.ar1_inflation(self.lm_rho_range))
-        fb = math.sqrt(cal.ar1_inflation(self.lm_rho_bearing))
+        """Self-localization parameters: σ² inflated by the AR(1) and frame factors."""
+        n = self.lm_frame_size
+        fr = math.sqrt(
+            cal.ar1_inflation(self.lm_rho_range) * cal.frame_inflation(self.lm_rho_frame_range, n)
+        )
+        fb = math.sqrt(
+            cal.ar1_inflation(self.lm_rho_bearing)
+            * cal.frame_inflation(self.lm_rho_frame_bearing, n)
+        )
         q_v, q_w = self.psd(0.0, 0.0)
         return SelfLocParams(
             q_v=q_v,
@@ -210,6 +222,9 @@ SHIPPED_CALIBRATION = Calibration(
     q_v_per_m=0.006409,
     q_omega0=2.402e-4,
     q_omega_per_rad=0.007136,
+    lm_rho_frame_range=0.4766,
+    lm_rho_frame_bearing=0.7798,
+    lm_frame_size=1.904,
 )
 #: [s, Unix] recording start of the shipped figures' source (MRCLAM dataset 6): a dataset
 #: with this start is the calibration source, scored by the half split instead
@@ -366,6 +381,13 @@ def calibrate(ds: Any, odometry_window: float = 5.0) -> Calibration:
             res.t[ok], key, res.range_res[ok] / res.range_true[ok]
         )
         out[f"{pre}_rho_bearing"] = cal.lag1_correlation(res.t[ok], key, res.bearing_res[ok])
+        if pre == "lm":
+            obs, tgt = res.observer[ok].astype(float), res.target[ok].astype(float)
+            rho_r, n_bar = cal.frame_correlation(
+                res.t[ok], obs, tgt, res.range_res[ok] / res.range_true[ok]
+            )
+            rho_b, _ = cal.frame_correlation(res.t[ok], obs, tgt, res.bearing_res[ok])
+            out.update(lm_rho_frame_range=rho_r, lm_rho_frame_bearing=rho_b, lm_frame_size=n_bar)
     return Calibration(
         source=str(ds.path),
         latency=latency,

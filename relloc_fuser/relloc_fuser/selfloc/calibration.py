@@ -24,6 +24,14 @@ record; none is chosen by looking at the filter's final error.
   white noise with the same information in a long average has variance
   σ²(1 + ρ)/(1 − ρ) (the AR(1) long-run variance). The factor is applied to
   the variances the filters use.
+* :func:`frame_correlation` — sightings of *different* landmarks taken in
+  one camera frame share part of their error (on MRCLAM 6: bearing
+  correlation 0.77-0.78, relative range 0.46-0.49, 1.8-1.9 sightings per
+  frame); filters fusing them one by one count that common part n times.
+  :func:`frame_inflation` gives the variance factor 1 + (n̄ − 1) ρ_c with
+  which n̄ sightings of one frame carry the information of their joint
+  (equicorrelated) covariance; it multiplies the AR(1) factor (separable
+  correlation in time and across the frame).
 """
 
 from __future__ import annotations
@@ -267,3 +275,40 @@ def ar1_inflation(rho: float, max_factor: float = 100.0) -> float:
     """Variance factor (1 + ρ)/(1 − ρ) of an AR(1) error with lag-1 correlation ρ (≥ 1)."""
     rho = float(np.clip(rho, 0.0, 0.999))
     return float(min((1.0 + rho) / (1.0 - rho), max_factor))
+
+
+def frame_correlation(
+    t: FloatArray,
+    observer: FloatArray,
+    target: FloatArray,
+    e: FloatArray,
+    window: float = 0.05,
+) -> tuple[float, float]:
+    """(ρ_c, n̄): error correlation of one observer's sightings of different targets
+    within ``window`` [s] (one camera frame), and the mean sightings per frame.
+
+    Args:
+        t: (M,) [s] times, sorted; observer, target: (M,) ids; e: (M,) errors.
+    """
+    a, b, sizes = [], [], []
+    for o in np.unique(observer):
+        m = np.flatnonzero(observer == o)
+        tk, gk, ek = t[m], target[m], e[m]
+        if tk.size == 0:
+            continue
+        new_frame = np.concatenate([[True], np.diff(tk) > window])
+        sizes.append(np.diff(np.flatnonzero(np.concatenate([new_frame, [True]]))))
+        c = (~new_frame[1:]) & (gk[1:] != gk[:-1])
+        a.append(ek[:-1][c])
+        b.append(ek[1:][c])
+    n_bar = float(np.mean(np.concatenate(sizes))) if sizes else 1.0
+    x = np.concatenate(a) if a else np.zeros(0)
+    y = np.concatenate(b) if b else np.zeros(0)
+    if x.size < 10:
+        return 0.0, n_bar
+    return float(np.corrcoef(x, y)[0, 1]), n_bar
+
+
+def frame_inflation(rho_c: float, n_bar: float) -> float:
+    """Variance factor 1 + (n̄ − 1) ρ_c (≥ 1) of sightings sharing a frame (ρ_c in [0, 1])."""
+    return float(1.0 + max(n_bar - 1.0, 0.0) * float(np.clip(rho_c, 0.0, 1.0)))
