@@ -40,3 +40,5 @@
     base_frame: robot{id}/base_link # body frame = IMU frame (parent of the /tf transform)
     stabilized_frame: robot{id}/base_stabilized  # zero-roll-pitch frame (thesis §3.3.4)
     publish_tf: false               # /tf base_frame -> stabilized_frame once per estimate
+    input_poll_period: 0.01         # [s] inputs taken together this often (at most this much
+                                    #   latency; 0 = one executor wake-up per message, ~4x the CPU)

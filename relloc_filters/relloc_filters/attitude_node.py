@@ -4,7 +4,9 @@ In namespace ``/robotN``:
 
 Subscribes (best-effort, REP 2003; :class:`relloc_filters.rosinputs.InputStreams`:
 queues of rate × 2 s, messages waiting together applied in stamp order, lag and
-losses per topic in the ``<node>: inputs`` diagnostics entry)
+losses per topic in the ``<node>: inputs`` diagnostics entry; polled every
+``input_poll_period`` from a companion node ``attitude_node_inputs``, so a 1 kHz IMU
+does not cost an executor wake-up per sample)
     ``imu/data_raw`` (sensor_msgs/Imu) — gyro [rad/s] and accelerometer [m/s²] in the
     IMU frame (its orientation field is ignored); ``imu/mag`` (sensor_msgs/MagneticField)
     — magnetometer [T], same frame. The freshest magnetometer sample within
@@ -53,6 +55,8 @@ Gains are computed at start-up from the noise parameters; all logic is in
 
 from __future__ import annotations
 
+import math
+import struct
 from typing import Any
 
 import numpy as np
@@ -62,7 +66,7 @@ from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, Paramete
 from rclpy.node import Node
 from sensor_msgs.msg import Imu, MagneticField
 
-from relloc_filters import validation
+from relloc_filters import cdr, validation
 from relloc_filters.core.attitude.compensation import COMPENSATION_MODES, STATE_STALE
 from relloc_filters.core.attitude.model import AttitudeNoise
 from relloc_filters.core.attitude.service import (
@@ -85,7 +89,6 @@ from relloc_filters.rosutil import (
     callback_guard,
     guarded,
     publish_diagnostics,
-    publish_finite,
     spin,
     stamp_of,
     stamp_reference,
@@ -172,7 +175,21 @@ PARAMS: dict[str, tuple[int, Any, str, tuple[float, float] | None]] = {
         None,
     ),
     "publish_tf": (_B, False, "broadcast base_frame -> stabilized_frame on /tf", None),
+    "input_poll_period": (
+        _D,
+        0.01,
+        "[s] inputs taken together every this long (0: one executor wake-up per message)",
+        (0.0, 0.1),
+    ),
 }
+
+
+def _sample(parse: Any, msg: Any) -> cdr.Sample:
+    """``parse(msg)`` with a buffer that is no such message rejected as ``malformed``."""
+    try:
+        return parse(msg)  # type: ignore[no-any-return]
+    except (ValueError, struct.error) as exc:
+        raise validation.Rejected("malformed", str(exc)) from None
 
 
 class AttitudeNode(Node):
@@ -221,14 +238,11 @@ class AttitudeNode(Node):
         self._gyro_var = noise.gyro_noise_density**2 * fs
         self._acc_var = noise.acc_noise_density**2 * fs
         # constant covariances of the published message, converted once (1 kHz IMUs)
-        self._out = Imu()
-        self._out.angular_velocity_covariance = [
-            float(v) for v in np.eye(3).reshape(9) * self._gyro_var
-        ]
-        self._out.linear_acceleration_covariance = [
-            float(v) for v in np.eye(3).reshape(9) * self._acc_var
-        ]
+        self._gyro_cov = tuple(float(v) for v in np.eye(3).reshape(9) * self._gyro_var)
+        self._acc_cov = tuple(float(v) for v in np.eye(3).reshape(9) * self._acc_var)
         self._q_cov_src: Any = object()  # the covariance array last converted
+        self._q_cov: tuple[float, ...] = (0.0,) * 9
+        self._q_cov_finite = True
         self.pub = self.create_publisher(Imu, "imu/data", 10)
         rid = int(p["robot_id"])
         self.base_frame = frame_name(str(p["base_frame"]), rid)
@@ -236,17 +250,23 @@ class AttitudeNode(Node):
         self.tf = TfBroadcaster(self) if p["publish_tf"] else None
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         #: monitored inputs, queues of rate × MAX_STALL_S, waiting messages in stamp order
-        self.inputs = InputStreams(self)
+        self.inputs = InputStreams(self, poll_period=float(p["input_poll_period"]))
         imu_hz = max(fs, STREAM_RATE_HZ["imu"])
-        self.inputs.subscribe(Imu, "imu/data_raw", self._on_imu, rate_hz=imu_hz)
-        self.inputs.subscribe(MagneticField, "imu/mag", self._on_mag, rate_hz=imu_hz)
+        # raw: the serialized bytes (relloc_filters.cdr), no Python message objects
+        imu_stamp, mag_stamp = cdr.stamp_seconds(cdr.imu_sample), cdr.stamp_seconds(cdr.mag_sample)
+        self.inputs.subscribe(
+            Imu, "imu/data_raw", self._on_imu, rate_hz=imu_hz, stamp=imu_stamp, raw=True
+        )
+        self.inputs.subscribe(
+            MagneticField, "imu/mag", self._on_mag, rate_hz=imu_hz, stamp=mag_stamp, raw=True
+        )
         self.inputs.subscribe(Odometry, "odom", self._on_odom, rate_hz=STREAM_RATE_HZ["odom"])
         self.create_timer(1.0, self._diagnostics)
         self.get_logger().info(
             f"attitude_node: {p['filter_type']} filter, gains designed for {fs:g} Hz"
         )
 
-    def _admit(self, stream: str, msg: Any) -> tuple[float, float | None]:
+    def _admit(self, stream: str, msg: Any) -> tuple[float, float | None]:  # odometry
         """Rate budget and stamp form of one input; returns (stamp, reference time)."""
         self._budget.check(stream)
         return stamp_of(msg.header.stamp), stamp_reference(self, self._clock_check)
@@ -259,13 +279,15 @@ class AttitudeNode(Node):
             )
 
     @guarded("mag")
-    def _on_mag(self, msg: MagneticField) -> None:
-        t, now = self._admit("mag", msg)
-        f = msg.magnetic_field
+    def _on_mag(self, msg: MagneticField | bytes) -> None:
+        """One magnetometer sample: a message, or its serialized bytes (the subscription
+        is raw, :mod:`relloc_filters.cdr`)."""
+        m = _sample(cdr.mag_sample, msg)
+        self._budget.check("mag")
         self.service.on_mag(
-            t,
-            TESLA_TO_MICROTESLA * np.array([f.x, f.y, f.z], dtype=float),
-            now,
+            validation.stamp_seconds(m.sec, m.nanosec, "stamp"),
+            TESLA_TO_MICROTESLA * np.array(m.v1, dtype=float),
+            stamp_reference(self, self._clock_check),
         )
         self._log_reset()
 
@@ -277,37 +299,49 @@ class AttitudeNode(Node):
         self._log_reset()
 
     @guarded("imu")
-    def _on_imu(self, msg: Imu) -> None:
-        t, now = self._admit("imu", msg)
-        w, a = msg.angular_velocity, msg.linear_acceleration
-        gyro = np.array([w.x, w.y, w.z], dtype=float)
-        acc = np.array([a.x, a.y, a.z], dtype=float)
-        est = self.service.on_imu(t, gyro, acc, now)
+    def _on_imu(self, msg: Imu | bytes) -> None:
+        """One IMU sample (a message or its serialized bytes) in, one imu/data out.
+
+        The output is serialized here (:func:`relloc_filters.cdr.imu_bytes`): same
+        header, the estimate, the constant gyro/accelerometer covariances converted
+        once; its computed fields are checked for NaN/inf here (header and
+        acceleration are the validated input, the orientation covariance is checked
+        when it changes).
+        """
+        m = _sample(cdr.imu_sample, msg)
+        self._budget.check("imu")
+        t = validation.stamp_seconds(m.sec, m.nanosec, "stamp")
+        gyro = np.array(m.v1, dtype=float)
+        est = self.service.on_imu(
+            t, gyro, np.array(m.v2, dtype=float), stamp_reference(self, self._clock_check)
+        )
         self._log_reset()
         if est is None:
             return
-        # one outgoing message, reused (publish serialises it at once): its constant
-        # covariances are converted and validated once, not per sample (1 kHz IMUs)
-        out = self._out
-        out.header = msg.header
         x, y, z, qw = quat_wxyz_to_xyzw(est.q_wxyz).tolist()
-        o = out.orientation
-        o.x, o.y, o.z, o.w = x, y, z, qw
         cov = est.covariance
-        if cov is not self._q_cov_src:  # constant per filter mode: converted on change
+        if cov is not self._q_cov_src:  # converted (and checked) when it changes
             self._q_cov_src = cov
-            out.orientation_covariance = [0.0] * 9 if cov is None else cov.reshape(9).tolist()
+            self._q_cov = (0.0,) * 9 if cov is None else tuple(cov.reshape(9).tolist())
+            self._q_cov_finite = all(map(math.isfinite, self._q_cov))
         wc = (gyro - est.gyro_bias).tolist()
-        av = out.angular_velocity
-        av.x, av.y, av.z = wc
-        out.linear_acceleration = msg.linear_acceleration
-        if not publish_finite(self, self.pub, out, "imu_data"):
+        if not (self._q_cov_finite and all(map(math.isfinite, (x, y, z, qw, *wc)))):
             # the filter state itself went non-finite: start afresh (counted, logged)
+            callback_guard(self).reject(
+                "imu_data", validation.Rejected("non_finite_output", "estimate is NaN or inf")
+            )
+            self._q_cov_src = object()
             self.service.reset()
             self._resets_logged = self.service.resets
             raise validation.Rejected("non_finite_state", "filter state reset")
+        fields = (x, y, z, qw, *self._q_cov, *wc, *self._gyro_cov, *m.v2, *self._acc_cov)
+        self.pub.publish(cdr.imu_bytes(m.sec, m.nanosec, m.frame_id, fields))
         if self.tf is not None:
-            self.tf.send([self._stabilized_transform(stamp_of(msg.header.stamp), est.q_wxyz)])
+            self.tf.send([self._stabilized_transform(t, est.q_wxyz)])
+
+    def destroy_node(self) -> None:
+        self.inputs.destroy()
+        super().destroy_node()
 
     def _stabilized_transform(self, t: float, q_wxyz: Any) -> Any:
         """TransformStamped base_frame → stabilized_frame: the pose of {L*} in {L},

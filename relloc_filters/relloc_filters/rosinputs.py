@@ -29,6 +29,17 @@ for its inputs (``self.inputs.subscribe(Imu, "imu/data_raw", self._on_imu, rate_
 
 The executor may still hold a handler for a subscription drained this way: it
 then takes nothing and does nothing.
+
+**Polled** (``poll_period`` > 0, attitude_node at a 1 kHz IMU): the subscriptions
+belong to a companion node (``<node>_inputs``, same namespace) that no executor
+spins, and a steady-clock timer of the node drains them every ``poll_period``
+seconds. rclpy's executor costs ~300-380 µs of CPU per message it wakes up for
+(``bench/results/rclpy_floor.md``: a wait-set rebuild and a callback dispatch per
+message); a drain takes every waiting message of every input in one pass for
+~70-90 µs each (measured at load 24, 1 kHz sensor_msgs/Imu, one process). The price
+is up to ``poll_period`` of added latency. Losses are then counted from the
+publication sequence gaps only (the companion's ``message_lost`` events are not
+dispatched); a queue overflow is such a gap.
 """
 
 from __future__ import annotations
@@ -41,6 +52,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.exceptions import InvalidHandle
 from rclpy.node import Node
@@ -123,11 +135,26 @@ class InputStreams:
     Args:
         node: the node that owns the subscriptions.
         ordered: hand waiting messages of all inputs to their callbacks in stamp order.
+        poll_period: [s] > 0: polled (module docstring): the subscriptions live on a
+            companion node that no executor spins and are drained every ``poll_period``
+            of wall time; 0: every message wakes the executor.
     """
 
-    def __init__(self, node: Node, ordered: bool = True) -> None:
+    def __init__(self, node: Node, ordered: bool = True, poll_period: float = 0.0) -> None:
         self.node = node
         self.ordered = ordered
+        self.poll_period = float(poll_period)
+        self._owner: Node = node
+        if self.poll_period > 0.0:
+            self._owner = Node(
+                f"{node.get_name()}_inputs",
+                namespace=node.get_namespace(),
+                context=node.context,
+                start_parameter_services=False,
+            )
+            node.create_timer(
+                self.poll_period, self.drain, clock=Clock(clock_type=ClockType.STEADY_TIME)
+            )
         self.monitor = StreamMonitor()
         self._inputs: list[_Input] = []
         self._by_sub: dict[int, _Input] = {}
@@ -169,7 +196,7 @@ class InputStreams:
             )
 
         events = SubscriptionEventCallbacks(message_lost=on_lost)
-        sub = self.node.create_subscription(
+        sub = self._owner.create_subscription(
             msg_type,
             topic,
             on_message,  # type: ignore[arg-type]  # rclpy passes MessageInfo to 2-arg callbacks
@@ -182,8 +209,11 @@ class InputStreams:
         return sub
 
     # ------------------------------------------------------------ taking
-    def _record(self, entry: _Input, msg: Any, info: Any) -> float:
-        """Monitor one taken message; its ordering key."""
+    def _now(self) -> float:
+        return 1e-9 * float(self.node.get_clock().now().nanoseconds)
+
+    def _record(self, entry: _Input, msg: Any, info: Any, now: float) -> float:
+        """Monitor one taken message (``now``: node clock [s]); its ordering key."""
         t: float | None = None
         if entry.stamp is not None:
             try:
@@ -196,7 +226,6 @@ class InputStreams:
             src = info.get("source_timestamp")
             if src:
                 delay = time.time() - 1e-9 * float(src)
-        now = 1e-9 * float(self.node.get_clock().now().nanoseconds)
         self.monitor.record(entry.topic, t, now, seq, delay)
         return t if t is not None and math.isfinite(t) else -math.inf
 
@@ -229,7 +258,7 @@ class InputStreams:
 
     def _on_message(self, entry: _Input, msg: Any, info: Any) -> None:
         self._refresh_clock()
-        key = self._record(entry, msg, info)
+        key = self._record(entry, msg, info, self._now())
         if self._busy:
             entry.callback(msg)
             return
@@ -243,6 +272,7 @@ class InputStreams:
         if not self._drain_ok:
             return pending
         n = seq0
+        now = self._now()  # one clock reading per pass (a 1 kHz IMU: ~100 µs a call saved)
         try:
             for entry in self._inputs:
                 s = entry.sub
@@ -252,7 +282,7 @@ class InputStreams:
                         if got is None:
                             break
                         msg, info = got
-                        pending.append((self._record(entry, msg, info), n, entry, msg))
+                        pending.append((self._record(entry, msg, info, now), n, entry, msg))
                         n += 1
         except InvalidHandle:  # node being destroyed
             return pending
@@ -285,6 +315,12 @@ class InputStreams:
         pending = self._take_waiting(0)
         self._apply(pending)
         return len(pending)
+
+    def destroy(self) -> None:
+        """Destroy the companion node of polled inputs (the node's own entities are its)."""
+        if self._owner is not self.node:
+            self._owner.destroy_node()
+            self._owner = self.node
 
     # ------------------------------------------------------------ report
     def status(self) -> DiagnosticStatus:

@@ -22,6 +22,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from nav_msgs.msg import Odometry
 from rclpy.context import Context
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Imu, MagneticField
 
 from relloc_filters.attitude_node import AttitudeNode
@@ -35,12 +36,15 @@ B_BODY = 50e-6 * np.array([0.0, 0.5, -math.sqrt(0.75)])  # [T] dip 60°, heading
 
 
 class _Capture:
-    """Stands in for a node's publisher: keeps what the node publishes."""
+    """Stands in for a node's publisher: keeps what the node publishes (attitude_node
+    publishes serialized sensor_msgs/Imu: kept deserialized by rclpy)."""
 
     def __init__(self) -> None:
         self.msgs: list[Any] = []
 
     def publish(self, msg: Any) -> None:
+        if isinstance(msg, bytes):
+            msg = deserialize_message(msg, Imu)
         self.msgs.append(msg)
 
 
