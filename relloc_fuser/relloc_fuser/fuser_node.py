@@ -82,7 +82,7 @@ from sensor_msgs.msg import Imu
 from visualization_msgs.msg import Marker, MarkerArray
 
 from relloc_filters import validation
-from relloc_filters.geometry import leveling_rotation, quat_wxyz_yaw
+from relloc_filters.geometry import leveling_rotation, quat_wxyz_yaw, skew
 from relloc_filters.node_frames import (
     FUSER_NEIGHBOUR_FRAME,
     FUSER_NEIGHBOUR_ODOM,
@@ -662,6 +662,7 @@ class FuserNode(Node):
                         "fixes used as if the body were level"
                     )
                 self._stale_logged = state == ATTITUDE_STALE
+            tilt = self.attitude.tilt(t, self.attitude_timeout)
             z, R = self.converter.to_stabilized(
                 m.header.frame_id,
                 m.range,
@@ -672,14 +673,21 @@ class FuserNode(Node):
                 m.elevation_variance,
                 self.unknown_variances,
                 self.attitude.rotation(t, self.attitude_timeout),
-                self.attitude.tilt(t, self.attitude_timeout),
+                tilt,
                 self._predicted(int(m.target_id)),
                 self._relative_height(int(m.target_id), t),
             )
         except validation.Rejected as exc:
             self.rejected[f"measurement_{exc.reason}"] += 1
             return None
-        return Measurement(int(m.target_id), z, R)
+        # the levelling error's share of R (to_stabilized: [y*]x Σ_tilt [y*]x^T) is the
+        # same in this robot's fixes for seconds: the relay filter bounds it
+        # (relay.SharedErrorBound); the local filters take R as it is
+        Rc = None
+        if np.any(tilt) and self.converter.needs_attitude(m.header.frame_id):
+            Y = skew(z)
+            Rc = Y @ tilt @ Y.T
+        return Measurement(int(m.target_id), z, R, Rc)
 
     def _relative_height(self, target_id: int, t: float) -> tuple[float, float] | None:
         """(Δz [m], var [m²]) of an identified target above this robot at ``t``, or None."""

@@ -101,6 +101,8 @@ class DemoConfig:
     out: Path
     domain_id: int
     stack: str
+    #: fuser_node's ``fusion`` parameter (None: its declared default)
+    fusion: str | None = None
 
 
 def parse_args(argv: Sequence[str] | None = None) -> DemoConfig:
@@ -154,6 +156,12 @@ def parse_args(argv: Sequence[str] | None = None) -> DemoConfig:
         help="output folder; a timestamped run folder is made inside (default results/demo)",
     )
     p.add_argument(
+        "--fusion",
+        choices=("ci", "sd", "ici", "relay"),
+        default=None,
+        help="fuser_node's fusion mode (default: the node's declared default)",
+    )
+    p.add_argument(
         "--domain-id",
         type=int,
         default=None,
@@ -178,6 +186,7 @@ def parse_args(argv: Sequence[str] | None = None) -> DemoConfig:
         out=run_dir,
         domain_id=domain,
         stack=a.stack,
+        fusion=a.fusion,
     )
 
 
@@ -322,7 +331,7 @@ def team_relpose_spec(scenario: str) -> str:
 def record_topics(robot_ids: Sequence[int]) -> list[str]:
     """Topics a run records (demo and scripts/team.sh): estimates, truth, the
     track exchange, /tf and each robot's inputs."""
-    topics = ["/clock", "/relloc/tracks", "/tf", "/tf_static", "/diagnostics"]
+    topics = ["/clock", "/relloc/tracks", "/relloc/increments", "/tf", "/tf_static", "/diagnostics"]
     for rid in robot_ids:
         ns = f"/robot{rid}"
         topics += [
@@ -391,6 +400,8 @@ class Demo:
                     params.update(attitude_setup(cfg.scenario, rid))
                 elif exe == "fuser_node":
                     params.update(altitude_setup(self.robot_types))
+                    if cfg.fusion is not None:
+                        params["fusion"] = cfg.fusion
                 self._start(
                     package,
                     exe,
@@ -505,6 +516,7 @@ def run_info(cfg: DemoConfig, robot_ids: Sequence[int]) -> dict[str, Any]:
         "duration": cfg.duration,
         "rate": cfg.rate,
         "robots": list(robot_ids),
+        "fusion": cfg.fusion or "default",
         "made_by": "relloc_sim.demo",
     }
 

@@ -89,11 +89,17 @@ class Measurement:
     """A Cartesian relative position z (3,) [m] in {L} with covariance R (3, 3).
 
     ``target_id`` is the measured robot (0 for anonymous detections).
+    ``R_correlated``: the part of R (3, 3) [m²] whose error is not white but
+    shared by the observer's fixes over seconds (the levelling error of the
+    attitude, :func:`relloc_filters.rangebearing.tilt_covariance`); None = R is
+    white. The local filters use R as it is; the relay filter bounds the shared
+    part (:class:`~relloc_fuser.core.relay.SharedErrorBound`).
     """
 
     target_id: int
     z: FloatArray
     R: FloatArray
+    R_correlated: FloatArray | None = None
 
 
 @dataclass
@@ -568,7 +574,7 @@ class Fuser:
         known = [m for m in good if m.target_id != 0]
         if self.relay is not None:
             for m in known:
-                self.relay.own_sighting(t, m.target_id, m.z, m.R)
+                self.relay.own_sighting(t, m.target_id, m.z, m.R, m.R_correlated)
         by_target: dict[int, list[Measurement]] = {}
         for m in known:
             by_target.setdefault(m.target_id, []).append(m)

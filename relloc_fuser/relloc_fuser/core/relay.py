@@ -275,6 +275,66 @@ class HoldError:
         return np.maximum(self.margin * d + held, self.floor * cv)
 
 
+class SharedErrorBound:
+    """Covariance to relay an own fix with when part of its error is shared over seconds.
+
+    A fix is levelled into {L*} with the robot's attitude estimate (thesis
+    §3.3.4); the estimate's tilt error δϑ moves it by [y*]× δϑ, covariance
+    R_c = [y*]× Σ_tilt [y*]×ᵀ (:func:`relloc_filters.rangebearing.tilt_covariance`),
+    which fuser_node adds to R as if it were white. It is not: in a relay demo
+    bag (default scenario, attitude_node against the truth) the tilt error was
+    0.06-0.22° rms with an autocorrelation of 0.5-0.9 at a 5 s lag, the same
+    error in every fix the robot takes for seconds, mostly along z (a 0.2° pitch
+    error moves a fix at 5 m by 1.7 cm). The CI fuser's CV model forgets in a
+    few seconds; the relay filter, driven by odometry, averages hundreds of
+    fixes and took the shared error for white noise: z errors 1.3-3 cm,
+    ANEES 7-19 on the six pairs, 3.8-5.1 with the true attitude (in-process
+    replay of the bag through three FuserNodes).
+
+    Bound: model the shared error as exponentially correlated with variance
+    R_c and time constant τ. The mean of the fixes of a span T (rate ρ) then
+    has the shared-error variance (2τ/T)(1 − (τ/T)(1 − e^{−T/τ}))·R_c ≤
+    min(1, 2τ/T)·R_c (Gelb, *Applied Optimal Estimation*, 1974, §3.8, the
+    first-order Markov process). Relaying each fix with R + (n − 1)·R_c,
+    n = 2τρ, reports (2τ/T)·R_c for that mean, at least the true value for every
+    T: each fix carries 1/n of the shared information, the equal-weight
+    covariance intersection of the n fixes one correlation span holds
+    (Julier and Uhlmann, ACC 1997: Σ ω_i = 1 bounds any correlation). ρ is the
+    rate of this robot's own identified fixes over the last 2τ (at least 1 s
+    of history is assumed, so the first fixes are not relayed as white).
+    Without a correlated part (R_c None or 0, e.g. a fix already in
+    base_stabilized) nothing changes.
+    """
+
+    def __init__(self, correlation_time: float = 20.0) -> None:
+        self.tau = float(correlation_time)
+        self.stamps: list[float] = []
+
+    def factor(self, t: float) -> float:
+        """n = 2τρ (≥ 1) for an own fix at t, counted with it."""
+        if self.tau <= 0.0:
+            return 1.0
+        span = 2.0 * self.tau
+        if not self.stamps or t >= self.stamps[-1]:
+            self.stamps.append(float(t))
+        else:
+            bisect.insort(self.stamps, float(t))
+        newest = self.stamps[-1]
+        del self.stamps[: bisect.bisect_left(self.stamps, newest - span)]
+        k0 = bisect.bisect_left(self.stamps, t - span)
+        k1 = bisect.bisect_right(self.stamps, t)
+        history = min(span, max(t - self.stamps[0], 1.0))
+        return max(1.0, (k1 - k0) / history * span)
+
+    def covariance(self, t: float, R: FloatArray, R_correlated: FloatArray | None) -> FloatArray:
+        """R + (n − 1)·R_c (3, 3) [m²] of an own fix at t (R includes R_c once)."""
+        n = self.factor(t)
+        if R_correlated is None or not np.any(R_correlated):
+            return np.asarray(R, float)
+        Rc = 0.5 * (np.asarray(R_correlated, float) + np.asarray(R_correlated, float).T)
+        return np.asarray(R, float) + (n - 1.0) * Rc
+
+
 @dataclass
 class _Entry:
     """A robot entering (x, P given) or leaving (x None) the filter at time t."""
@@ -315,6 +375,8 @@ class RelayFilter:
             stamp minus this are dropped (``increment_late``).
         accel_psd, turn_accel_psd: noise of the extrapolation past a robot's
             last known odometry sample (the fuser's CV model, eq. 5.5).
+        tilt_correlation_time: [s] τ of :class:`SharedErrorBound` (0: fixes relayed
+            with their R as if all of it were white).
         gate_probability: sightings beyond this χ²_3 quantile are not fused.
         max_position_std: [m] a robot less certain than this leaves the filter.
     """
@@ -329,6 +391,7 @@ class RelayFilter:
         max_position_std: float = 1.0,
         snapshot_spacing: float = 0.04,
         max_step: float = 0.1,
+        tilt_correlation_time: float = 20.0,
     ) -> None:
         self.l = local_id
         self.window = window
@@ -340,6 +403,8 @@ class RelayFilter:
         self.max_step = max_step
         self.counters: Counter = Counter()
         self._own_seq = 0
+        #: own fixes' shared levelling error, bounded when they are relayed
+        self.shared_error = SharedErrorBound(tilt_correlation_time)
         self.outbox: list[Increment] = []  # own increments not yet sent
         self.forward: list[Increment] = []  # received increments to relay in the next list
         self.reset(None)
@@ -378,9 +443,19 @@ class RelayFilter:
         self._own_seq += 1
         self._own(odom_increment(self.l, self._own_seq, t, u, q))
 
-    def own_sighting(self, t: float, target: int, z: FloatArray, R: FloatArray) -> None:
-        """Own identified sighting z^{l,target} (3,) with R (3, 3) at t."""
+    def own_sighting(
+        self,
+        t: float,
+        target: int,
+        z: FloatArray,
+        R: FloatArray,
+        R_correlated: FloatArray | None = None,
+    ) -> None:
+        """Own identified sighting z^{l,target} (3,) with R (3, 3) at t; ``R_correlated``
+        (3, 3): the part of R shared with the robot's other fixes (levelling error),
+        bounded by :class:`SharedErrorBound` in the increment (here and at every peer)."""
         self._own_seq += 1
+        R = self.shared_error.covariance(t, R, R_correlated)
         self._own(sight_increment(self.l, self._own_seq, t, target, z, R))
 
     def take_outgoing(self, relay: Callable[[int], bool] | None = None) -> tuple[Increment, ...]:
