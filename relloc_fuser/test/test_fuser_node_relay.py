@@ -77,3 +77,50 @@ def test_relay_packets_out_and_in(node: FuserNode) -> None:
     node._on_increments(forged)
     rej = node.intake.rejected
     assert rej["increments_unsigned"] == 1 and rej["increments_forged"] == 1
+
+
+def test_relayed_fix_bounds_the_levelling_error(node: FuserNode) -> None:
+    """A fix in base_link levelled with an attitude of known tilt covariance: the local
+    fuser gets R with the tilt share once (rangebearing.to_stabilized), the relayed
+    increment R + (n − 1)·R_c (relay.SharedErrorBound); a fix already in
+    base_stabilized has no levelling error and is relayed with its R."""
+    from relloc_filters.geometry import skew
+    from relloc_filters.rangebearing import tilt_covariance
+    from relloc_fuser.core.relay import sight_R
+    from relloc_msgs.msg import RangeBearing
+    from sensor_msgs.msg import Imu
+
+    t0 = node.get_clock().now().nanoseconds * 1e-9
+    imu = Imu()
+    imu.header.stamp = sec_to_stamp(t0)
+    imu.orientation.w = 1.0
+    imu.orientation_covariance = [1e-5, 0, 0, 0, 1e-5, 0, 0, 0, 1e-3]
+    node._on_imu(imu)
+    o = Odometry()
+    o.header.stamp = sec_to_stamp(t0)
+    node._on_odom(o)
+    m = RangeBearing()
+    m.header.stamp = sec_to_stamp(t0 + 0.01)
+    m.header.frame_id = "robot1/base_link"
+    m.observer_id, m.target_id, m.range, m.azimuth = 1, 2, 5.0, 0.3
+    m.range_variance, m.azimuth_variance, m.elevation_variance = 1e-4, 4e-6, 4e-6
+    meas = node._measurement(m, t0 + 0.01)
+    assert meas is not None and meas.R_correlated is not None
+    Y = skew(meas.z)
+    Rc = Y @ tilt_covariance([1.0, 0, 0, 0], np.array(imu.orientation_covariance)) @ Y.T
+    np.testing.assert_allclose(meas.R_correlated, Rc, atol=1e-15)
+    assert Rc[2, 2] == pytest.approx(25.0 * 1e-5, rel=1e-6)  # (r σ_tilt)² along z
+    relay = node.fuser.relay
+    assert relay is not None
+    relay.take_outgoing()
+    node._on_rb(m)
+    (inc,) = relay.take_outgoing()
+    n = 40.0  # one fix in 1 s of assumed history, 2τ = 40 s
+    np.testing.assert_allclose(sight_R(inc), meas.R + (n - 1.0) * Rc, rtol=1e-5, atol=1e-12)
+    m.header.frame_id = "robot1/base_stabilized"
+    m.header.stamp = sec_to_stamp(t0 + 0.02)
+    stab = node._measurement(m, t0 + 0.02)
+    assert stab is not None and stab.R_correlated is None
+    node._on_rb(m)
+    (inc,) = relay.take_outgoing()
+    np.testing.assert_allclose(sight_R(inc), stab.R, rtol=1e-5, atol=1e-12)

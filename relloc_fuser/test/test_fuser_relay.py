@@ -325,3 +325,44 @@ def test_hold_error_from_the_peers_odometry() -> None:
     v = m.variance(0.2, bound)
     floor = 0.01 * bound * 0.2**3 / 3.0
     np.testing.assert_allclose(v, np.maximum(held(0.2), floor), rtol=0.5, atol=floor.max())
+
+
+def test_shared_levelling_error_bounded_in_relayed_fixes() -> None:
+    """Fixes sharing a slowly varying levelling error (a first-order Markov process,
+    τ = 10 s, σ 1.5 cm along z as a 0.17° tilt at 5 m) relayed at 6 Hz for 30 s and
+    fused as the relay filter fuses them (information sum: a static relative
+    position): the NEES of 100 runs stays inside the χ²_300/100 band with the bound
+    of :class:`~relloc_fuser.core.relay.SharedErrorBound`. Taken as white (the
+    increments' R before it; a demo bag replayed: ANEES 7-19) it is 77 (measured)."""
+    from relloc_fuser.core.relay import sight_R
+
+    rng = np.random.default_rng(7)
+    Rw = 1e-4 * np.eye(3)
+    Rc = np.diag([1e-5, 1e-5, 0.015**2])
+    tau, dt, n_fix, runs = 10.0, 1.0 / 6.0, 180, 100
+    a = math.exp(-dt / tau)
+    Lc = np.linalg.cholesky(Rc)
+    nees = {True: [], False: []}
+    for _ in range(runs):
+        c = Lc @ rng.normal(size=3)
+        fixes = []
+        for k in range(n_fix):
+            fixes.append((k * dt, c + rng.normal(size=3) * 1e-2))
+            c = a * c + math.sqrt(1 - a * a) * (Lc @ rng.normal(size=3))
+        for bounded in (True, False):
+            f = RelayFilter(1)
+            for t, e in fixes:
+                f.own_sighting(t, 2, np.array([5.0, 0.0, 0.0]) + e, Rw + Rc, Rc if bounded else None)
+            info = np.zeros((3, 3))
+            vec = np.zeros(3)
+            for inc in f.take_outgoing():
+                Ri = np.linalg.inv(sight_R(inc))
+                info += Ri
+                vec += Ri @ (np.asarray(inc.values[:3]) - [5.0, 0.0, 0.0])
+            P = np.linalg.inv(info)
+            err = P @ vec
+            nees[bounded].append(float(err @ info @ err))
+    lo, hi = chi2.ppf([0.025, 0.975], 3 * runs) / runs
+    assert np.mean(nees[True]) < hi, np.mean(nees[True])
+    assert np.mean(nees[True]) > 0.2  # conservative, not given away: 1.05 measured
+    assert np.mean(nees[False]) > 5 * hi  # white: over-confident (the bug)
