@@ -366,3 +366,27 @@ def test_shared_levelling_error_bounded_in_relayed_fixes() -> None:
     assert np.mean(nees[True]) < hi, np.mean(nees[True])
     assert np.mean(nees[True]) > 0.2  # conservative, not given away: 1.05 measured
     assert np.mean(nees[False]) > 5 * hi  # white: over-confident (the bug)
+
+
+def test_relay_monitor_survives_identified_clutter() -> None:
+    """One gated sighting among fused ones (a false detection with the slot's identity):
+    the default monitor declares divergence at once (NIS capped at 10³ in the mean of
+    20); the relay filter's (max_gated_in_window 5) keeps going, and still declares it
+    when 5 of the last 20 are gated or 5 in a row."""
+    from relloc_fuser.core.centralized import DivergenceMonitor
+
+    def run(m: DivergenceMonitor, pattern: list[bool]) -> bool:
+        return any(m.record(1e4 if g else 3.0, g) for g in pattern)
+
+    clutter = [False] * 25 + [True] + [False] * 25
+    assert run(DivergenceMonitor(), clutter)
+    assert not run(DivergenceMonitor(max_gated_in_window=5), clutter)
+    stuck = ([False] * 3 + [True]) * 6  # one pair's sightings all gated, others fused
+    assert run(DivergenceMonitor(max_gated_in_window=5), stuck)
+    assert run(DivergenceMonitor(max_gated_in_window=5), [False] * 20 + [True] * 5)
+    from relloc_fuser.core.relay import _Entry
+
+    f = RelayFilter(1, window=8.0)
+    f.head.t = 0.0
+    f._apply_entries(f.head, [_Entry(0.0, 2, np.zeros(4), np.eye(4))])
+    assert f.head.ekf is not None and f.head.ekf.monitor.max_gated_in_window == 5

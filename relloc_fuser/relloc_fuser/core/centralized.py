@@ -77,27 +77,44 @@ class DivergenceMonitor:
         window: sightings in the windowed mean NIS (3 dof each).
         nis_probability: the windowed mean NIS must stay below the χ²_{3·window}
             quantile at this probability, divided by ``window``.
+        max_gated_in_window: None (default): a gated sighting enters the windowed
+            mean at its NIS (capped at 10³), so a single one declares divergence.
+            A number k: the mean is over the fused sightings only, and k gated
+            among the last ``window`` sightings declare divergence. The relay
+            filter (core.relay) uses k = 5: its sightings include clutter that
+            carries an identity (a TDMA slot attributes whatever its receivers
+            hear to the slot's transmitter; the demo simulates 0.02 false
+            detections per slot), and with the default each such fix emptied
+            the filter (replayed demo bag: 13-14 restarts per robot in 40 s).
     """
 
     max_consecutive_gated: int = 5
     window: int = 20
     nis_probability: float = 0.9999
+    max_gated_in_window: int | None = None
     consecutive_gated: int = 0
     nis: deque = field(default_factory=deque)
+    gated: deque = field(default_factory=deque)
     counters: Counter = field(default_factory=Counter)
 
     def __post_init__(self) -> None:
         self.nis = deque(maxlen=self.window)
+        self.gated = deque(maxlen=self.window)
         self._limit = float(chi2.ppf(self.nis_probability, 3 * self.window)) / self.window
 
     def record(self, d2: float, gated: bool) -> bool:
         """One sighting's squared Mahalanobis distance; True when divergence is declared."""
         self.counters["gated" if gated else "fused"] += 1
         self.consecutive_gated = self.consecutive_gated + 1 if gated else 0
-        self.nis.append(min(d2, 1e3))
+        k = self.max_gated_in_window
+        self.gated.append(gated)
+        if k is None or not gated:
+            self.nis.append(min(d2, 1e3))
         full = len(self.nis) == self.window
-        if self.consecutive_gated >= self.max_consecutive_gated or (
-            full and float(np.mean(self.nis)) > self._limit
+        if (
+            self.consecutive_gated >= self.max_consecutive_gated
+            or (full and float(np.mean(self.nis)) > self._limit)
+            or (k is not None and sum(self.gated) >= k)
         ):
             self.counters["divergence"] += 1
             self.reset()
@@ -107,6 +124,7 @@ class DivergenceMonitor:
     def reset(self) -> None:
         self.consecutive_gated = 0
         self.nis.clear()
+        self.gated.clear()
 
 
 class CentralizedEKF:

@@ -664,7 +664,9 @@ class RelayFilter:
     def _apply_entries(self, h: _State, group: list[_Entry]) -> None:
         ekf = h.ekf
         if ekf is None:
-            ekf = CentralizedEKF(self.l, [self.l], {}, np.eye(4), DivergenceMonitor())
+            ekf = CentralizedEKF(
+                self.l, [self.l], {}, np.eye(4), DivergenceMonitor(max_gated_in_window=5)
+            )
             ekf.t = h.t
             if self.l in h.last_u:
                 ekf.set_input(
