@@ -84,11 +84,12 @@ def test_relayed_fix_bounds_the_levelling_error(node: FuserNode) -> None:
     fuser gets R with the tilt share once (rangebearing.to_stabilized), the relayed
     increment R + (n − 1)·R_c (relay.SharedErrorBound); a fix already in
     base_stabilized has no levelling error and is relayed with its R."""
+    from sensor_msgs.msg import Imu
+
     from relloc_filters.geometry import skew
     from relloc_filters.rangebearing import tilt_covariance
     from relloc_fuser.core.relay import sight_R
     from relloc_msgs.msg import RangeBearing
-    from sensor_msgs.msg import Imu
 
     t0 = node.get_clock().now().nanoseconds * 1e-9
     imu = Imu()

@@ -331,8 +331,9 @@ def test_shared_levelling_error_bounded_in_relayed_fixes() -> None:
     """Fixes sharing a slowly varying levelling error (a first-order Markov process,
     τ = 10 s, σ 1.5 cm along z as a 0.17° tilt at 5 m) relayed at 6 Hz for 30 s and
     fused as the relay filter fuses them (information sum: a static relative
-    position): the NEES of 100 runs stays inside the χ²_300/100 band with the bound
-    of :class:`~relloc_fuser.core.relay.SharedErrorBound`. Taken as white (the
+    position): the NEES of 100 runs stays below the χ²_300/100 band's upper end 3.50
+    with the bound of :class:`~relloc_fuser.core.relay.SharedErrorBound` (1.05:
+    conservative, it assumes τ = 20 s). Taken as white (the
     increments' R before it; a demo bag replayed: ANEES 7-19) it is 77 (measured)."""
     from relloc_fuser.core.relay import sight_R
 
@@ -352,7 +353,8 @@ def test_shared_levelling_error_bounded_in_relayed_fixes() -> None:
         for bounded in (True, False):
             f = RelayFilter(1)
             for t, e in fixes:
-                f.own_sighting(t, 2, np.array([5.0, 0.0, 0.0]) + e, Rw + Rc, Rc if bounded else None)
+                z = np.array([5.0, 0.0, 0.0]) + e
+                f.own_sighting(t, 2, z, Rw + Rc, Rc if bounded else None)
             info = np.zeros((3, 3))
             vec = np.zeros(3)
             for inc in f.take_outgoing():
@@ -362,7 +364,7 @@ def test_shared_levelling_error_bounded_in_relayed_fixes() -> None:
             P = np.linalg.inv(info)
             err = P @ vec
             nees[bounded].append(float(err @ info @ err))
-    lo, hi = chi2.ppf([0.025, 0.975], 3 * runs) / runs
+    hi = chi2.ppf(0.975, 3 * runs) / runs
     assert np.mean(nees[True]) < hi, np.mean(nees[True])
     assert np.mean(nees[True]) > 0.2  # conservative, not given away: 1.05 measured
     assert np.mean(nees[False]) > 5 * hi  # white: over-confident (the bug)
