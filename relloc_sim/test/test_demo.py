@@ -315,3 +315,15 @@ def test_hardware_emulation_setup_gives_mavs_a_downward_camera_and_altitudes(tmp
                 ir[name, tx] = ir.get((name, tx), 0) + int(m is not None and m.bearing_source == 1)
     assert ir["down", 1] >= 195 and ir["down", 2] >= 170
     assert ir["level", 1] <= 30 and ir["level", 2] <= 40
+
+
+def test_demo_fusion_option_and_increments_recorded() -> None:
+    """--fusion sets fuser_node's fusion (absent: the node's declared default, not
+    passed) and is kept in relloc_run.json; the bag records /relloc/increments, what
+    an in-process replay of a relay run needs."""
+    from relloc_sim.demo import parse_args, record_topics, run_info
+
+    cfg = parse_args(["--fusion", "relay", "--duration", "5"])
+    assert cfg.fusion == "relay" and run_info(cfg, [1, 2])["fusion"] == "relay"
+    assert parse_args(["--duration", "5"]).fusion is None
+    assert "/relloc/increments" in record_topics([1, 2])
