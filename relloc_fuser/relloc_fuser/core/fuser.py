@@ -83,6 +83,16 @@ FloatArray = NDArray[np.float64]
 
 _ORIGIN_COV = 1e-8 * np.eye(3)
 
+#: [s] a robot enters the relay filter only after the heaviest component of its CI
+#: mixture has led and been heading-initialised (with the hysteresis of
+#: ``Fuser._registered``) this long without a break. At start-up the
+#: registration (§5.3.5) can pass the heading test with a wrong heading for a few
+#: tenths of a second (DDS demo, relay, seed 2: 1 → 2 116° off with σ 1.7° from 1.05 s
+#: to 1.45 s); CI corrected it by the next fixes, but the relay filter, predicting
+#: robot 2 with its odometry in that frame, held it (position error growing 0.9 m/s,
+#: σ 9 mm, NEES 5000-9000) until its monitor declared divergence at 1.5 s.
+RELAY_ENTRY_SETTLE = 2.0
+
 
 @dataclass
 class Measurement:
@@ -223,6 +233,9 @@ class Fuser:
             )  # fmt: skip
         #: fuser time of the last accepted list per sender, and the peers it says it hears
         self._peers_of: dict[int, frozenset[int]] = {}
+        #: fusion="relay": per robot, the leading CI component (uid) and since when it
+        #: has been heading-initialised (RELAY_ENTRY_SETTLE)
+        self._relay_fit_since: dict[int, tuple[int, float]] = {}
 
     def check_clock(self, t: float) -> bool:
         """Watch the stamps of own inputs; True if time jumped back and the fuser was reset.
@@ -1064,8 +1077,9 @@ class Fuser:
         )
 
     def _relay_enter(self) -> None:
-        """Robots the relay filter can take over: CI estimate converged, odometry and
-        identified sightings relayed."""
+        """Robots the relay filter can take over: CI estimate heading-initialised for
+        :data:`RELAY_ENTRY_SETTLE` s, converged, odometry and identified sightings
+        relayed."""
         assert self.relay is not None and self.t is not None
         inside = set(self.relay.robots)
         thr = self.params.heading_init_var
@@ -1079,8 +1093,16 @@ class Fuser:
             ):
                 continue
             b = max(mix, key=lambda tr: tr.w)
+            if not self._registered(b):  # heading initialised, with the hysteresis
+                self._relay_fit_since.pop(rid, None)
+                continue
+            uid, since = self._relay_fit_since.get(rid, (b.uid, self.t))
+            if uid != b.uid:  # another component leads now: its own settling time
+                uid, since = b.uid, self.t
+            self._relay_fit_since[rid] = (uid, since)
             if (
-                b.heading_initialized(thr)
+                self.t - since >= RELAY_ENTRY_SETTLE
+                and b.heading_initialized(thr)
                 and b.w >= 0.9 * sum(tr.w for tr in mix)
                 and float(np.trace(b.P[:3, :3])) < 0.1
             ):
