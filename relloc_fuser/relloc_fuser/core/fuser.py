@@ -83,9 +83,10 @@ FloatArray = NDArray[np.float64]
 
 _ORIGIN_COV = 1e-8 * np.eye(3)
 
-#: [s] a robot enters the relay filter only after the heaviest component of its CI
-#: mixture has led and been heading-initialised (with the hysteresis of
-#: ``Fuser._registered``) this long without a break. At start-up the
+#: [s] a robot enters the relay filter no sooner than this after the heaviest
+#: component of its CI mixture was first heading-initialised (not "without a break":
+#: the variance hovers about the 0.003 rad² trigger, and a robot whose heading comes
+#: only with its lists, every 3.3 s in §5.4.2, dips under it for a moment). At start-up the
 #: registration (§5.3.5) can pass the heading test with a wrong heading for a few
 #: tenths of a second (DDS demo, relay, seed 2: 1 → 2 116° off with σ 1.7° from 1.05 s
 #: to 1.45 s); CI corrected it by the next fixes, but the relay filter, predicting
@@ -233,9 +234,9 @@ class Fuser:
             )  # fmt: skip
         #: fuser time of the last accepted list per sender, and the peers it says it hears
         self._peers_of: dict[int, frozenset[int]] = {}
-        #: fusion="relay": per robot, the leading CI component (uid) and since when it
-        #: has been heading-initialised (RELAY_ENTRY_SETTLE)
-        self._relay_fit_since: dict[int, tuple[int, float]] = {}
+        #: fusion="relay": per robot, when its leading CI component was first seen
+        #: heading-initialised (RELAY_ENTRY_SETTLE)
+        self._relay_fit_since: dict[int, float] = {}
 
     def check_clock(self, t: float) -> bool:
         """Watch the stamps of own inputs; True if time jumped back and the fuser was reset.
@@ -1077,9 +1078,9 @@ class Fuser:
         )
 
     def _relay_enter(self) -> None:
-        """Robots the relay filter can take over: CI estimate heading-initialised for
-        :data:`RELAY_ENTRY_SETTLE` s, converged, odometry and identified sightings
-        relayed."""
+        """Robots the relay filter can take over: CI estimate heading-initialised (first
+        :data:`RELAY_ENTRY_SETTLE` s ago or more), converged, odometry and identified
+        sightings relayed."""
         assert self.relay is not None and self.t is not None
         inside = set(self.relay.robots)
         thr = self.params.heading_init_var
@@ -1093,16 +1094,11 @@ class Fuser:
             ):
                 continue
             b = max(mix, key=lambda tr: tr.w)
-            if not self._registered(b):  # heading initialised, with the hysteresis
-                self._relay_fit_since.pop(rid, None)
+            if not b.heading_initialized(thr):
                 continue
-            uid, since = self._relay_fit_since.get(rid, (b.uid, self.t))
-            if uid != b.uid:  # another component leads now: its own settling time
-                uid, since = b.uid, self.t
-            self._relay_fit_since[rid] = (uid, since)
+            first = self._relay_fit_since.setdefault(rid, self.t)
             if (
-                self.t - since >= RELAY_ENTRY_SETTLE
-                and b.heading_initialized(thr)
+                self.t - first >= RELAY_ENTRY_SETTLE
                 and b.w >= 0.9 * sum(tr.w for tr in mix)
                 and float(np.trace(b.P[:3, :3])) < 0.1
             ):
