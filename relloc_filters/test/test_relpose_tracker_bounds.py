@@ -70,14 +70,14 @@ def test_id_flood_is_capped_and_tracked_target_survives():
         _odom(tr, 0.05 * k)
         tr.on_range_bearing(0.05 * k, 2, 3.0 + 0.05 * k, 0.2, 0.0, 0.0, 0.0, 0.0)
     assert 2 in tr.tracks
-    t0 = time.perf_counter()
+    t0 = time.thread_time()
     for k in range(5000):
         t = 2.0 + 0.001 * k
         if k % 20 == 0:
             _odom(tr, t)
             assert tr.on_range_bearing(t, 2, 5.0 + 0.5 * (t - 2.0), 0.2, 0.0, 0.0, 0.0, 0.0)
         tr.on_range_bearing(t, 100 + k, 5.0, 1.0, 0.0, 0.0, 0.0, 0.0)  # a new fake id
-    elapsed = time.perf_counter() - t0
+    elapsed = time.thread_time() - t0
     assert len(tr.tracks) <= cfg.max_targets and len(tr._pending) <= cfg.max_pending
     assert 2 in tr.tracks and tr.tracks[2].last_fix > 6.9
     c = tr.counters()
@@ -105,10 +105,10 @@ def test_prediction_gap_is_bounded_whatever_drop_after_says():
     tr = RelPoseTracker(cfg)
     _odom(tr, 0.0)
     tr.on_range_bearing(0.0, 2, 3.0, 0.2, 0.0, 0.0, 0.0, 0.0)
-    t0 = time.perf_counter()
+    t0 = time.thread_time()
     _odom(tr, 5e4)  # a stamp far ahead: the target is dropped, not predicted 5e5 steps
     est = tr.estimates()
-    assert time.perf_counter() - t0 < 5.0
+    assert time.thread_time() - t0 < 5.0
     assert est == [] and tr.counters()["accepted_dropped_silent"] == 1
     assert all(math.isfinite(v) for v in tr.u)
 
@@ -123,7 +123,7 @@ def test_filter_prediction_cost_is_bounded():
     for kind in ("iekf", "ekf", "se3"):
         f = make_filter(TrackerConfig(filter_type=kind), 0.0, np.zeros(8), np.eye(8))
         f.set_input(np.array([0.5, 0.0, 0.0, 0.1]) if kind != "se3" else np.zeros(6))
-        t0 = time.perf_counter()
+        t0 = time.thread_time()
         f.predict(3600.0)  # one hour: 36 000 steps of 0.1 s before
-        assert time.perf_counter() - t0 < 2.0, kind
+        assert time.thread_time() - t0 < 2.0, kind
         assert np.all(np.isfinite(f.state())) and np.all(np.isfinite(f.covariance()))

@@ -144,13 +144,14 @@ def test_tracks_handshake_flood_and_replays(key_file: Path) -> None:
         assert node.intake.accepted[2] == 3 and node.intake.rejected["replayed"] == 3
 
         # flood: 512-track forged lists as robot 2, 100 per genuine list
+        # CPU time of this thread, not wall time: a loaded machine deschedules us
         n_flood, n_genuine, cost = 0, 0, 0.0
         big = forged_bytes(512, 2, now_of(node), 10**6)
         for _ in range(5):
             for _ in range(100):
-                c0 = time.perf_counter()
+                c0 = time.thread_time()
                 node._on_tracks(big)
-                cost += time.perf_counter() - c0
+                cost += time.thread_time() - c0
                 n_flood += 1
             feed(node)
             node._on_tracks(peer.list_bytes(now_of(node)))
@@ -160,11 +161,11 @@ def test_tracks_handshake_flood_and_replays(key_file: Path) -> None:
         assert cost / n_flood < 2e-3, cost / n_flood  # peek + checks, no deserialization
         # the same as compact tracks (not in the leading count): refused by their size
         small = forged_bytes(512, 2, now_of(node), 10**6 + 1, compact=True)
-        c0 = time.perf_counter()
+        c0 = time.thread_time()
         for _ in range(100):
             node._on_tracks(small)
         assert node.intake.rejected["too_many"] == n_flood + 100
-        assert (time.perf_counter() - c0) / 100 < 2e-3
+        assert (time.thread_time() - c0) / 100 < 2e-3
         # small forged lists pass the size check and cost one HMAC each
         for k in range(20):
             node._on_tracks(forged_bytes(3, 2, now_of(node), 2 * 10**6 + k))
