@@ -10,7 +10,7 @@
     clutter_density: 0.001       # λ [1/m^3]
     broadcast_rate: 1.0          # [Hz] track list on /relloc/tracks
     publish_rate: 10.0           # [Hz] relloc/estimates, relloc/markers
-    fusion: ci                   # ci (eq. 5.10) | sd (eq. 5.9) | ici (inverse CI, Noack 2017) | relay (issue 16)
+    fusion: relay                # relay (issue 16: CI + measurement relay) | ci (eq. 5.10) | sd (eq. 5.9) | ici (inverse CI, Noack 2017)
     relay_rate: 10.0             # [Hz] increment packets on /relloc/increments (fusion relay)
     local_update: ekf            # ekf (eq. 5.4) | iekf (thesis §4.3.2)
     heading_init_var: 0.003      # [rad^2] registration trigger (§5.3.5)

@@ -179,7 +179,7 @@ _PARAMETERS: list[tuple[str, object, str, object]] = [
     ),
     (
         "fusion",
-        _LIB.fusion,
+        "relay",  # the node's default (measured over DDS, README); the library's is CI
         "fusion of peer tracks: 'ci' (eq. 5.10), 'sd' (eq. 5.9), 'ici' (inverse CI) or "
         "'relay' (CI plus the measurement relay on /relloc/increments, issue 16)",
         None,
