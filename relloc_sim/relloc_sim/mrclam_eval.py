@@ -1095,7 +1095,8 @@ def summarize(
         ),
         "ground_truth_use": [
             "calibration of noise figures (odometry latency and PSD, range/bearing "
-            "noise models and their AR(1) correlation)",
+            "noise models, their AR(1) correlation and their correlation within a camera "
+            "frame) on the calibration data the protocol names, never on the data scored",
             "error metrics (all)",
             "SLAM start frame placed in the room at the Vicon start pose (absolute metric only)",
             "dead-reckoning baseline starts at the Vicon start pose",
@@ -1529,12 +1530,14 @@ def protocol_table(runs: list[Protocol], summaries: dict[str, dict[str, Any]]) -
         lines.append(
             f"| {label} | " + " | ".join(g(summaries[p.name], cfg, part, key) for p in runs) + " |"
         )
+
+    def div(s: dict[str, Any]) -> str:
+        c = s["counters"].get("centralized", {})
+        return str(c.get("divergences", "—")) if c.get("fused", 0) else "—"
+
     lines += [
         "| centralized divergences detected | "
-        + " | ".join(
-            str(summaries[p.name]["counters"].get("centralized", {}).get("divergences", "—"))
-            for p in runs
-        )
+        + " | ".join(div(summaries[p.name]) for p in runs)
         + " |",
         "",
     ]
