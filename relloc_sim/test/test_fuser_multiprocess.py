@@ -13,6 +13,8 @@ robots moving on circles; three installed ``fuser_node`` executables run in
 
 from __future__ import annotations
 
+import collections
+import itertools
 import math
 import sys
 import time
@@ -35,12 +37,23 @@ N = 3
 FEEDER = Path(__file__).with_name("fuser_feeder.py")
 
 
+def _stamp(m) -> float:
+    return m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
+
+
 class Watcher:
-    """Collects estimates, truth and the senders seen on /relloc/tracks."""
+    """Collects estimates, truth and the senders seen on /relloc/tracks.
+
+    Errors compare an estimate with the truth at the estimate's stamp (interpolated in
+    the feeder's 10 Hz truth), not with the truth that arrived last: on a loaded
+    machine those are from different times, and the robots move.
+    """
 
     def __init__(self, node) -> None:
         self.est: dict[int, RelativePoseArray] = {}
-        self.truth: dict[int, Odometry] = {}
+        self.truth: dict[int, collections.deque[tuple[float, np.ndarray]]] = {
+            r: collections.deque(maxlen=300) for r in range(1, N + 1)
+        }
         self.senders: dict[int, tuple[int, float]] = {}
         qos_tracks = 10
         for r in range(1, N + 1):
@@ -51,7 +64,7 @@ class Watcher:
                 10,
             )
             node.create_subscription(
-                Odometry, f"/robot{r}/truth", lambda m, r=r: self.truth.__setitem__(r, m), 10
+                Odometry, f"/robot{r}/truth", lambda m, r=r: self._on_truth(r, m), 10
             )
         node.create_subscription(TrackListMsg, "/relloc/tracks", self._on_tracks, qos_tracks)
         self.diag: dict[str, dict[str, str]] = {}
@@ -68,24 +81,43 @@ class Watcher:
     def _on_tracks(self, m: TrackListMsg) -> None:
         self.senders[m.sender_id] = (m.sequence, time.monotonic())
 
-    def _world(self, r: int) -> np.ndarray | None:
-        m = self.truth.get(r)
-        if m is None:
-            return None
+    def _on_truth(self, r: int, m: Odometry) -> None:
         q = m.pose.pose.orientation
-        return np.array(
+        pose = np.array(
             [m.pose.pose.position.x, m.pose.pose.position.y, 2.0 * math.atan2(q.z, q.w)]
         )
+        self.truth[r].append((_stamp(m), pose))
+
+    def _world(self, r: int, t: float) -> np.ndarray | None:
+        """Robot r's world pose (x, y, θ) at stamp t, interpolated between the truth
+        samples around t (extrapolated up to 0.2 s past the last); None if not covered."""
+        hist = self.truth.get(r)
+        if not hist or len(hist) < 2 or t > hist[-1][0] + 0.2:
+            return None
+        pairs = list(itertools.pairwise(hist))
+        if t > hist[-1][0]:
+            pairs = pairs[-1:]  # extrapolated from the last two samples
+        else:
+            pairs = [q for q in pairs if q[0][0] <= t <= q[1][0]]
+        for (t0, a), (t1, b) in pairs:
+            if 0.0 < t1 - t0 < 0.5:
+                f = (t - t0) / (t1 - t0)
+                dth = math.remainder(b[2] - a[2], 2.0 * math.pi)
+                return np.array([*(a[:2] + f * (b[:2] - a[:2])), a[2] + f * dth])
+        return None
 
     def errors(self, l: int) -> dict[int, tuple[float, float, int]]:
         """Per target: (position error [m], heading error [rad], status) of fuser l."""
         out = {}
         arr = self.est.get(l)
-        gl = self._world(l)
-        if arr is None or gl is None:
+        if arr is None:
+            return out
+        t = _stamp(arr)
+        gl = self._world(l, t)
+        if gl is None:
             return out
         for p in arr.poses:
-            gi = self._world(p.target_id)
+            gi = self._world(p.target_id, t)
             if gi is None:
                 continue
             d = gi[:2] - gl[:2]
