@@ -121,12 +121,22 @@ def header_stamp(msg: Any) -> float:
     return float(s.sec) + 1e-9 * float(s.nanosec)
 
 
+def _arrival(info: Any, n: int) -> tuple[int, int]:
+    """(reception time [ns] of the middleware's message info or 0, take order n)."""
+    rx = info.get("received_timestamp") if info else None
+    return (int(rx) if rx else 0, n)
+
+
 @dataclass
 class _Input:
     sub: Subscription
     topic: str
     callback: Callable[[Any], object]
     stamp: Callable[[Any], float] | None
+
+
+#: a message taken and not yet applied: (stamp key [s], arrival, its input, the message)
+_Pending = tuple[float, tuple[int, int], _Input, Any]
 
 
 class InputStreams:
@@ -263,12 +273,12 @@ class InputStreams:
             entry.callback(msg)
             return
         if not self.ordered:
-            self._apply([(key, 0, entry, msg)])
+            self._apply([(key, _arrival(info, 0), entry, msg)])
             return
-        self._apply([(key, 0, entry, msg), *self._take_waiting(1)])
+        self._apply([(key, _arrival(info, 0), entry, msg), *self._take_waiting(1)])
 
-    def _take_waiting(self, seq0: int) -> list[tuple[float, int, _Input, Any]]:
-        pending: list[tuple[float, int, _Input, Any]] = []
+    def _take_waiting(self, seq0: int) -> list[_Pending]:
+        pending: list[_Pending] = []
         if not self._drain_ok:
             return pending
         n = seq0
@@ -282,7 +292,8 @@ class InputStreams:
                         if got is None:
                             break
                         msg, info = got
-                        pending.append((self._record(entry, msg, info, now), n, entry, msg))
+                        key = self._record(entry, msg, info, now)
+                        pending.append((key, _arrival(info, n), entry, msg))
                         n += 1
         except InvalidHandle:  # node being destroyed
             return pending
@@ -292,12 +303,17 @@ class InputStreams:
         self.drained += len(pending)
         return pending
 
-    def _apply(self, pending: list[tuple[float, int, _Input, Any]]) -> None:
+    def _apply(self, pending: list[_Pending]) -> None:
         if not _has_time_jump(p[0] for p in pending):
             pending.sort(key=lambda p: (p[0], p[1]))
-        # else: two timelines in one batch (bag loop, simulator restart, a garbage
-        # stamp): kept in the order taken, so the estimators' time-jump and
-        # stale-stamp checks see them as they came
+        elif all(p[1][0] > 0 for p in pending):
+            # two timelines in one batch (bag loop, simulator restart, a garbage stamp):
+            # in the order they arrived (the middleware's reception time), so the
+            # estimators' time-jump and stale-stamp checks see them as they came. The
+            # order taken is per subscription: a 10 ms poll of a bag loop handed
+            # attitude_node imu 2003, 1000, then mag 2003, 1000 — two resets for one jump
+            pending.sort(key=lambda p: p[1])
+        # else (no reception times): kept in the order taken
         self._busy = True
         try:
             for _, _, entry, msg in pending:
