@@ -48,6 +48,7 @@ from .core.calibration import (
     MeasurementModel,
     NodeCalibration,
     default_calibration_path,
+    load_calibration_files,
 )
 from .core.driver import DriverCore, SerialLink
 from .core.protocol import Configuration, MeasurementReport
@@ -327,17 +328,9 @@ class SensorNode(Node):
         return NodeCalibration.load(cand)
 
     def _load_per_node(self, entries: list[str], node_ids: list[int]) -> dict[int, NodeCalibration]:
-        out: dict[int, NodeCalibration] = {}
-        for e in entries:
-            if not e.strip():
-                continue
-            nid_s, sep, path = e.partition("=")
-            if not sep or not nid_s.strip().isdigit():
-                raise ValueError(f"calibration_files entry {e!r} is not 'id=path'")
-            nid = int(nid_s)
-            if nid not in node_ids:
-                self.get_logger().warn(f"calibration for node {nid} which is not in node_ids")
-            out[nid] = NodeCalibration.load(path.strip())
+        out = load_calibration_files(entries)
+        for nid in sorted(set(out) - set(node_ids)):
+            self.get_logger().warn(f"calibration for node {nid} which is not in node_ids")
         return out
 
     def stop(self) -> None:
