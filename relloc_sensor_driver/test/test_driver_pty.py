@@ -143,6 +143,7 @@ def test_reconnect_after_unplug(link):
         run_core(core, 1.5)
         n1 = len(out)
         assert n1 > 15 and core.link.is_open
+        missed_before = core.scheduler.stats.missed_slots
         with et.lock:
             link.unplug()
             emu.drop_pending()
@@ -150,6 +151,7 @@ def test_reconnect_after_unplug(link):
         assert not core.link.is_open and core.link.disconnects == 1
         run_core(core, 0.5)  # port absent: open attempts fail with back-off
         assert core.link.open_failures >= 2
+        missed_unplugged = core.scheduler.stats.missed_slots - missed_before
         with et.lock:
             link.plug()
         run_core(core, 5.0, until=lambda: len(out) > n1 + 15)
@@ -157,8 +159,9 @@ def test_reconnect_after_unplug(link):
     assert len(out) > n1 + 15
     cycles = [m.cycle for m in out]
     assert cycles[-1] > cycles[n1 - 1] + 10  # schedule kept running, counters continue
-    # the ~15 slots that passed while unplugged are not "missed" sync slots
-    assert core.scheduler.stats.missed_slots <= 3
+    # the ~15 slots that passed while unplugged are not "missed" sync slots (counted over
+    # the unplugged time only: beside two full test suites the plugged time missed 12)
+    assert missed_unplugged <= 3, core.scheduler.stats
 
 
 def test_emulator_geometry_callback_api():
