@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import math
+import queue
 import threading
 import time
 from collections import Counter
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -29,19 +31,36 @@ GEO = geometry_from_dict(DEFAULT_GEOMETRY)
 
 
 class EmulatorThread:
-    """Runs a NetworkEmulator on a PtyLink in a background thread."""
+    """Runs a NetworkEmulator on a PtyLink in a background thread.
+
+    The test changes the emulator or the link only through :meth:`call`, which runs
+    the change in this thread between two pump iterations. (A lock shared with the
+    test thread starved it: this thread re-takes a released lock before the waiting
+    thread wakes, so ``with lock:`` waited 0.9 s median, 6 s max, on an idle machine,
+    and the driver core, not stepped meanwhile, counted those slots as missed.)
+    """
 
     def __init__(self, emu: NetworkEmulator, link: PtyLink) -> None:
         self.emu, self.link = emu, link
         self.stop = threading.Event()
-        self.lock = threading.Lock()
+        self._calls: queue.SimpleQueue[tuple[Callable[[], None], threading.Event]] = (
+            queue.SimpleQueue()
+        )
         self.thread = threading.Thread(target=self._run, daemon=True)
+
+    def call(self, fn: Callable[[], None], timeout: float = 5.0) -> None:
+        """Run ``fn`` in the emulator thread and wait until it has run."""
+        done = threading.Event()
+        self._calls.put((fn, done))
+        assert done.wait(timeout), "emulator thread did not run the call"
 
     def _run(self) -> None:
         while not self.stop.is_set():
-            with self.lock:
-                plugged = pump(self.emu, self.link, 0.002, time.monotonic)
-            if not plugged:
+            while not self._calls.empty():
+                fn, done = self._calls.get()
+                fn()
+                done.set()
+            if not pump(self.emu, self.link, 0.002, time.monotonic):
                 time.sleep(0.002)
 
     def __enter__(self) -> EmulatorThread:
@@ -143,25 +162,19 @@ def test_reconnect_after_unplug(link):
         run_core(core, 1.5)
         n1 = len(out)
         assert n1 > 15 and core.link.is_open
-        missed_before = core.scheduler.stats.missed_slots
-        with et.lock:
-            link.unplug()
-            emu.drop_pending()
+        et.call(lambda: (link.unplug(), emu.drop_pending()))
         run_core(core, 1.0, until=lambda: not core.link.is_open)
         assert not core.link.is_open and core.link.disconnects == 1
         run_core(core, 0.5)  # port absent: open attempts fail with back-off
         assert core.link.open_failures >= 2
-        missed_unplugged = core.scheduler.stats.missed_slots - missed_before
-        with et.lock:
-            link.plug()
+        et.call(link.plug)
         run_core(core, 5.0, until=lambda: len(out) > n1 + 15)
     assert core.link.is_open and core.link.connects == 2
     assert len(out) > n1 + 15
     cycles = [m.cycle for m in out]
     assert cycles[-1] > cycles[n1 - 1] + 10  # schedule kept running, counters continue
-    # the ~15 slots that passed while unplugged are not "missed" sync slots (counted over
-    # the unplugged time only: beside two full test suites the plugged time missed 12)
-    assert missed_unplugged <= 3, core.scheduler.stats
+    # the ~15 slots that passed while unplugged are not "missed" sync slots
+    assert core.scheduler.stats.missed_slots <= 3, core.scheduler.stats
 
 
 def test_emulator_geometry_callback_api():
