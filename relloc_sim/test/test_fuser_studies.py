@@ -216,3 +216,19 @@ def test_consistency_ici_dropout_small() -> None:
         assert ss, i
         assert np.mean([s.nees for s in ss]) < hi, i
         assert max(abs(s.err[3]) for s in ss) < 0.05, i
+
+
+@pytest.mark.parametrize("seed", [3, 14])
+def test_registration_never_copies_an_unknown_heading(seed: int) -> None:
+    """§5.3.5 at start-up (demo scenario, 1 Hz lists): a track's heading is set only from a
+    known one. Seeds 3 and 14 once had fuser 1 copy robot 3's random birth heading of robot 2
+    over its own half-converged track: 1 → 2 locked 104° / 135° off at σ 0.3° from t = 1.6 s."""
+    res = run_scenario(
+        "demo_3robots", seed, Exchange(default_rate=1.0), t_end=4.0, record_every=0.05
+    )
+    init = [s for s in res.samples if s.initialized]
+    assert {(s.l, s.i) for s in init} >= {(1, 2), (2, 1)}
+    for s in init:
+        # a heading that says it is known is within 5σ (and 5° for the linearisation)
+        bound = 5.0 * np.sqrt(s.var[3]) + np.radians(5.0)
+        assert abs(s.err[3]) < bound, (s.t, s.l, s.i, np.degrees(s.err[3]))

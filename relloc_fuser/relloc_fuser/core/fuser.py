@@ -1402,7 +1402,9 @@ class Fuser:
         inlier robot r that is not initialized (:meth:`_registered`, with
         hysteresis) to that of x̃ ⊕ x^{i,r}, and the
         heading mean of every non-initialized communicated track x^{i,r} to
-        that of ⊖x̃ ⊕ x^{l,r} (for r = l: −θ̃). Only means change, as the
+        that of ⊖x̃ ⊕ x^{l,r} (for r = l: −θ̃), each only from a side whose
+        heading is known (the thesis does not say; a random birth heading
+        carries nothing to copy). Only means change, as the
         thesis says; the covariances stay large, and the fusion that follows
         turns the now well-linearised equivalent measurements into heading
         information. Returns True on success.
@@ -1439,18 +1441,23 @@ class Fuser:
                 tr.velocity_stamp = tr.last_update
             self.mixtures[i] = [tr]
             rep.births += 1
+        # a heading is copied across only from a side that knows it: a frame origin,
+        # a registered local track, an initialized communicated one. Copying the
+        # random birth heading of an uninitialized one (§5.3.1) over a half-converged
+        # track set it 76-137° off, and the fusion that followed locked it there
+        # (σ 0.3°): 7 of 30 seeds of the demo scenario, in-process, at t ≈ 1.6 s.
         for lk, ck in s.inliers:
-            if lk >= 0:
-                ltr = local_tracks[lk]
-                if not self._registered(ltr):
-                    g_c = np.zeros(4) if ck < 0 else comm[ck].x[:4]
-                    ltr.x[THETA] = pose_compose(g, g_c)[3]
-            if ck >= 0:
-                c = comm[ck]
-                if not c.heading_initialized(thr):
-                    g_l = np.zeros(4) if lk < 0 else local_tracks[lk].x[:4]
-                    c.x[THETA] = pose_compose(pose_inverse(g), g_l)[3]
-                    adjusted.add(ck)
+            ltr = local_tracks[lk] if lk >= 0 else None
+            c = comm[ck] if ck >= 0 else None
+            local_known = ltr is None or self._registered(ltr)
+            comm_known = c is None or c.heading_initialized(thr)
+            if ltr is not None and not local_known and comm_known:
+                g_c = np.zeros(4) if c is None else c.x[:4]
+                ltr.x[THETA] = pose_compose(g, g_c)[3]
+            if c is not None and not comm_known and local_known:
+                g_l = np.zeros(4) if ltr is None else ltr.x[:4]
+                c.x[THETA] = pose_compose(pose_inverse(g), g_l)[3]
+                adjusted.add(ck)
         # uninitialized local tracks of i that were not inliers (other hypotheses)
         for tr in self.mixtures.get(i, []):
             if not self._registered(tr) and np.linalg.norm(tr.x[:3] - g[:3]) < 3.0 * (
