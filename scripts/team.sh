@@ -56,7 +56,7 @@ RUN="$OUT/$(date +%Y%m%d-%H%M%S)"
 LOGDIR="${LOGDIR:-$RUN/logs}"
 mkdir -p "$RUN" "$LOGDIR"
 # each robot's attitude_node configured for the simulated IMU (not the shipped BROAD figures)
-team_py attitude-params "$RUN/attitude_params.yaml" "${RUNARGS[@]}"
+team_py params "$RUN/team_params.yaml" "${RUNARGS[@]}"
 echo "[team] scenario $SCENARIO, robots $IDS, ROS_DOMAIN_ID=$ROS_DOMAIN_ID, run folder $RUN, logs in $LOGDIR"
 
 # shellcheck disable=SC1091
@@ -83,7 +83,7 @@ for id in $IDS; do
   done
   relloc_spawn "$LOGDIR/robot$id.log" "$ROOT/scripts/robot.sh" --id "$id" \
     --nodes attitude,relpose,fuser --sim-time --log-dir "$LOGDIR/robot$id" \
-    --params "$RUN/attitude_params.yaml" "${extra[@]}"
+    --params "$RUN/team_params.yaml" "${extra[@]}"
 done
 relloc_spawn "$LOGDIR/sim_node.log" "$ROOT/install/relloc_sim/lib/relloc_sim/sim_node" --ros-args \
   -p "scenario:=$SCENARIO" -p "seed:=$SEED" -p "rate_factor:=$RATE" \

@@ -498,10 +498,15 @@ class RelativePoseNode(Node):
         self.create_timer(1.0, self._diagnostics)
         # every parameter is read-only except publish_rate and the tracker's LIVE_FIELDS
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        holo = ",".join(str(i) for i in cfg["holonomic_target_ids"]) or "none"
+
+        def ids(v: Any) -> str:
+            return ",".join(str(i) for i in v) or "none"
+
+        c = self.tracker.cfg
         self.get_logger().info(
             f"relative_pose_node: filter {cfg['filter_type']}, frame {self.frame_id}, "
-            f"holonomic targets {holo}"
+            f"holonomic targets {ids(cfg['holonomic_target_ids'])}, "
+            f"altitude ids {ids(c.altitude_ids)}, ground ids {ids(c.ground_ids)}"
         )
 
     # ----------------------------------------------------------- parameters

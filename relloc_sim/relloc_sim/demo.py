@@ -304,14 +304,22 @@ def attitude_setup(scenario: str, rid: int) -> dict[str, Any]:
     return out
 
 
-def attitude_params_yaml(scenario: str, robot_ids: Sequence[int]) -> str:
-    """A ROS params file with :func:`attitude_setup` for each robot's attitude_node
-    (keys ``/robot<N>/attitude_node``), for scripts/team.sh."""
+def team_params_yaml(scenario: str, robot_ids: Sequence[int]) -> str:
+    """A ROS params file for scripts/team.sh: :func:`attitude_setup` for each robot's
+    attitude_node and :func:`altitude_setup` for its relative_pose_node and fuser_node
+    (keys ``/robot<N>/<node>``), as the demo sets them."""
+    types = scenario_robot_types(scenario, robot_ids)
+    per_node = {
+        "attitude_node": lambda rid: attitude_setup(scenario, rid),
+        "relative_pose_node": lambda rid: altitude_setup(types),
+        "fuser_node": lambda rid: altitude_setup(types),
+    }
     lines = []
     for rid in robot_ids:
-        lines += [f"/robot{rid}/attitude_node:", "  ros__parameters:"]
-        for k, v in attitude_setup(scenario, rid).items():
-            lines.append(f"    {k}: {str(v).lower() if isinstance(v, bool) else repr(v)}")
+        for node, params in per_node.items():
+            lines += [f"/robot{rid}/{node}:", "  ros__parameters:"]
+            for k, v in params(rid).items():
+                lines.append(f"    {k}: {str(v).lower() if isinstance(v, bool) else repr(v)}")
     return "\n".join(lines) + "\n"
 
 
@@ -611,9 +619,9 @@ class _OneLineParser(argparse.ArgumentParser):
 
 def _team_parser() -> argparse.ArgumentParser:
     p = _OneLineParser(prog="team.sh", add_help=False)
-    p.add_argument("step", choices=("plan", "attitude-params", "finish"))
+    p.add_argument("step", choices=("plan", "params", "finish"))
     p.add_argument(
-        "path", nargs="?", default=None, help="finish: the bag; attitude-params: the file to write"
+        "path", nargs="?", default=None, help="finish: the bag; params: the file to write"
     )
     p.add_argument("--scenario", required=True)
     p.add_argument("--duration", type=float, required=True)
@@ -628,7 +636,7 @@ def team_main(argv: Sequence[str] | None = None) -> int:
     ``plan --scenario S --duration D --seed K --rate X``: check the arguments (one
     line on stderr and exit 2 if wrong, before anything starts) and print the
     shell lines ``IDS=…``, ``SPEC=…`` (:func:`team_relpose_spec`) and ``TOPICS=…``.
-    ``attitude-params --scenario S --out FILE``: write :func:`attitude_params_yaml`.
+    ``params --scenario S --out FILE``: write :func:`team_params_yaml`.
     ``finish BAG --scenario …``: store the run description beside the bag and
     print the demo's tables (:func:`evaluate`, into the bag's parent folder).
     """
@@ -644,10 +652,10 @@ def team_main(argv: Sequence[str] | None = None) -> int:
         print(f"SPEC='{team_relpose_spec(a.scenario)}'")
         print(f"TOPICS='{' '.join(record_topics(ids))}'")
         return 0
-    if a.step == "attitude-params":
+    if a.step == "params":
         if a.path is None:
-            p.exit(2, "team.sh: error: attitude-params needs the output file\n")
-        Path(a.path).write_text(attitude_params_yaml(a.scenario, ids))
+            p.exit(2, "team.sh: error: params needs the output file\n")
+        Path(a.path).write_text(team_params_yaml(a.scenario, ids))
         return 0
     if a.path is None:
         p.exit(2, "team.sh: error: finish needs the bag folder\n")

@@ -82,12 +82,16 @@ def test_team_script_runs_and_leaves_nothing(tmp_path: Path) -> None:
     relpose_3 = (tmp_path / "robot3" / "relative_pose_node.log").read_text()
     assert "holonomic targets 3" in relpose_1, relpose_1
     assert "holonomic targets none" in relpose_3, relpose_3
+    # and knows the altitudes as in the demo (MAV: its altimeter, UGVs: on the ground)
+    assert "altitude ids 3, ground ids 1,2" in relpose_1, relpose_1
     # it recorded a bag and printed the demo's tables for it, one per estimator
     (run,) = (tmp_path / "runs").iterdir()
     assert (run / "bag" / "metadata.yaml").is_file() and (run / "summary.png").is_file()
     assert "## fuser_node (distributed fuser" in out, out
     assert "## relative_pose_node (IEKF" in out, out
     assert (run / "metrics.md").read_text().split("\n## ")[0].strip() in out
+    params = (run / "team_params.yaml").read_text()
+    assert "/robot2/fuser_node:\n  ros__parameters:\n    altitude_ids: [3]\n" in params, params
 
 
 @pytest.mark.parametrize(
