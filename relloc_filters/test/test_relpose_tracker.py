@@ -198,3 +198,78 @@ def test_tracking_needs_a_forward_speed_beyond_its_uncertainty():
     assert 0.05 < e.x[4] < 2.0 * np.sqrt(e.P[4, 4])
     assert e.status == STATUS_UNOBSERVABLE
     assert any("v_ix = 0" in r for r in e.report.reasons)
+
+
+def _own_poses_by_steps(hist, ts):
+    """Independent reference: integrate the own motion from ts[0] sample by sample with
+    gamma_matrix (the input of sample k from its stamp on; before the first, the first)."""
+    from relloc_filters.core.relpose.model import E3, gamma_matrix
+    from relloc_filters.geometry import rot_z
+
+    def u_at(t):
+        u = hist[0][1]
+        for tu, uu in hist:
+            if tu <= t:
+                u = uu
+        return u
+
+    p, psi, a = np.zeros(3), 0.0, float(ts[0])
+    out = []
+    for t in ts:
+        for b in [*(tu for tu, _ in hist if a < tu < t), float(t)]:
+            u, dt = u_at(a), b - a
+            if dt > 0.0:
+                p = p + rot_z(psi) @ gamma_matrix(u[3] * E3, dt) @ u[:3]
+                psi += float(u[3]) * dt
+            a = b
+        out.append((p.copy(), psi))
+    return out
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_own_poses_equal_step_by_step_integration(seed):
+    """The own poses of an initialisation/heading window (one step from the stored pose
+    of the sample before each time) equal integrating the odometry from the window's
+    first time sample by sample, also for times before the first or after the last sample
+    and with repeated stamps."""
+    rng = np.random.default_rng(seed)
+    tr = RelPoseTracker()
+    hist = []
+    t = 50.0
+    for _ in range(40):
+        t += float(rng.choice([0.0, 0.01, 0.05, 0.12]))
+        v, w = rng.normal(0.0, 1.0, 3), rng.normal(0.0, 0.8, 3)
+        assert tr.on_odom(t, v, w)
+        hist.append((t, tr.u.copy()))
+    ts = np.sort(rng.uniform(t - 3.5, t + 0.3, 25))
+    ref = _own_poses_by_steps(hist[-len(tr._u_hist) :], ts)
+    for (p, psi), (p_ref, psi_ref) in zip(tr._own_poses(ts), ref, strict=True):
+        np.testing.assert_allclose(p, p_ref, atol=1e-12)
+        assert abs(psi - psi_ref) < 1e-12
+
+
+@pytest.mark.parametrize("kind", ["iekf", "ekf", "ssiekf", "se3"])
+def test_filter_copy_is_independent(kind):
+    """RelPoseFilter.copy (arrays copied, numbers shared, the rest deep-copied): the
+    copy evolves like the original would and leaves the original untouched."""
+    from relloc_filters.core.relpose.base import initial_state
+    from relloc_filters.core.relpose.tracker import make_filter
+
+    x0, P0 = initial_state([3.0, 1.0, 0.2], 1e-2 * np.eye(3), theta0=0.4, var_theta=0.1)
+    f = make_filter(TrackerConfig(filter_type=kind), 0.0, x0, P0)
+    f.set_input([0.3, 0.0, 0.0, 0.1])
+    before = (f.state().copy(), f.covariance().copy(), f.t)
+    c = f.copy()
+    c.set_input([0.5, 0.1, 0.0, -0.2])
+    c.predict(0.5)
+    c.update_position(0.5, [3.1, 1.2, 0.2], 1e-3 * np.eye(3))
+    np.testing.assert_array_equal(f.state(), before[0])
+    np.testing.assert_array_equal(f.covariance(), before[1])
+    assert f.t == before[2]
+    g = f.copy()
+    for h in (f, g):
+        h.set_input([0.5, 0.1, 0.0, -0.2])
+        h.predict(0.5)
+        h.update_position(0.5, [3.1, 1.2, 0.2], 1e-3 * np.eye(3))
+    np.testing.assert_array_equal(f.state(), g.state())
+    np.testing.assert_array_equal(f.covariance(), g.covariance())

@@ -127,6 +127,10 @@ def initial_state(
     return as_state(x0), P0
 
 
+#: attribute types a filter copy shares with its original (immutable)
+_SHARED_ON_COPY = (bool, int, float, complex, str, bytes, type(None))
+
+
 class RelPoseFilter(ABC):
     """Protocol of a relative pose filter (see the module docstring)."""
 
@@ -206,8 +210,19 @@ class RelPoseFilter(ABC):
         return self.covariance()[:4, :4]
 
     def copy(self) -> RelPoseFilter:
-        """Independent deep copy (used for look-ahead and rewinding)."""
-        return copy.deepcopy(self)
+        """Independent deep copy (used for look-ahead and rewinding: every event the
+        time-ordered buffer applies and every estimate published takes one).
+
+        Numbers, strings and None are shared, arrays copied, anything else deep-copied
+        (``copy.deepcopy`` of the whole filter cost ~4x more, 25 calls a filter)."""
+        c = copy.copy(self)
+        d = c.__dict__
+        for k, v in d.items():
+            if isinstance(v, np.ndarray):
+                d[k] = v.copy()
+            elif not isinstance(v, _SHARED_ON_COPY):
+                d[k] = copy.deepcopy(v)
+        return c
 
     def predicted(self, t: float) -> RelPoseFilter:
         """A copy predicted to ``t`` (``self`` is unchanged); ``t`` may not be in the past."""

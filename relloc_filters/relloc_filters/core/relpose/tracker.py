@@ -64,6 +64,7 @@ are rejected and counted.
 
 from __future__ import annotations
 
+import bisect
 import dataclasses
 import math
 from collections import Counter, deque
@@ -76,7 +77,6 @@ from relloc_filters import validation
 from relloc_filters.core.observability import Availability, ObservabilityReport, classify
 from relloc_filters.core.relpose.base import NoiseModel, RelPoseFilter, initial_state
 from relloc_filters.core.relpose.buffer import TimeOrderedFilter
-from relloc_filters.core.relpose.model import E3, gamma_matrix
 from relloc_filters.geometry import (
     leveling_rotation,
     rot_z,
@@ -311,12 +311,14 @@ def _line_fit(
     stt = float(tc @ tc)
     w = (tc @ (q - q.mean(axis=0))) / stt  # least-squares slope [m/s]
     res = q - q.mean(axis=0) - np.outer(tc, w)
-    Sigma = np.zeros((2, 2))
-    chi2 = 0.0
-    for k, ((_, psi), Rk) in enumerate(zip(poses, Rs)):
-        Rl = (rot_z(psi) @ Rk @ rot_z(psi).T)[:2, :2]
-        Sigma += tc[k] ** 2 * Rl
-        chi2 += float(res[k, :2] @ np.linalg.solve(Rl, res[k, :2]))
+    # R_k in {L*}(ts[0]): horizontal block of rot_z(ψ_k) R_k rot_z(ψ_k)ᵀ, all k at once
+    psi = np.array([pose[1] for pose in poses], dtype=float)
+    c, s = np.cos(psi), np.sin(psi)
+    rot = np.stack([np.stack([c, -s], axis=-1), np.stack([s, c], axis=-1)], axis=-2)
+    Rl = rot @ np.asarray(Rs, dtype=float)[:, :2, :2] @ rot.transpose(0, 2, 1)
+    Sigma = np.einsum("k,kij->ij", tc**2, Rl)
+    r2 = res[:, :2]
+    chi2 = float(np.sum(r2 * np.linalg.solve(Rl, r2[..., None])[..., 0]))
     Sigma /= stt**2
     if len(ts) > 2:
         Sigma *= max(1.0, chi2 / (2.0 * (len(ts) - 2)))
@@ -415,7 +417,11 @@ class RelPoseTracker:
         self._pending: dict[int, list[tuple[float, FloatArray, FloatArray]]] = {}
         # fixes of tracks started without a heading, for its later fit (_reinit_heading)
         self._heading_windows: dict[int, list[tuple[float, FloatArray, FloatArray]]] = {}
-        self._u_hist: deque[tuple[float, FloatArray]] = deque(maxlen=_MAX_U_HIST)
+        #: own-motion history (t, u from t on, observer position (3,) and yaw at t in
+        #: the frame it had at the first sample): the pose at each sample is integrated
+        #: once, when the sample arrives, so an own pose at any time is one step from
+        #: its sample (:meth:`_own_poses`)
+        self._u_hist: deque[tuple[float, FloatArray, FloatArray, float]] = deque(maxlen=_MAX_U_HIST)
         # communicated velocities (t, v (3) in {I*}, ω, var of v along x, y) of
         # holonomic targets, kept for their initialisation (also before their first fix)
         self._v_hist: dict[int, deque[tuple[float, FloatArray, float, float]]] = {}
@@ -552,7 +558,12 @@ class RelPoseTracker:
         w_s = L @ w
         self.u = np.array([v_s[0], v_s[1], v_s[2], w_s[2]])
         self.w_l3 = w_s
-        self._u_hist.append((t, self.u.copy()))
+        if self._u_hist:
+            t0, u0, p0, psi0 = self._u_hist[-1]
+            p, psi = self._advance_own(p0, psi0, u0, t - t0)
+        else:
+            p, psi = np.zeros(3), 0.0
+        self._u_hist.append((t, self.u.copy(), p, psi))
         while self._u_hist and self._u_hist[0][0] < t - self.cfg.history_window:
             self._u_hist.popleft()
         self.latest_t = max(self.latest_t, t)
@@ -976,35 +987,54 @@ class RelPoseTracker:
         self._heading_windows.pop(tid, None)
 
     def _own_poses(self, ts: FloatArray) -> list[tuple[FloatArray, float]]:
-        """Observer (position, yaw) at ``ts`` in its {L*} at ts[0], from the input history."""
-        out: list[tuple[FloatArray, float]] = []
-        p, psi, a = np.zeros(3), 0.0, float(ts[0])
+        """Observer (position, yaw) at ``ts`` in its {L*} at ts[0], from the input history.
+
+        The input u_k of sample k holds on [t_k, t_k+1) (before the first sample: the
+        first input); the pose at t is the stored pose of the last sample at or before t
+        advanced over the rest, and the poses are expressed relative to the one at ts[0]
+        (the same arcs composed as integrating from ts[0]: equal up to rounding, one
+        step per time instead of one per sample between them).
+        """
+        hist = self._u_hist
+        if not hist:
+            return [(np.zeros(3), 0.0) for _ in ts]
+        times = [e[0] for e in hist]
+        absolute: list[tuple[FloatArray, float]] = []
         for tk in ts:
             t = float(tk)
-            cuts = [tu for tu, _ in self._u_hist if a < tu < t]
-            for b in [*cuts, t]:
-                p, psi = self._advance_own(p, psi, self._u_at(a), b - a)
-                a = b
-            out.append((p.copy(), psi))
-        return out
+            k = bisect.bisect_right(times, t) - 1
+            if k >= 0:
+                tu, u, p, psi = hist[k]
+                absolute.append(self._advance_own(p, psi, u, t - tu))
+            else:  # before the first sample: the first input's arc back from it
+                tu, u, p, psi = hist[0]
+                dp, dpsi = self._advance_own(np.zeros(3), 0.0, u, tu - t)
+                psi_t = psi - dpsi
+                absolute.append((p - rot_z(psi_t) @ dp, psi_t))
+        pa, psia = absolute[0]
+        Ra = rot_z(psia).T
+        return [(Ra @ (p - pa), psi - psia) for p, psi in absolute]
 
     @staticmethod
     def _advance_own(
         p: FloatArray, psi: float, u: FloatArray, dt: float
     ) -> tuple[FloatArray, float]:
+        """Observer pose after ``dt`` [s] of input ``u`` (v (3) in {L*}, ω): p + R_ψ Γ(ω e3,
+        dt) v (:func:`~relloc_filters.core.relpose.model.gamma_matrix`, written out for
+        a turn about z: this runs for every fix of a target whose heading is not known)."""
         if dt <= 0.0:
             return p, psi
-        p = p + rot_z(psi) @ gamma_matrix(u[3] * E3, dt) @ u[:3]
-        return p, psi + float(u[3]) * dt
-
-    def _u_at(self, t: float) -> FloatArray:
-        u = self._u_hist[0][1] if self._u_hist else np.zeros(4)
-        for tu, uu in self._u_hist:
-            if tu <= t:
-                u = uu
-            else:
-                break
-        return u
+        vx, vy, vz, w = (float(a) for a in u[:4])
+        phi = w * dt
+        if abs(phi) < 1e-4:  # gamma_matrix's series: t I + t²/2 K + t³/6 K²
+            gxx = dt - w * w * dt**3 / 6.0
+            gyx = 0.5 * w * dt * dt
+        else:
+            gxx = math.sin(phi) / w
+            gyx = (1.0 - math.cos(phi)) / w
+        dx, dy = gxx * vx - gyx * vy, gyx * vx + gxx * vy
+        c, s = math.cos(psi), math.sin(psi)
+        return p + np.array([c * dx - s * dy, s * dx + c * dy, dt * vz]), psi + phi
 
     def on_target_velocity(
         self,
