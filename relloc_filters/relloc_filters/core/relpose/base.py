@@ -127,8 +127,9 @@ def initial_state(
     return as_state(x0), P0
 
 
-#: attribute types a filter copy shares with its original (immutable)
-_SHARED_ON_COPY = (bool, int, float, complex, str, bytes, type(None))
+#: attribute types a filter copy shares with its original: immutable, and the noise
+#: model (set at construction, never changed by a filter)
+_SHARED_ON_COPY = (bool, int, float, complex, str, bytes, type(None), NoiseModel)
 
 
 class RelPoseFilter(ABC):
@@ -213,8 +214,9 @@ class RelPoseFilter(ABC):
         """Independent deep copy (used for look-ahead and rewinding: every event the
         time-ordered buffer applies and every estimate published takes one).
 
-        Numbers, strings and None are shared, arrays copied, anything else deep-copied
-        (``copy.deepcopy`` of the whole filter cost ~4x more, 25 calls a filter)."""
+        Numbers, strings, None and the noise model are shared, arrays copied, anything
+        else deep-copied (``copy.deepcopy`` of the whole filter cost ~4x more, 25 calls a
+        filter)."""
         c = copy.copy(self)
         d = c.__dict__
         for k, v in d.items():
