@@ -241,33 +241,66 @@ class CentralizedEKF:
         self.u[robot_id] = np.concatenate([np.asarray(v, float).reshape(3), [omega]])
         self.q[robot_id] = np.asarray(q, float).reshape(4)
 
+    def _blocks(self) -> tuple[FloatArray, ...]:
+        """Per pose block of :attr:`order` (NAV first): its first state row, p (m, 3), θ
+        (m,), cos θ, sin θ, the block's input (m, 4) (NAV: zero) and the local input (4,)."""
+        m = len(self.order)
+        rows = 4 * np.arange(m)
+        xb = self.x[: 4 * m].reshape(m, 4)
+        uc = self._inputs()
+        U = np.zeros((m, 4))
+        for b, r in enumerate(self.order):
+            if r != NAV:
+                U[b] = uc[r]
+        th = xb[:, 3]
+        return rows, xb[:, :3], th, np.cos(th), np.sin(th), U, np.asarray(uc[self.l], float)
+
+    def _f(self, blocks: tuple[FloatArray, ...] | None = None) -> FloatArray:
+        """The drift f of :meth:`_f_F_G` alone (the midpoint step needs no Jacobians)."""
+        rows, p, _, c, s, U, ul = self._blocks() if blocks is None else blocks
+        f = np.zeros(len(self.x))
+        # R_θ v_i − v_l − ω_l [e_z]× p and ω_i − ω_l per block, all blocks at once
+        f[rows] = (c * U[:, 0] - s * U[:, 1]) - ul[0] + ul[3] * p[:, 1]
+        f[rows + 1] = (s * U[:, 0] + c * U[:, 1]) - ul[1] - ul[3] * p[:, 0]
+        f[rows + 2] = U[:, 2] - ul[2]
+        f[rows + 3] = U[:, 3] - ul[3]
+        return f
+
     def _f_F_G(self) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """Drift f (n,), its Jacobian F (n, n) and the input noise map G (n, 4 · robots)
+        of eq. (5.1), all pose blocks at once, and the input noise PSD Q."""
         n = len(self.x)
         ids = list(self.u)
         col = {r: 4 * k for k, r in enumerate(ids)}
         m = 4 * len(ids)
-        f = np.zeros(n)
+        blocks = self._blocks()
+        rows, p, _, c, s, U, ul = blocks
+        f = self._f(blocks)
         F = np.zeros((n, n))
         G = np.zeros((n, m))
-        uc = self._inputs()
-        ul = uc[self.l]
         cl = col[self.l]
-        for r in self.order:
-            k = self.index[r]
-            p, th = self.x[k : k + 3], self.x[k + 3]
-            ui = np.zeros(4) if r == NAV else uc[r]
-            R = rot_z(th)
-            f[k : k + 3] = R @ ui[:3] - ul[:3] - ul[3] * (_EZ @ p)
-            f[k + 3] = ui[3] - ul[3]
-            F[k : k + 3, k : k + 3] = -ul[3] * _EZ
-            F[k : k + 3, k + 3] = rot_z_derivative(th) @ ui[:3]
-            G[k : k + 3, cl : cl + 3] = -np.eye(3)
-            G[k : k + 3, cl + 3] = -(_EZ @ p)
-            G[k + 3, cl + 3] = -1.0
-            if r != NAV:
-                ci = col[r]
-                G[k : k + 3, ci : ci + 3] = R
-                G[k + 3, ci + 3] = 1.0
+        # F: −ω_l [e_z]× on the position block, ∂(R_θ v_i)/∂θ in the heading column
+        F[rows, rows + 1] = ul[3]
+        F[rows + 1, rows] = -ul[3]
+        F[rows, rows + 3] = -s * U[:, 0] - c * U[:, 1]
+        F[rows + 1, rows + 3] = c * U[:, 0] - s * U[:, 1]
+        # G: the local input (−I, −[e_z]× p, −1) in every block ...
+        for a in range(3):
+            G[rows + a, cl + a] = -1.0
+        G[rows, cl + 3] = p[:, 1]
+        G[rows + 1, cl + 3] = -p[:, 0]
+        G[rows + 3, cl + 3] = -1.0
+        # ... and the block's own robot input (R_θ, 1), not for NAV
+        own = np.array([r != NAV for r in self.order])
+        rr, sv, cv = rows[own], s[own], c[own]
+        cc = np.array([col[r] for r in self.order if r != NAV], dtype=int)
+        if rr.size:
+            G[rr, cc] = cv
+            G[rr, cc + 1] = -sv
+            G[rr + 1, cc] = sv
+            G[rr + 1, cc + 1] = cv
+            G[rr + 2, cc + 2] = 1.0
+            G[rr + 3, cc + 3] = 1.0
         if self.scale_index:
             # u_true = (1 + δ) u_odom: f uses the corrected inputs, F gets ∂f/∂δ
             raw_l = self.u[self.l]
@@ -306,7 +339,7 @@ class CentralizedEKF:
             # mean: midpoint rule on the exact kinematics
             x0 = self.x.copy()
             self.x = x0 + 0.5 * dt * f
-            f2, _, _, _ = self._f_F_G()
+            f2 = self._f()
             self.x = x0 + dt * f2
             for r in self.order:
                 k = self.index[r]
