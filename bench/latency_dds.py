@@ -14,7 +14,10 @@ they publish carry the stamp of the newest input they have applied (odometry inc
 Configurations (the estimators under test):
 
 * ``fuser_node`` (relloc_fuser, ``broadcast_rate`` 1 Hz, exchanging on ``/relloc/tracks``),
-  ``relloc/estimates`` at ``publish_rate`` 10 Hz (the default) and 50 Hz (the maximum);
+  ``relloc/estimates`` at ``publish_rate`` 10 Hz (the default) and 50 Hz (the maximum),
+  node defaults (``fusion: relay``: CI plus the measurement-relay filter, which rewinds and
+  replays the increments the team sends at 10 Hz on ``/relloc/increments``), and again with
+  ``fusion: ci`` (covariance intersection alone) at 10 Hz and on update;
 * ``relative_pose_node`` (relloc_filters, the per-robot relative pose filter of thesis
   ch. 4: IEKF, node defaults, no communicated target velocities),
   ``relloc/relative_poses`` at ``publish_rate`` 10 Hz (the default). A target gets a
@@ -45,8 +48,9 @@ wait + transport out. At 10 Hz the feeder and the timers keep a nearly fixed pha
 robot's wait is nearly constant and uniform only across robots and runs: p50 of 5 robots
 is noisy, p99 is not. With ``publish_rate`` 0 there is no timer wait: end-to-end p99 −
 transport p99 is processing, the executor and transport out (issue 15 asks for ≤ 2 ms).
-``--quick`` runs the 10 Hz and on-update configurations only. All processes share
-the machine's 2 cores with everything else running (load average in the provenance line).
+``--quick`` runs the 10 Hz and on-update configurations only (no 50 Hz, no CI at 10 Hz).
+All processes share the machine's 2 cores with everything else running (load average in
+the provenance line).
 """
 
 from __future__ import annotations
@@ -198,12 +202,48 @@ FUSER = NodeSpec(
         "seed": seed + r,
     },
 )
+#: the same with the thesis' covariance intersection alone (``fusion: ci``; the node's
+#: default is ``relay``, whose filter rewinds and replays the team's increments)
+FUSER_CI = NodeSpec(
+    "fuser_node (fusion ci)",
+    "relloc_fuser",
+    "fuser_node",
+    "relloc/estimates",
+    lambda r, rate, seed: {
+        "robot_id": r,
+        "publish_rate": rate,
+        "broadcast_rate": 1.0,
+        "seed": seed + r,
+        "fusion": "ci",
+    },
+)
 RELPOSE = NodeSpec(
     "relative_pose_node",
     "relloc_filters",
     "relative_pose_node",
     "relloc/relative_poses",
     lambda r, rate, seed: {"robot_id": r, "publish_rate": rate},
+)
+
+
+#: what a per-message trace of InputStreams and a profile of one node showed (issue 15
+#: item 4, session 8); not re-measured by this script
+WHERE_THE_TIME_GOES = (
+    "Where the time goes (measured with a per-message trace of `InputStreams` and a "
+    "profile of one node, not by this script): no input is held. Each message wakes the "
+    "executor, everything already waiting is applied in stamp order, and on update the "
+    "estimate goes out from that callback. The gap to transport is CPU: five nodes of one "
+    "kind ask more of the two shared cores than they get, so messages queue and each waits "
+    "for the ones before it (callbacks busy 65-85 % of wall time in traced on-update runs, "
+    "batches of 5-19 inputs). `relative_pose_node`: a still target (heading unknown) re-fitted "
+    "its window on every fix, integrating the own motion step by step (4-5 ms a fix "
+    "in-process before 65d9d7c, ~1.3 ms after at load 3); what remains a message is the "
+    "time-ordered IEKF prediction and update and, per publish, the estimate of every target. "
+    "`fuser_node` with `fusion: relay` (the default since 1b8ebb8): for every estimate "
+    "published, the relay filter rewinds to the oldest increment received since the last one "
+    "and replays the team's events from there (96 % of the node's time in a profile). With "
+    "five robots the nodes then fall behind by seconds in every publishing mode at this load; "
+    "the `fusion: ci` rows are the node without it."
 )
 
 
@@ -466,7 +506,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--quick",
         action="store_true",
-        help="10 Hz only, 3 s after 2 s warm-up (default: also 50 Hz, 25 s after 5 s)",
+        help="10 Hz and on update only, 3 s after 2 s warm-up (default: also 50 Hz and CI at "
+        "10 Hz, 25 s after 5 s)",
     )
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--domain-id", type=int, default=191)
@@ -483,9 +524,17 @@ def main(argv: list[str] | None = None) -> int:
     # takes 4-9 s)
     # publish_rate 0: estimates published from the callback of each measurement
     plan = (
-        [(FUSER, 10.0), (FUSER, 0.0), (RELPOSE, 10.0), (RELPOSE, 0.0)]
+        [(FUSER, 10.0), (FUSER, 0.0), (FUSER_CI, 0.0), (RELPOSE, 10.0), (RELPOSE, 0.0)]
         if a.quick
-        else [(FUSER, 10.0), (FUSER, 50.0), (FUSER, 0.0), (RELPOSE, 10.0), (RELPOSE, 0.0)]
+        else [
+            (FUSER, 10.0),
+            (FUSER, 50.0),
+            (FUSER, 0.0),
+            (FUSER_CI, 10.0),
+            (FUSER_CI, 0.0),
+            (RELPOSE, 10.0),
+            (RELPOSE, 0.0),
+        ]
     )
     configs = []
     for spec, rate in plan:
@@ -526,7 +575,9 @@ def main(argv: list[str] | None = None) -> int:
             "(5 fuser_node, 5 relative_pose_node processes)",
             "",
             "Per configuration: five estimator processes of one kind (one per robot, "
-            "`/robot1`…`/robot5`; `fuser_node` with 1 Hz track exchange, or the per-robot "
+            "`/robot1`…`/robot5`; `fuser_node` with 1 Hz track exchange, node defaults "
+            "(`fusion: relay`: CI and the measurement-relay filter, which rewinds and "
+            "replays the increments of the team) or `fusion: ci`, or the per-robot "
             "relative pose filter `relative_pose_node`, IEKF, node defaults) fed by one "
             "publisher process (20 Hz odometry and 10 Hz range/bearing to each of 4 "
             "neighbours per robot, wall-clock stamps, no `imu/data`: both nodes level "
@@ -579,6 +630,8 @@ def main(argv: list[str] | None = None) -> int:
             + ". Robots stand still, so `relative_pose_node` reports most targets "
             "UNOBSERVABLE (thesis Table 3.3: no relative motion); it still predicts and "
             "updates on every fix, which is what is timed.",
+            "",
+            WHERE_THE_TIME_GOES,
             "",
             f"Processing in-process, no DDS ({n_proc} calls each): `Fuser.correct` of one "
             f"identified measurement, 5-robot team: p50 {fmt(proc.get('p50_ms'), 3)} ms, p99 "
