@@ -241,7 +241,7 @@ class CentralizedEKF:
         self.u[robot_id] = np.concatenate([np.asarray(v, float).reshape(3), [omega]])
         self.q[robot_id] = np.asarray(q, float).reshape(4)
 
-    def _blocks(self) -> tuple[FloatArray, ...]:
+    def _blocks(self) -> tuple[np.ndarray, ...]:
         """Per pose block of :attr:`order` (NAV first): its first state row, p (m, 3), θ
         (m,), cos θ, sin θ, the block's input (m, 4) (NAV: zero) and the local input (4,)."""
         m = len(self.order)
@@ -255,7 +255,7 @@ class CentralizedEKF:
         th = xb[:, 3]
         return rows, xb[:, :3], th, np.cos(th), np.sin(th), U, np.asarray(uc[self.l], float)
 
-    def _f(self, blocks: tuple[FloatArray, ...] | None = None) -> FloatArray:
+    def _f(self, blocks: tuple[np.ndarray, ...] | None = None) -> FloatArray:
         """The drift f of :meth:`_f_F_G` alone (the midpoint step needs no Jacobians)."""
         rows, p, _, c, s, U, ul = self._blocks() if blocks is None else blocks
         f = np.zeros(len(self.x))
