@@ -5,8 +5,10 @@ In namespace ``/robotN``:
 Subscribes (best-effort, REP 2003; :class:`relloc_filters.rosinputs.InputStreams`:
 queues of rate × 2 s, messages waiting together applied in stamp order, lag and
 losses per topic in the ``<node>: inputs`` diagnostics entry; polled every
-``input_poll_period`` from a companion node ``attitude_node_inputs``, so a 1 kHz IMU
-does not cost an executor wake-up per sample)
+``input_poll_period`` by a thread from a companion node ``attitude_node_inputs``, so a
+1 kHz IMU costs no executor wake-up at all; each buffer parsed once, the IMU samples of
+one poll filtered together: :meth:`AttitudeService.on_imu_batch`, the compiled RINCF in
+one loop, the messages built from one array; results identical to one sample at a time)
     ``imu/data_raw`` (sensor_msgs/Imu) — gyro [rad/s] and accelerometer [m/s²] in the
     IMU frame (its orientation field is ignored); ``imu/mag`` (sensor_msgs/MagneticField)
     — magnetometer [T], same frame. The freshest magnetometer sample within
@@ -74,6 +76,8 @@ from relloc_filters.core.attitude.service import (
     FILTER_TYPES,
     AttitudeService,
     AttitudeServiceConfig,
+    ImuOne,
+    ImuRun,
 )
 from relloc_filters.geometry import (
     quat_wxyz_conjugate,
@@ -178,14 +182,18 @@ PARAMS: dict[str, tuple[int, Any, str, tuple[float, float] | None]] = {
     "input_poll_period": (
         _D,
         0.01,
-        "[s] inputs taken together every this long (0: one executor wake-up per message)",
+        "[s] inputs taken (by a thread) and filtered together every this long "
+        "(0: one executor wake-up per message)",
         (0.0, 0.1),
     ),
 }
 
 
 def _sample(parse: Any, msg: Any) -> cdr.Sample:
-    """``parse(msg)`` with a buffer that is no such message rejected as ``malformed``."""
+    """``parse(msg)`` with a buffer that is no such message rejected as ``malformed``
+    (a :class:`cdr.Sample` already parsed by the input layer as it is)."""
+    if type(msg) is cdr.Sample:
+        return msg
     try:
         return parse(msg)  # type: ignore[no-any-return]
     except (ValueError, struct.error) as exc:
@@ -243,6 +251,7 @@ class AttitudeNode(Node):
         self._q_cov_src: Any = object()  # the covariance array last converted
         self._q_cov: tuple[float, ...] = (0.0,) * 9
         self._q_cov_finite = True
+        self._const = np.array([*self._gyro_cov, *self._acc_cov])
         self.pub = self.create_publisher(Imu, "imu/data", 10)
         rid = int(p["robot_id"])
         self.base_frame = frame_name(str(p["base_frame"]), rid)
@@ -252,13 +261,27 @@ class AttitudeNode(Node):
         #: monitored inputs, queues of rate × MAX_STALL_S, waiting messages in stamp order
         self.inputs = InputStreams(self, poll_period=float(p["input_poll_period"]))
         imu_hz = max(fs, STREAM_RATE_HZ["imu"])
-        # raw: the serialized bytes (relloc_filters.cdr), no Python message objects
-        imu_stamp, mag_stamp = cdr.stamp_seconds(cdr.imu_sample), cdr.stamp_seconds(cdr.mag_sample)
+        # raw: the serialized bytes (relloc_filters.cdr), parsed once by the input layer
+        # (no Python message objects); IMU runs of one poll to _on_imu_batch
+        stamp = cdr.sample_seconds
         self.inputs.subscribe(
-            Imu, "imu/data_raw", self._on_imu, rate_hz=imu_hz, stamp=imu_stamp, raw=True
+            Imu,
+            "imu/data_raw",
+            self._on_imu,
+            rate_hz=imu_hz,
+            stamp=stamp,
+            raw=True,
+            parse=cdr.imu_sample,
+            batch=self._on_imu_batch,
         )
         self.inputs.subscribe(
-            MagneticField, "imu/mag", self._on_mag, rate_hz=imu_hz, stamp=mag_stamp, raw=True
+            MagneticField,
+            "imu/mag",
+            self._on_mag,
+            rate_hz=imu_hz,
+            stamp=stamp,
+            raw=True,
+            parse=cdr.mag_sample,
         )
         self.inputs.subscribe(Odometry, "odom", self._on_odom, rate_hz=STREAM_RATE_HZ["odom"])
         self.create_timer(1.0, self._diagnostics)
@@ -318,6 +341,91 @@ class AttitudeNode(Node):
         self._log_reset()
         if est is None:
             return
+        self._publish_one(t, m, gyro, est)
+
+    @guarded("imu")
+    def _on_imu_batch(self, msgs: list[Any]) -> None:
+        """The IMU messages of one poll (consecutive in stamp order): each checked as in
+        :meth:`_on_imu` (a rejection counted per message), the clock read once, the
+        accepted samples through :meth:`AttitudeService.on_imu_batch`, the messages of a
+        compiled run built from one array. Publishes exactly what one :meth:`_on_imu`
+        call per message would (``test_attitude_batch``)."""
+        guard = callback_guard(self)
+        parsed: list[cdr.Sample] = []
+        for msg in msgs:
+            try:
+                parsed.append(_sample(cdr.imu_sample, msg))
+            except validation.Rejected as exc:
+                guard.reject("imu", exc)
+        n_ok = self._budget.take("imu", len(parsed))  # the rate budget, as n checks
+        if n_ok < len(parsed):
+            rate = self._budget.limiters["imu"].max_rate
+            over = validation.Rejected("rate_exceeded", f"more than {rate:g} Hz")
+            for _ in range(len(parsed) - n_ok):
+                guard.reject("imu", over)
+        kept: list[tuple[float, cdr.Sample]] = []
+        stamp_seconds = validation.stamp_seconds
+        for m in parsed[:n_ok]:
+            try:
+                kept.append((stamp_seconds(m.sec, m.nanosec, "stamp"), m))
+            except validation.Rejected as exc:
+                guard.reject("imu", exc)
+        if not kept:
+            return
+        try:
+            now = stamp_reference(self, self._clock_check)
+        except validation.Rejected as exc:
+            for _ in kept:
+                guard.reject("imu", exc)
+            return
+        items = [(t, m.v1, m.v2) for t, m in kept]
+        for out in self.service.on_imu_batch(items, now):
+            if type(out) is ImuRun:
+                self._publish_run(out, kept)
+            else:
+                assert isinstance(out, ImuOne)
+                self._log_reset()
+                if out.estimate is None:
+                    continue
+                t, m = kept[out.index]
+                try:
+                    self._publish_one(t, m, np.array(m.v1, dtype=float), out.estimate)
+                except validation.Rejected as exc:  # non-finite state (reset): as _on_imu
+                    guard.reject("imu", exc)
+
+    def _publish_run(self, run: ImuRun, kept: list[tuple[float, cdr.Sample]]) -> None:
+        """imu/data for every sample of a compiled run: the 37 fields of all of them in
+        one array (the same values as :meth:`_publish_one`: finite, checked by the
+        service), each message its header bytes + one row."""
+        n = len(run.indices)
+        F = np.empty((n, 37), dtype="<f8")
+        q = run.q_wxyz
+        F[:, 0:3] = q[:, 1:4]
+        F[:, 3] = q[:, 0]
+        covs = run.covariance
+        j0 = 0
+        while j0 < n:  # rows sharing one covariance array
+            c = covs[j0]
+            j1 = j0 + 1
+            while j1 < n and covs[j1] is c:
+                j1 += 1
+            F[j0:j1, 4:13] = c.reshape(9)
+            j0 = j1
+        self._q_cov_src = object()  # the per-message cache: converted afresh next time
+        F[:, 13:16] = run.rate
+        F[:, 16:25] = self._const[:9]
+        F[:, 28:37] = self._const[9:]
+        rows = [kept[i] for i in run.indices]
+        F[:, 25:28] = [m.v2 for _, m in rows]
+        publish = self.pub.publish
+        tf = self.tf
+        for j, (t, m) in enumerate(rows):
+            publish(cdr.imu_head(m.sec, m.nanosec, m.frame_id) + F[j].tobytes())
+            if tf is not None:
+                tf.send([self._stabilized_transform(t, q[j])])
+
+    def _publish_one(self, t: float, m: cdr.Sample, gyro: Any, est: Any) -> None:
+        """imu/data for one estimate (checked finite here; a non-finite state resets)."""
         x, y, z, qw = quat_wxyz_to_xyzw(est.q_wxyz).tolist()
         cov = est.covariance
         if cov is not self._q_cov_src:  # converted (and checked) when it changes
@@ -340,7 +448,7 @@ class AttitudeNode(Node):
             self.tf.send([self._stabilized_transform(t, est.q_wxyz)])
 
     def destroy_node(self) -> None:
-        self.inputs.destroy()
+        self.inputs.destroy()  # stops the polling thread first
         super().destroy_node()
 
     def _stabilized_transform(self, t: float, q_wxyz: Any) -> Any:
@@ -353,6 +461,10 @@ class AttitudeNode(Node):
 
     @guarded("diagnostics")
     def _diagnostics(self) -> None:
+        with self.inputs.lock:  # the polling thread changes what is read here
+            self._diagnostics_locked()
+
+    def _diagnostics_locked(self) -> None:
         s = self.service
         st = DiagnosticStatus()
         st.name = f"{self.get_fully_qualified_name()}: attitude"

@@ -23,8 +23,7 @@ message; tests compare both ways with rclpy's serializer.
 from __future__ import annotations
 
 import struct
-from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 _ENCAPSULATION_LE = b"\x00\x01\x00\x00"
 _HEAD = struct.Struct("<iII")  # stamp.sec, stamp.nanosec, frame_id length
@@ -34,9 +33,9 @@ _IMU_DOUBLES = struct.Struct("<37d")
 _IMU_GYRO, _IMU_ACC = 13 * 8, 25 * 8
 
 
-@dataclass(frozen=True)
-class Sample:
-    """The fields of one Imu or MagneticField message that the attitude node uses.
+class Sample(NamedTuple):
+    """The fields of one Imu or MagneticField message that the attitude node uses (a
+    named tuple: built at the IMU rate, ~4x cheaper than a frozen dataclass).
 
     Attributes:
         sec, nanosec: ``header.stamp`` as sent (validated by the caller).
@@ -96,6 +95,12 @@ def mag_sample(msg: Any) -> Sample:
     return Sample(st.sec, st.nanosec, msg.header.frame_id, (f.x, f.y, f.z))
 
 
+def sample_seconds(s: Sample) -> float:
+    """``header.stamp`` of a :class:`Sample` in seconds (the parsed-input stamp of
+    :class:`relloc_filters.rosinputs.InputStreams`)."""
+    return float(s.sec) + 1e-9 * float(s.nanosec)
+
+
 def stamp_seconds(sample_of: Any) -> Any:
     """A stamp function for :class:`relloc_filters.rosinputs.InputStreams` (seconds)."""
 
@@ -125,7 +130,13 @@ def imu_bytes(
     """A serialized sensor_msgs/Imu (CDR-LE) from its header and its 37 float64 fields
     in message order (orientation x, y, z, w; its covariance 9; angular_velocity 3; its
     covariance 9; linear_acceleration 3; its covariance 9)."""
+    return imu_head(sec, nanosec, frame_id) + _IMU_DOUBLES.pack(*fields)
+
+
+def imu_head(sec: int, nanosec: int, frame_id: str) -> bytes:
+    """The bytes of a serialized sensor_msgs/Imu before its 37 float64 fields
+    (encapsulation, header, padding to 8): :func:`imu_bytes` is this + the fields
+    (little-endian float64, e.g. a row of a ``<f8`` array's ``tobytes()``)."""
     frame = frame_id.encode() + b"\x00"
     head = _ENCAPSULATION_LE + _HEAD.pack(sec, nanosec, len(frame)) + frame
-    pad = b"\x00" * ((-(len(head) - 4)) % 8)
-    return head + pad + _IMU_DOUBLES.pack(*fields)
+    return head + b"\x00" * ((-(len(head) - 4)) % 8)

@@ -153,14 +153,18 @@ def quat_wxyz_rotate(q_wxyz: ArrayLike, v: ArrayLike) -> FloatArray:
     return quat_wxyz_to_rotmat(q_wxyz) @ np.asarray(v, dtype=float).reshape(3)
 
 
+_I3 = np.eye(3)
+_I3.setflags(write=False)  # read-only: so3_exp adds to it, never into it
+
+
 def so3_exp(phi: ArrayLike) -> FloatArray:
     """Rotation matrix exp([φ]×) (Rodrigues), φ a rotation vector [rad]."""
     phi = np.asarray(phi, dtype=float).reshape(3)
     angle = float(np.linalg.norm(phi))
     K = skew(phi)
     if angle < 1e-9:
-        return np.eye(3) + K + 0.5 * K @ K
-    return np.eye(3) + math.sin(angle) / angle * K + (1.0 - math.cos(angle)) / angle**2 * K @ K
+        return _I3 + K + 0.5 * K @ K
+    return _I3 + math.sin(angle) / angle * K + (1.0 - math.cos(angle)) / angle**2 * K @ K
 
 
 def so3_log(R: ArrayLike) -> FloatArray:

@@ -32,27 +32,36 @@ then takes nothing and does nothing.
 
 **Polled** (``poll_period`` > 0, attitude_node at a 1 kHz IMU): the subscriptions
 belong to a companion node (``<node>_inputs``, same namespace) that no executor
-spins, and a steady-clock timer of the node drains them every ``poll_period``
-seconds. rclpy's executor costs ~300-380 µs of CPU per message it wakes up for
+spins, and a thread of the input layer drains them every ``poll_period`` seconds
+(steady clock). rclpy's executor costs ~300-380 µs of CPU per message it wakes up for
 (``bench/results/rclpy_floor.md``: a wait-set rebuild and a callback dispatch per
-message); a drain takes every waiting message of every input in one pass for
-~70-90 µs each (measured at load 24, 1 kHz sensor_msgs/Imu, one process). The price
-is up to ``poll_period`` of added latency. Losses are then counted from the
-publication sequence gaps only (the companion's ``message_lost`` events are not
-dispatched); a queue overflow is such a gap.
+message), and still ~460 µs per wake-up of attitude_node's timer (its wait set: two
+timers, six parameter services, publisher events; measured at load 3, 100 wake-ups/s:
+47 µs per sample of a 1 kHz IMU); the thread's wake-up is a sleep. Node callbacks
+that share state with the drains (diagnostics timers) take :attr:`InputStreams.lock`,
+which every drain holds. The price is up to ``poll_period`` of added latency. Losses
+are then counted from the publication sequence gaps only (the companion's
+``message_lost`` events are not dispatched); a queue overflow is such a gap.
+
+**Parsed once, applied in runs** (:meth:`InputStreams.subscribe` ``parse`` and
+``batch``): a raw subscription can name a parser; the parsed object is what the stamp
+function and the callback get (a buffer it refuses goes to the callback as it came,
+which rejects it). A ``batch`` callback gets every run of consecutive messages of that
+input (in the stamp order of the drain) in one call, so a 1 kHz stream can be filtered
+ten samples at a time; messages of other inputs between them split the runs.
 """
 
 from __future__ import annotations
 
 import itertools
 import math
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
-from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.exceptions import InvalidHandle
 from rclpy.node import Node
@@ -133,7 +142,12 @@ class _Input:
     topic: str
     callback: Callable[[Any], object]
     stamp: Callable[[Any], float] | None
+    parse: Callable[[Any], Any] | None = None
+    batch: Callable[[list[Any]], object] | None = None
 
+
+#: stands for the parse result of a message its parser refused (no stamp is read)
+_UNPARSED = object()
 
 #: a message taken and not yet applied: (stamp key [s], arrival, its input, the message)
 _Pending = tuple[float, tuple[int, int], _Input, Any]
@@ -146,8 +160,9 @@ class InputStreams:
         node: the node that owns the subscriptions.
         ordered: hand waiting messages of all inputs to their callbacks in stamp order.
         poll_period: [s] > 0: polled (module docstring): the subscriptions live on a
-            companion node that no executor spins and are drained every ``poll_period``
-            of wall time; 0: every message wakes the executor.
+            companion node that no executor spins and a thread drains them every
+            ``poll_period`` of steady time (started by :meth:`start_polling`, which the
+            first :meth:`subscribe` calls); 0: every message wakes the executor.
     """
 
     def __init__(self, node: Node, ordered: bool = True, poll_period: float = 0.0) -> None:
@@ -155,15 +170,17 @@ class InputStreams:
         self.ordered = ordered
         self.poll_period = float(poll_period)
         self._owner: Node = node
+        #: held by every drain and application of inputs; node callbacks that read or
+        #: change the state the input callbacks change (diagnostics) take it too
+        self.lock = threading.RLock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
         if self.poll_period > 0.0:
             self._owner = Node(
                 f"{node.get_name()}_inputs",
                 namespace=node.get_namespace(),
                 context=node.context,
                 start_parameter_services=False,
-            )
-            node.create_timer(
-                self.poll_period, self.drain, clock=Clock(clock_type=ClockType.STEADY_TIME)
             )
         self.monitor = StreamMonitor()
         self._inputs: list[_Input] = []
@@ -186,13 +203,19 @@ class InputStreams:
         rate_hz: float = 10.0,
         stamp: Callable[[Any], float] | None = header_stamp,
         raw: bool = False,
+        parse: Callable[[Any], Any] | None = None,
+        batch: Callable[[list[Any]], object] | None = None,
     ) -> Subscription:
         """Subscribe ``callback`` to ``topic``; QoS from ``rate_hz`` unless ``qos`` is given.
 
         ``stamp`` gives a message's time [s] (lag and ordering); None: the message
         has no stamp (no lag, applied before stamped ones of the same drain).
         ``raw``: the callback gets the serialized message (bytes; ``stamp`` must
-        then read bytes or be None).
+        then read bytes or be None). ``parse``: applied once to every message taken;
+        ``stamp`` and the callbacks get its result (a message it raises ValueError for:
+        the message itself, without a stamp). ``batch``: called instead of
+        ``callback`` with each run of consecutive messages of this input (module
+        docstring); ``callback`` stays the one-message entry.
         """
         entry: _Input | None = None
 
@@ -214,9 +237,39 @@ class InputStreams:
             event_callbacks=events,
             raw=raw,
         )
-        entry = _Input(sub, sub.topic_name, callback, stamp)
+        entry = _Input(sub, sub.topic_name, callback, stamp, parse, batch)
         self._inputs.append(entry)
+        self.start_polling()
         return sub
+
+    def start_polling(self) -> None:
+        """Start the polling thread (polled inputs only; once)."""
+        if self.poll_period <= 0.0 or self._thread is not None:
+            return
+        self._thread = threading.Thread(
+            target=self._poll_loop, name=f"{self.node.get_name()}_inputs", daemon=True
+        )
+        self._thread.start()
+
+    def _poll_loop(self) -> None:
+        """Drain every ``poll_period`` (steady time; ticks missed while busy are skipped)."""
+        period = self.poll_period
+        tick = time.monotonic()
+        while not self._stop.is_set():
+            tick += period
+            now = time.monotonic()
+            if tick < now:
+                tick = now
+            if self._stop.wait(tick - now):
+                return
+            try:
+                if not self.node.context.ok():
+                    return
+                self.drain()
+            except InvalidHandle:  # node being destroyed
+                return
+            except Exception as exc:  # keep polling; the callbacks have their own guards
+                self.node.get_logger().error(f"input drain failed: {type(exc).__name__}: {exc}")
 
     # ------------------------------------------------------------ taking
     def _now(self) -> float:
@@ -225,7 +278,7 @@ class InputStreams:
     def _record(self, entry: _Input, msg: Any, info: Any, now: float) -> float:
         """Monitor one taken message (``now``: node clock [s]); its ordering key."""
         t: float | None = None
-        if entry.stamp is not None:
+        if entry.stamp is not None and msg is not _UNPARSED:
             try:
                 t = entry.stamp(msg)
             except (AttributeError, TypeError, ValueError):
@@ -266,16 +319,29 @@ class InputStreams:
         if got is not None:
             ts.clock_callback(got[0])
 
+    @staticmethod
+    def _parsed(entry: _Input, msg: Any) -> tuple[Any, Any]:
+        """(what the callback gets, what the stamp is read from: _UNPARSED if refused)."""
+        if entry.parse is None:
+            return msg, msg
+        try:
+            p = entry.parse(msg)
+        except ValueError:
+            return msg, _UNPARSED
+        return p, p
+
     def _on_message(self, entry: _Input, msg: Any, info: Any) -> None:
-        self._refresh_clock()
-        key = self._record(entry, msg, info, self._now())
-        if self._busy:
-            entry.callback(msg)
-            return
-        if not self.ordered:
-            self._apply([(key, _arrival(info, 0), entry, msg)])
-            return
-        self._apply([(key, _arrival(info, 0), entry, msg), *self._take_waiting(1)])
+        with self.lock:
+            self._refresh_clock()
+            msg, parsed = self._parsed(entry, msg)
+            key = self._record(entry, parsed, info, self._now())
+            if self._busy:
+                entry.callback(msg)
+                return
+            if not self.ordered:
+                self._apply([(key, _arrival(info, 0), entry, msg)])
+                return
+            self._apply([(key, _arrival(info, 0), entry, msg), *self._take_waiting(1)])
 
     def _take_waiting(self, seq0: int) -> list[_Pending]:
         pending: list[_Pending] = []
@@ -291,8 +357,9 @@ class InputStreams:
                         got = s.handle.take_message(s.msg_type, s.raw)
                         if got is None:
                             break
-                        msg, info = got
-                        key = self._record(entry, msg, info, now)
+                        msg, parsed = self._parsed(entry, got[0])
+                        info = got[1]
+                        key = self._record(entry, parsed, info, now)
                         pending.append((key, _arrival(info, n), entry, msg))
                         n += 1
         except InvalidHandle:  # node being destroyed
@@ -316,8 +383,21 @@ class InputStreams:
         # else (no reception times): kept in the order taken
         self._busy = True
         try:
+            run: list[Any] = []  # consecutive messages of one input with a batch callback
+            run_entry: _Input | None = None
             for _, _, entry, msg in pending:
-                entry.callback(msg)
+                if run and entry is not run_entry:
+                    assert run_entry is not None and run_entry.batch is not None
+                    run_entry.batch(run)
+                    run = []
+                if entry.batch is not None:
+                    run_entry = entry
+                    run.append(msg)
+                else:
+                    entry.callback(msg)
+            if run:
+                assert run_entry is not None and run_entry.batch is not None
+                run_entry.batch(run)
         finally:
             self._busy = False
         if pending and self.after_batch is not None:
@@ -325,15 +405,20 @@ class InputStreams:
 
     def drain(self) -> int:
         """Apply every input message already received, in stamp order; their number."""
-        if self._busy:
-            return 0
-        self._refresh_clock()
-        pending = self._take_waiting(0)
-        self._apply(pending)
-        return len(pending)
+        with self.lock:
+            if self._busy:
+                return 0
+            self._refresh_clock()
+            pending = self._take_waiting(0)
+            self._apply(pending)
+            return len(pending)
 
     def destroy(self) -> None:
-        """Destroy the companion node of polled inputs (the node's own entities are its)."""
+        """Stop the polling thread and destroy the companion node of polled inputs (the
+        node's own entities are its)."""
+        self._stop.set()
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(timeout=5.0)
         if self._owner is not self.node:
             self._owner.destroy_node()
             self._owner = self.node

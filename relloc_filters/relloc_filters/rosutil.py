@@ -353,6 +353,11 @@ class InputBudget:
         if lim is not None:
             lim.check(time.monotonic())
 
+    def take(self, key: str, n: int) -> int:
+        """``n`` :meth:`check` calls of ``key`` at once: how many pass (the first ones)."""
+        lim = self.limiters.get(key)
+        return n if lim is None else lim.take(n, time.monotonic())
+
 
 def stamp_reference(node: Node, enabled: bool) -> float | None:
     """The reference time of stamp checks against ``node``'s clock, or None when

@@ -264,6 +264,22 @@ class RateLimiter:
             raise Rejected("rate_exceeded", f"more than {self.max_rate:g} Hz")
         self._tokens -= 1.0
 
+    def take(self, n: int, now: float) -> int:
+        """``n`` :meth:`check` calls at the same time ``now`` (one batch of inputs): how
+        many pass (the first ones; the others are rejected as ``rate_exceeded``)."""
+        if n <= 0:
+            return 0
+        if self._tokens < 0.0:
+            self._tokens = self.burst
+        if self._last is not None:
+            self._tokens = min(self.burst, self._tokens + (now - self._last) * self.max_rate)
+        self._last = now
+        ok = 0
+        while ok < n and self._tokens >= 1.0:
+            self._tokens -= 1.0
+            ok += 1
+        return ok
+
 
 class RejectCounter:
     """Counts rejections by (input, reason) for diagnostics."""

@@ -17,11 +17,15 @@
  *       had the platform acceleration removed (bypasses the strapdown low-pass).
  *       Returns 0 (no magnetometer), 1 (magnetometer used), 2 (magnetometer disturbed).
  *
- *   run(S, P, t, g, a, m, max_dt, t_prev, q_out, b_out, flags_out) -> (rejected, t_last)
+ *   run(S, P, t, g, a, m, max_dt, t_prev, q_out, b_out, flags_out[, hgain_out])
+ *       -> (rejected, t_last)
  *       the batch loop of RincfFast.run over C-contiguous float64 arrays t (N,), g, a
- *       (N, 3), m (N, 3) or None, outputs q_out (N, 4), b_out (N, 3), flags_out (N,)
- *       uint8; the checks of RincfFast.update (a rejected sample repeats the last
- *       state); the filter must be initialised (t_prev: its last accepted stamp).
+ *       (N, 3), m (N, 3) or None (a row that is not finite: no magnetometer for that
+ *       sample), outputs q_out (N, 4), b_out (N, 3), flags_out (N,) uint8 and, when
+ *       given (not None), hgain_out (N,) float64: S[S_HGAIN] after each sample (the
+ *       heading-gain factor the covariance propagation needs); the checks of
+ *       RincfFast.update (a rejected sample repeats the last state); the filter must be
+ *       initialised (t_prev: its last accepted stamp). Module constant RUN_HGAIN = 1.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -435,16 +439,17 @@ static PyObject *py_step(PyObject *self, PyObject *const *args, Py_ssize_t nargs
 static PyObject *py_run(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     (void)self;
-    if (nargs != 11) {
+    if (nargs != 11 && nargs != 12) {
         PyErr_SetString(PyExc_TypeError,
-                        "run(S, P, t, g, a, m, max_dt, t_prev, q_out, b_out, flags_out)");
+                        "run(S, P, t, g, a, m, max_dt, t_prev, q_out, b_out, flags_out"
+                        "[, hgain_out])");
         return NULL;
     }
     double max_dt = PyFloat_AsDouble(args[6]);
     double t_prev = PyFloat_AsDouble(args[7]);
     if (PyErr_Occurred())
         return NULL;
-    Py_buffer v[9];
+    Py_buffer v[10];
     int got = 0;
     PyObject *result = NULL;
     if (get_doubles(args[0], &v[0], 1, S_LEN, "state") < 0)
@@ -484,6 +489,12 @@ static PyObject *py_run(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
         PyErr_SetString(PyExc_ValueError, "flags_out: expected N bytes (uint8)");
         goto done;
     }
+    int has_hgain = nargs == 12 && args[11] != Py_None;
+    if (has_hgain) {
+        if (get_doubles(args[11], &v[9], 1, n, "hgain_out") < 0)
+            goto done;
+        got = 10;
+    }
     {
         double *S = (double *)v[0].buf;
         double *P = (double *)v[1].buf; /* written on a new magnetic field (b_e) */
@@ -492,6 +503,7 @@ static PyObject *py_run(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
         const double *M = has_mag ? (const double *)v[5].buf : NULL;
         double *qo = (double *)v[6].buf, *bo = (double *)v[7].buf;
         unsigned char *fo = (unsigned char *)v[8].buf;
+        double *ho = has_hgain ? (double *)v[9].buf : NULL;
         long rejected = 0;
         Py_BEGIN_ALLOW_THREADS
         for (Py_ssize_t k = 0; k < n; k++) {
@@ -520,6 +532,8 @@ static PyObject *py_run(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
             for (int i = 0; i < 3; i++)
                 bo[3 * k + i] = S[S_B + i];
             fo[k] = (unsigned char)flags;
+            if (ho != NULL)
+                ho[k] = S[S_HGAIN];
         }
         Py_END_ALLOW_THREADS
         result = Py_BuildValue("(ld)", rejected, t_prev);
@@ -534,7 +548,8 @@ static PyMethodDef methods[] = {
     {"step", (PyCFunction)(void (*)(void))py_step, METH_FASTCALL,
      "step(S, P, dt, g, a, m, compensated) -> flags (0 no mag, 1 mag used, 2 disturbed)"},
     {"run", (PyCFunction)(void (*)(void))py_run, METH_FASTCALL,
-     "run(S, P, t, g, a, m, max_dt, t_prev, q_out, b_out, flags_out) -> (rejected, t_last)"},
+     "run(S, P, t, g, a, m, max_dt, t_prev, q_out, b_out, flags_out[, hgain_out]) -> "
+     "(rejected, t_last)"},
     {NULL, NULL, 0, NULL},
 };
 
@@ -549,7 +564,8 @@ PyMODINIT_FUNC PyInit__rincf_kernel(void)
     if (mod == NULL)
         return NULL;
     if (PyModule_AddIntConstant(mod, "S_LEN", S_LEN) < 0
-        || PyModule_AddIntConstant(mod, "P_LEN", P_LEN) < 0) {
+        || PyModule_AddIntConstant(mod, "P_LEN", P_LEN) < 0
+        || PyModule_AddIntConstant(mod, "RUN_HGAIN", 1) < 0) {
         Py_DECREF(mod);
         return NULL;
     }

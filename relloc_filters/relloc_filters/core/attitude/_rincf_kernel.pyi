@@ -5,6 +5,7 @@ from typing import Any
 
 S_LEN: int
 P_LEN: int
+RUN_HGAIN: int
 
 def step(
     S: Any,
@@ -27,4 +28,5 @@ def run(
     q_out: Any,
     b_out: Any,
     flags_out: Any,
+    hgain_out: Any | None = None,
 ) -> tuple[int, float]: ...

@@ -66,6 +66,10 @@ from relloc_filters.geometry import (
     so3_exp,
 )
 
+#: the 3x3 identity (read-only): one array instead of an ``np.eye(3)`` per use in the
+#: propagation (a twelfth of its cost; the same values, so the same result bit for bit)
+_I3 = np.eye(3)
+_I3.setflags(write=False)
 #: [rad²] variance of a heading uniform on (−π, π]: the heading before any magnetometer.
 HEADING_UNKNOWN_VAR = math.pi**2 / 3.0
 #: [rad/s] default std of the initial gyro bias per axis (ω̂_b starts at 0): 0.5 °/s, a
@@ -272,6 +276,61 @@ class RincfCovariance:
         if self._pending_dt >= self.period:
             self._propagate(q_wxyz, omega_body)
 
+    def update_many(
+        self,
+        dt: list[float],
+        mag_used: list[bool],
+        mag_new: list[bool],
+        heading_gain: list[float],
+        acc_compensated: bool,
+        q_wxyz: FloatArray,
+        omega_body: FloatArray,
+    ) -> list[FloatArray]:
+        """:meth:`update` for N consecutive steps (lists of their arguments; q̂ (N, 4) and
+        ω_m − ω̂_b (N, 3) rows per step), the same arithmetic in the same order; returns
+        :meth:`attitude_covariance` after each step (the batch path of the attitude
+        service: one call per poll instead of one per sample)."""
+        out: list[FloatArray] = []
+        append = out.append
+        period = self.period
+        for k in range(len(dt)):
+            d = dt[k]
+            used = mag_used[k]
+            mode = (used, acc_compensated)
+            if self._pending_mode is not None and mode != self._pending_mode:
+                self._propagate(q_wxyz[k], omega_body[k])
+            self._pending_dt += d
+            self._pending_mode = mode
+            self._pending_new = self._pending_new or (used and mag_new[k])
+            self._pending_hg += heading_gain[k] * d
+            if self._pending_dt >= period:
+                self._propagate(q_wxyz[k], omega_body[k])
+            append(self._cov)
+        return out
+
+    def state(self) -> tuple[object, ...]:
+        """A copy of everything :meth:`update` changes (for :meth:`restore`)."""
+        return (
+            self.P_aug.copy(),
+            self._cov,
+            self.initialised,
+            self._pending_dt,
+            self._pending_mode,
+            self._pending_new,
+            self._pending_hg,
+        )
+
+    def restore(self, state: tuple[object, ...]) -> None:
+        """Back to a :meth:`state`."""
+        P, cov, init, pdt, pmode, pnew, phg = state
+        self.P_aug = P.copy()  # type: ignore[attr-defined]
+        self._cov = cov  # type: ignore[assignment]
+        self.initialised = bool(init)
+        self._pending_dt = pdt  # type: ignore[assignment]
+        self._pending_mode = pmode  # type: ignore[assignment]
+        self._pending_new = bool(pnew)
+        self._pending_hg = phg  # type: ignore[assignment]
+
     def _propagate(self, q_wxyz: ArrayLike, omega_body: ArrayLike) -> None:
         dt = self._pending_dt
         if dt <= 0.0 or self._pending_mode is None:
@@ -289,28 +348,28 @@ class RincfCovariance:
         gamma = math.exp(-dt / self.tau) if lowpass else 0.0  # type: ignore[operator]
         # -- prediction Φ, noise W -----------------------------------------------------
         Phi = self._Phi
-        Phi[_MU, _BETA] = Phi[_LAG, _BETA] = -0.5 * dt * np.eye(3)
+        Phi[_MU, _BETA] = Phi[_LAG, _BETA] = -0.5 * dt * _I3
         # β̇ = [Î_ω]× β: the exact rotation exp(Δt [Î_ω]×) (I + Δt [Î_ω]× would grow by
         # √(1 + |Î_ω Δt|²) per step: unstable at BROAD's 16 rad/s)
         Phi[_BETA, _BETA] = so3_exp(np.array([wx, wy, wz]) * dt)
-        Phi[_LAG, _LAG] = gamma * np.eye(3)
-        Phi[_NU, _NU] = gamma * np.eye(3)
+        Phi[_LAG, _LAG] = Phi[_NU, _NU] = gamma * _I3
         P = self.P_aug
         if not lowpass:  # e = 0 (restarted/no low-pass): drop its correlations
             Phi[_LAG, _BETA] = 0.0
         if mag_used and new:
             P[_NB, :] = 0.0
             P[:, _NB] = 0.0
-            P[_NB, _NB] = self._r_b1 / dt * np.eye(3)
+            P[_NB, _NB] = self._r_b1 / dt * _I3
         P = Phi @ P @ Phi.T
         q_mu = self._q_mu * dt
-        P[_MU, _MU] += q_mu * np.eye(3)
+        q_mu_I = q_mu * _I3
+        P[_MU, _MU] += q_mu_I
         if lowpass:  # the gyro noise drives q_I, hence δμ and e alike
-            P[_MU, _LAG] += q_mu * np.eye(3)
-            P[_LAG, _MU] += q_mu * np.eye(3)
-            P[_LAG, _LAG] += q_mu * np.eye(3)
-        P[_BETA, _BETA] += self._q_beta * dt * np.eye(3)
-        P[_NU, _NU] += (1.0 - gamma) ** 2 * self._r_a1 / dt * np.eye(3)
+            P[_MU, _LAG] += q_mu_I
+            P[_LAG, _MU] += q_mu_I
+            P[_LAG, _LAG] += q_mu_I
+        P[_BETA, _BETA] += self._q_beta * dt * _I3
+        P[_NU, _NU] += (1.0 - gamma) ** 2 * self._r_a1 / dt * _I3
         # -- correction by the applied gain ----------------------------------------------
         if mag_used:
             G_a = s * self.K_a
@@ -331,7 +390,7 @@ class RincfCovariance:
             U[:6, _NB] = -G_b @ self.N_b
         else:
             U[:6, _NB] = 0.0
-        U[_MU, _MU] += np.eye(3)
+        U[_MU, _MU] += _I3
         P = U @ P @ U.T
         self.P_aug = 0.5 * (P + P.T)
         self._cov = _capped_heading(4.0 * self.P_aug[_MU, _MU])

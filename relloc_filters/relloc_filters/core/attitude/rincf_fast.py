@@ -100,6 +100,9 @@ COMPILED = _rincf_kernel is not None and (_rincf_kernel.S_LEN, _rincf_kernel.P_L
     S_LEN,
     P_LEN,
 )
+#: the compiled batch loop also reports the heading-gain factor of every sample (what
+#: :meth:`RincfFast.steps` and the batch path of AttitudeService need)
+BATCH_HGAIN = COMPILED and getattr(_rincf_kernel, "RUN_HGAIN", 0) == 1
 
 
 def _initial_state() -> array:
@@ -506,6 +509,33 @@ class RincfFast(AttitudeFilter):
             k += 1
         elapsed = time.perf_counter() - t0
         return FilterRun(q_out, b_out, flags == 2, rejected, elapsed / max(n, 1))
+
+    def steps(
+        self, t: FloatArray, gyro: FloatArray, acc: FloatArray, mag: FloatArray | None
+    ) -> tuple[FloatArray, FloatArray, Any, FloatArray]:
+        """Samples that pass :meth:`update`'s checks (t increasing after :attr:`t`, finite,
+        accelerometer not zero; a magnetometer row that is not finite or ~0 means none)
+        in one call of the compiled loop, with the same result as :meth:`update` for each
+        (bit for bit). Returns q̂ (N, 4), ω̂_b (N, 3), flags (N,) (0 no magnetometer,
+        1 used, 2 disturbed) and :attr:`heading_gain` (N,) after every sample. Needs the
+        compiled step (:data:`BATCH_HGAIN`), an initialised filter and an uncompensated
+        accelerometer (:attr:`acc_compensated` False); raises ValueError if a sample was
+        rejected (the state then includes the others: callers check first)."""
+        if not (BATCH_HGAIN and self.kernel is not None and self.initialised):
+            raise ValueError("steps() needs the compiled step and an initialised filter")
+        if self.acc_compensated or self.t is None:
+            raise ValueError("steps(): compensated accelerometer or no previous stamp")
+        n = len(t)
+        q_out = np.empty((n, 4))
+        b_out = np.empty((n, 3))
+        flags = np.zeros(n, dtype=np.uint8)
+        hgain = np.empty(n)
+        rejected, self.t = _rincf_kernel.run(
+            self._S, self._P, t, gyro, acc, mag, self.max_dt, self.t, q_out, b_out, flags, hgain
+        )
+        if rejected:
+            raise ValueError(f"steps(): {rejected} samples rejected by the filter's checks")
+        return q_out, b_out, flags, hgain
 
     def estimate(
         self,

@@ -5,7 +5,13 @@ resets, rate and health statistics (no rclpy).
 The node calls :meth:`AttitudeService.on_mag` for every magnetometer message,
 :meth:`AttitudeService.on_odom` for every odometry message and
 :meth:`AttitudeService.on_imu` for every IMU message; the latter returns the estimate to
-publish, or None when the sample was rejected.
+publish, or None when the sample was rejected. :meth:`AttitudeService.on_imu_batch` takes
+the IMU samples of one poll (consecutive in stamp order, no other input between them)
+together, with the same results as one :meth:`~AttitudeService.on_imu` call each (bit for
+bit; ``test_attitude_batch``): the samples the compiled RINCF can take in one loop
+(initialised, heading known, no odometry compensation in use, the magnetic detector's
+heading gain reported per sample) go through it and the covariance in one pass each;
+every other sample takes the per-sample path.
 
 Input checks use :mod:`relloc_filters.validation`; a rejection is counted in
 :attr:`AttitudeService.rejected` as ``<stream>_<reason>`` (stream ``imu``, ``mag`` or
@@ -34,8 +40,9 @@ attitude from it, keeping the gyro bias (``heading_acquired``).
 from __future__ import annotations
 
 import math
+from array import array
 from collections import Counter
-from collections.abc import Mapping
+from collections.abc import Generator, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -51,7 +58,7 @@ from relloc_filters.core.attitude.ekf import EkfAhrs
 from relloc_filters.core.attitude.model import AttitudeEstimate, AttitudeNoise, FloatArray
 from relloc_filters.core.attitude.ncf import Ncf
 from relloc_filters.core.attitude.rincf import ROBUST_EXTENSIONS, Rincf, RincfExtensions
-from relloc_filters.core.attitude.rincf_fast import MagDisturbance, RincfFast
+from relloc_filters.core.attitude.rincf_fast import BATCH_HGAIN, MagDisturbance, RincfFast
 
 FILTER_TYPES = ("rincf", "ncf", "ekf")
 # [rad²] published heading variance while the heading is unknown: a uniform heading
@@ -282,6 +289,32 @@ def make_filter(cfg: AttitudeServiceConfig) -> AttitudeFilter:
     return filter_from_settings(node_settings(cfg))
 
 
+@dataclass(frozen=True)
+class ImuOne:
+    """One result of :meth:`AttitudeService.on_imu_batch` from the per-sample path:
+    item ``index`` gave ``estimate`` (None: rejected, counted)."""
+
+    index: int
+    estimate: AttitudeEstimate | None
+
+
+@dataclass(frozen=True)
+class ImuRun:
+    """Results of :meth:`AttitudeService.on_imu_batch` from one pass of the compiled loop:
+    items ``indices`` (increasing) were accepted, with q̂ ``q_wxyz`` (N, 4), ω̂_b
+    ``gyro_bias`` (N, 3), their gyro samples ``gyro`` (N, 3), ``gyro - gyro_bias``
+    ``rate`` (N, 3) and the published covariance of each (``covariance``, the same
+    array object while it does not change). Everything in it is finite (else the
+    items took the per-sample path)."""
+
+    indices: list[int]
+    q_wxyz: FloatArray
+    gyro_bias: FloatArray
+    gyro: FloatArray
+    rate: FloatArray
+    covariance: list[FloatArray]
+
+
 class AttitudeService:
     """Pairs IMU and magnetometer samples, runs the filter, keeps counters."""
 
@@ -354,9 +387,11 @@ class AttitudeService:
     # -- inputs ------------------------------------------------------------------
     def on_mag(self, t: float, mag: ArrayLike, now: float | None = None) -> bool:
         """Store a magnetometer sample (3,) [µT, body frame]; False (counted) if rejected."""
-        try:
-            m = validation.nonzero_vector(mag, "magnetic field")
-            validation.bounded_array(m, "magnetic field", validation.MAX_MAG_FIELD_UT)
+        try:  # on Python floats (validation.vector3): the reasons of nonzero_vector and
+            # bounded_array in their order, ~10x cheaper (100 Hz and more)
+            m = np.array(
+                validation.vector3(mag, "magnetic field", validation.MAX_MAG_FIELD_UT, nonzero=True)
+            )
         except validation.Rejected as e:
             self.rejected[f"mag_{e.reason}"] += 1
             return False
@@ -398,7 +433,213 @@ class AttitudeService:
             return None
         if not self._check("imu", t, now):
             return None
-        t = float(t)
+        return self._imu_checked(float(t), w, a)
+
+    # -- the batch path ----------------------------------------------------------------
+    def _batchable(self) -> bool:
+        """Whether the next IMU samples can go through the compiled loop together: the
+        state that :meth:`_imu_checked` would only pass through unchanged."""
+        f = self.filter
+        return (
+            BATCH_HGAIN
+            and type(f) is RincfFast
+            and f.kernel is not None
+            and f.initialised
+            and f.t is not None
+            and self.covariance is not None
+            and not self.heading_unknown
+            and self.compensator.t is None  # no odometry: the accelerometer as measured
+        )
+
+    def on_imu_batch(
+        self,
+        items: Sequence[tuple[float, ArrayLike, ArrayLike]],
+        now: float | None = None,
+    ) -> Iterator[ImuOne | ImuRun]:
+        """:meth:`on_imu` for each ``(t, gyro, acc)`` of ``items`` (one poll's IMU
+        samples, consecutive: no magnetometer or odometry sample between them), in order,
+        with the same results and counters (module doc). Yields the results in item
+        order, as :class:`ImuOne` (per-sample path) and :class:`ImuRun` (compiled loop);
+        a caller that resets the service between two results (a non-finite output) is
+        seen by the items after it. Rejected items of a run yield nothing."""
+        n = len(items)
+        k = 0
+        while k < n:
+            if not self._batchable():
+                t, g, a = items[k]
+                yield ImuOne(k, self.on_imu(t, g, a, now))
+                k += 1
+                continue
+            k = yield from self._imu_run(items, k, now)
+
+    def _imu_run(
+        self, items: Sequence[tuple[float, ArrayLike, ArrayLike]], k0: int, now: float | None
+    ) -> Generator[ImuOne | ImuRun, None, int]:
+        """The checks of items k0.. (as :meth:`on_imu`) until one needs the per-sample
+        path, the accepted ones through the compiled loop; returns the next item."""
+        f = self.filter
+        cov = self.covariance
+        assert isinstance(f, RincfFast) and cov is not None and f.t is not None
+        guard = self.guards["imu"]
+        # what the run changes, for the (rare) way back: the checks' rejections are
+        # counted only when the run is kept
+        snap = (
+            guard.last,
+            list(guard._pending),
+            array("d", f._S),
+            array("d", f._P),
+            f.t,
+            cov.state(),
+            self._mag_fused_t,
+        )
+        rejected: list[str] = []
+        use_mag = self.cfg.use_mag and self._mag is not None
+        mag_row = self._mag.tolist() if use_mag and self._mag is not None else None
+        mag_t, timeout = self._mag_t, self.cfg.mag_timeout
+        isfinite = math.isfinite
+        w_max, a_max = validation.MAX_ANGULAR_RATE, validation.MAX_ACCELERATION
+        vector3 = validation.vector3
+        idx: list[int] = []
+        T: list[float] = []
+        W: list[list[float]] = []
+        A: list[list[float]] = []
+        M: list[list[float] | None] = []
+        t_last = f.t
+        tail: tuple[int, float, list[float], list[float], bool] | None = None
+        n = len(items)
+        k = k0
+        while k < n:
+            t, g, a_in = items[k]
+            try:
+                # vector3's checks; what passes them plainly is taken here, the rest by it
+                if type(g) is tuple and len(g) == 3:
+                    w = [float(g[0]), float(g[1]), float(g[2])]
+                    if not (
+                        isfinite(w[0] + w[1] + w[2])
+                        and max(abs(w[0]), abs(w[1]), abs(w[2])) <= w_max
+                    ):
+                        w = vector3(g, "gyro", w_max)
+                else:
+                    w = vector3(g, "gyro", w_max)
+                if type(a_in) is tuple and len(a_in) == 3:
+                    a = [float(a_in[0]), float(a_in[1]), float(a_in[2])]
+                    if not (
+                        isfinite(a[0] + a[1] + a[2])
+                        and 1e-12 < max(abs(a[0]), abs(a[1]), abs(a[2])) <= a_max
+                    ):
+                        a = vector3(a_in, "accelerometer", a_max, nonzero=True)
+                else:
+                    a = vector3(a_in, "accelerometer", a_max, nonzero=True)
+                verdict = guard.check(t, now)
+            except validation.Rejected as e:
+                rejected.append(f"imu_{e.reason}")
+                k += 1
+                continue
+            t = float(t)
+            aa = a[0] * a[0] + a[1] * a[1] + a[2] * a[2]
+            ok = isfinite(t + w[0] * w[0] + w[1] * w[1] + w[2] * w[2] + aa) and aa >= 1e-12
+            if verdict == "reset" or not (ok and t > t_last):
+                tail = (k, t, w, a, verdict == "reset")  # the per-sample path, after the run
+                break
+            idx.append(k)
+            T.append(t)
+            W.append(w)
+            A.append(a)
+            M.append(mag_row if use_mag and abs(t - mag_t) <= timeout else None)
+            t_last = t
+            k += 1
+        if idx:
+            run = self._run_compiled(idx, T, W, A, M)
+            if run is None:  # not finite: back to the state before, every item per sample
+                (guard.last, pending, S, P, f.t, cstate, self._mag_fused_t) = snap
+                guard._pending[:] = pending
+                f._S[:] = S
+                f._P[:] = P
+                cov.restore(cstate)
+                stop = tail[0] + 1 if tail is not None else k
+                for j in range(k0, stop):
+                    t, g, a_in = items[j]
+                    yield ImuOne(j, self.on_imu(t, g, a_in, now))
+                return stop
+            for r in rejected:
+                self.rejected[r] += 1
+            yield run
+        else:
+            for r in rejected:
+                self.rejected[r] += 1
+        if tail is not None:
+            j, t, w, a, reset = tail
+            if reset:
+                self.reset("imu")
+            yield ImuOne(j, self._imu_checked(t, w, a))
+            return j + 1
+        return k
+
+    def _run_compiled(
+        self,
+        idx: list[int],
+        T: list[float],
+        W: list[list[float]],
+        A: list[list[float]],
+        M: list[list[float] | None],
+    ) -> ImuRun | None:
+        """Checked, accepted samples through the compiled loop and the covariance; the
+        counters as :meth:`_imu_checked`. None (state to be restored by the caller) if
+        anything published would not be finite."""
+        f = self.filter
+        cov = self.covariance
+        assert isinstance(f, RincfFast) and cov is not None and f.t is not None
+        f.acc_compensated = False
+        t_prev = f.t
+        nan3 = [math.nan, math.nan, math.nan]
+        has_mag = any(m is not None for m in M)
+        Ma = np.array([nan3 if m is None else m for m in M]) if has_mag else None
+        Ga = np.array(W)
+        q, b, flags, hgain = f.steps(np.array(T), Ga, np.array(A), Ma)
+        rate = Ga - b
+        # a NaN or inf anywhere makes the sum so (a finite overflow only costs the redo)
+        if not math.isfinite(float(q.sum()) + float(rate.sum())):
+            return None
+        max_dt = f.max_dt
+        dts: list[float] = []
+        used: list[bool] = []
+        new: list[bool] = []
+        fl = flags.tolist()
+        fused = self._mag_fused_t
+        for i, t in enumerate(T):
+            dts.append(min(t - t_prev, max_dt))
+            t_prev = t
+            u = fl[i] == 1
+            used.append(u)
+            new.append(self._mag_t != fused)
+            if u:
+                fused = self._mag_t
+        covs = cov.update_many(dts, used, new, hgain.tolist(), False, q, rate)
+        last = None
+        for c in covs:
+            if c is not last:
+                last = c
+                if not math.isfinite(float(c.sum())):
+                    return None
+        self._mag_fused_t = fused
+        m_used = sum(used)
+        self.accepted += len(T)
+        self.mag_accepted += m_used
+        self.mag_disturbed_count += fl.count(2)
+        for t in T:
+            if self._t_prev is not None:
+                dt = t - self._t_prev
+                self._dt_ema = (
+                    dt if self._dt_ema is None else self._dt_ema + 0.05 * (dt - self._dt_ema)
+                )
+            self._t_prev = t
+        est = f.estimate(T[-1], mag_used=fl[-1] == 1, mag_disturbed=fl[-1] == 2)
+        object.__setattr__(est, "covariance", covs[-1])
+        self.last = est
+        return ImuRun(idx, q, b, Ga, rate, covs)
+
+    def _imu_checked(self, t: float, w: list[float], a: list[float]) -> AttitudeEstimate | None:
+        """:meth:`on_imu` after the sample passed the input and stamp checks."""
         mag = None
         fresh = abs(t - self._mag_t) <= self.cfg.mag_timeout
         if self.cfg.use_mag and self._mag is not None and fresh:
