@@ -4,7 +4,7 @@
 
 Configuration (a) of ``relloc_sim.mrclam_eval`` (every robot's fuser on its
 odometry and robot-to-robot range/bearing only, lists at 1 Hz) once per fusion
-mode of ``FuserParams.fusion`` (library defaults plus mrclam_eval's
+mode of ``FuserParams.fusion`` (library defaults plus mrclam_eval's former
 ``ci_partial``; with relay, increment packets at 10 Hz, fuser_node's
 ``relay_rate``), beside mrclam_eval's centralized EKF of §5.2 on the same
 sightings and odometry (started from the known-map fixes of configuration (b),
@@ -25,6 +25,7 @@ from typing import Any
 
 from common import DATA, fmt, mean_cells, pair_cells, table, write_result
 
+from relloc_fuser.core.params import FuserParams
 from relloc_sim.mrclam.loader import load_dataset
 from relloc_sim.mrclam_eval import Settings, calibrate, run, summarize
 
@@ -33,13 +34,15 @@ RELAY_RATE = 10.0  #: [Hz] fuser_node relay_rate
 
 def run_mode(ds: Any, calib: Any, mode: str, duration: float | None, seed: int) -> dict[str, Any]:
     """Configuration (a) with ``mode`` and the centralized EKF: per-pair figures and means."""
-    base = Settings()
+    # the study's fuser: library defaults plus ci_partial, as when it was recorded (the
+    # evaluation's own default is now fuser_node.yaml's, relloc_sim.mrclam_eval.Settings)
+    base = asdict(FuserParams(ci_partial=True))
     settings = Settings(
         duration=duration,
         seed=seed,
         configs=("a_r2r", "b_map"),
-        fuser={**base.fuser, "fusion": mode},
-        fuser_config={"b_map": {**base.fuser_config.get("b_map", {}), "fusion": "ci"}},
+        fuser={**base, "fusion": mode},
+        fuser_config={"b_map": {"fusion": "ci", "nonholonomic_var": 1e-4}},
         increment_rate=RELAY_RATE if mode == "relay" else 0.0,
     )
     t0 = time.monotonic()

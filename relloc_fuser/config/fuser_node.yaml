@@ -78,7 +78,10 @@
                                  #   fuse = Kalman update with it (counts it again at every sample)
     shared_frames: [map]         # self_pose frames the team shares: neighbours localized in the same
                                  #   one are fused by composing the two self-poses, refined by sightings
-    await_self_pose: false       # true: lists carry no navigation track until the first self_pose
+    await_self_pose: false       # true: lists carry no navigation track until the first self_pose,
+                                 #   and no neighbour is reported from robot-to-robot tracks
+                                 #   meanwhile; set it (and odom_latency) when selfloc_node runs:
+                                 #   the MRCLAM evaluation's (b) runs so (relloc_sim.mrclam_eval)
     selfloc_correlation_time: 10.0  # [s] how long self-localization errors stay correlated
     shared_inflate_after: 2      # gated sightings of a pair within that time inflate its prior
     odom_latency: 0.0            # [s] odometry describes the motion this much later; set it to

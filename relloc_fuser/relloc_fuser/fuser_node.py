@@ -123,7 +123,6 @@ from relloc_fuser.core.intake import ENCODINGS, TrackListIntake, seal
 from relloc_fuser.core.params import FuserParams
 from relloc_fuser.core.peek import peek_track_list
 from relloc_fuser.core.schedule import ListScheduler
-from relloc_fuser.core.shared_frame import SharedFrameParams
 from relloc_fuser.core.tracks import TrackList
 from relloc_fuser.latency import LatencyQueue
 from relloc_fuser.msg_conv import (
@@ -135,6 +134,7 @@ from relloc_fuser.msg_conv import (
     signed_list_to_msg,
     stamp_to_sec,
 )
+from relloc_fuser.node_config import FUSER_FIELDS, SHARED_FIELDS, fuser_params, shared_params
 from relloc_msgs.msg import RangeBearing, RangeBearingArray, RelativePose, RelativePoseArray
 from relloc_msgs.msg import RelayIncrements as RelayIncrementsMsg
 from relloc_msgs.msg import TrackList as TrackListMsg
@@ -424,34 +424,10 @@ class FuserNode(Node):
         declare_read_only(self, _PARAMETERS)
         g = self.get_parameter
         self.robot_id = int(g("robot_id").value)
-        self.params = FuserParams(
-            p_d=float(g("p_d").value),
-            p_g=float(g("p_g").value),
-            p_b=float(g("p_b").value),
-            p_k=float(g("p_k").value),
-            clutter_density=float(g("clutter_density").value),
-            fusion=str(g("fusion").value),
-            local_update=str(g("local_update").value),
-            heading_init_var=float(g("heading_init_var").value),
-            consider_heading=bool(g("consider_heading").value),
-            ci_partial=bool(g("ci_partial").value),
-            nonholonomic_var=float(g("nonholonomic_var").value),
-            accel_psd=float(g("accel_psd").value),
-            turn_accel_psd=float(g("turn_accel_psd").value),
-            max_list_age=float(g("max_list_age").value),
-            consistency_check=bool(g("consistency_check").value),
-            consistency_p=float(g("consistency_p").value),
-            quarantine_after=int(g("quarantine_after").value),
-            quarantine_time=float(g("quarantine_time").value),
-            release_after=int(g("release_after").value),
-            blame_window=float(g("blame_window").value),
-            consistency_warmup=float(g("consistency_warmup").value),
-            neighbourhood_k=int(g("neighbourhood_k").value),
-            neighbourhood_range=float(g("neighbourhood_range").value),
-            neighbourhood_keep=tuple(int(r) for r in g("neighbourhood_keep").value if r > 0),
-            neighbourhood_slack=int(g("neighbourhood_slack").value),
-            list_budget=float(g("list_budget").value),
-        )
+        #: the estimator settings, built as the offline evaluations build them from the
+        #: shipped YAML (relloc_fuser.node_config: the product path is the evaluated path)
+        values = {name: g(name).value for name in (*FUSER_FIELDS, "neighbourhood_keep")}
+        self.params = fuser_params(values)
         self.odom_queue: LatencyQueue[tuple[np.ndarray, float, float, float]] = LatencyQueue(
             float(g("odom_latency").value)
         )
@@ -464,10 +440,7 @@ class FuserNode(Node):
             self.params,
             seed=int(g("seed").value),
             nav_register=bool(g("nav_register").value),
-            shared=SharedFrameParams(
-                correlation_time=float(g("selfloc_correlation_time").value),
-                inflate_after=int(g("shared_inflate_after").value),
-            ),
+            shared=shared_params({name: g(name).value for name in SHARED_FIELDS}),
         )
         self.fuser.await_navigation_pose = bool(g("await_self_pose").value)
         self.tol = float(g("reorder_tolerance").value)

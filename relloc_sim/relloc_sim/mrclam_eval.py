@@ -24,6 +24,17 @@ their track lists at ``exchange_rate`` (1 Hz). Configurations:
 * ``dead_reckoning`` — odometry integrated from the Vicon start pose (the
   baseline figure of the CoLo benchmark, 1.92 m RMSE on dataset 6).
 
+Fuser settings are fuser_node's shipped defaults (``config/fuser_node.yaml``
+read through :mod:`relloc_fuser.node_config`, the functions the node builds its
+settings with): fusion mode ``relay`` (increment packets at ``relay_rate``), the
+peer consistency check, lists at ``broadcast_rate``. The deployment wiring of
+selfloc_node to fuser_node that the YAML cannot ship (``await_self_pose``, the
+calibrated ``odom_latency``) is :attr:`Settings.await_self_pose` and the
+calibration. ``--fuser NAME=VALUE`` changes one for a comparison (the report
+says so). In (b), every neighbour is reported from the shared-frame fusion
+(exclusive while the robot is in or waits for the ``map`` frame), so the relay
+filter runs but what is scored is the same in ``relay`` and ``ci``.
+
 What is taken from ground truth (Vicon) and where:
 
 * **calibration** (before the run, like the residual statistics of
@@ -64,6 +75,7 @@ import sys
 import time
 from collections import Counter
 from dataclasses import asdict, dataclass, field, replace
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -83,6 +95,7 @@ from relloc_fuser.core.centralized import CentralizedEKF
 from relloc_fuser.core.fuser import Fuser, Measurement
 from relloc_fuser.core.params import FuserParams
 from relloc_fuser.core.shared_frame import SharedFrameParams, compose_planar
+from relloc_fuser.node_config import fuser_params, load_node_params, shared_params
 from relloc_fuser.selfloc import calibration as cal
 from relloc_fuser.selfloc.ekf import EkfSlam, LandmarkEKF, SelfLocParams
 from relloc_fuser.selfloc.models import motion, motion_jacobians, process_noise
@@ -407,14 +420,25 @@ def calibrate(ds: Any, odometry_window: float = 5.0) -> Calibration:
 # ---------------------------------------------------------------------------
 
 
+@lru_cache(maxsize=1)
+def _node_params() -> tuple[tuple[str, Any], ...]:
+    return tuple(load_node_params().items())
+
+
+def _node() -> dict[str, Any]:
+    """fuser_node's shipped parameters (config/fuser_node.yaml, installed or source copy)."""
+    return dict(_node_params())
+
+
 @dataclass
 class Settings:
     """Everything the run used besides the calibration (recorded in the results)."""
 
-    exchange_rate: float = 1.0  # [Hz] track lists between fusers
-    #: [Hz] increment packets between fusers with fusion="relay" (0: none; fuser_node
-    #: relay_rate 10 Hz), as bench/fusion_mrclam.py runs the relay on this data
-    increment_rate: float = 0.0
+    #: [Hz] track lists between fusers (fuser_node ``broadcast_rate``)
+    exchange_rate: float = field(default_factory=lambda: float(_node()["broadcast_rate"]))
+    #: [Hz] increment packets between fusers with fusion="relay" (fuser_node
+    #: ``relay_rate``; not used by the other fusion modes)
+    increment_rate: float = field(default_factory=lambda: float(_node()["relay_rate"]))
     fuser_odom_rate: float = 10.0  # [Hz] odometry to the fusers (block averages)
     sample_rate: float = 1.0  # [Hz] evaluation samples (offset by half a period)
     gate_probability: float = 0.999  # self-localization and screening gates
@@ -424,32 +448,29 @@ class Settings:
     #: the centralized EKF carries every robot's odometry scale errors (δ_v, δ_ω),
     #: started from its known-map filter's estimates (CentralizedEKF ``scales``)
     centralized_scales: bool = True
-    #: fuser parameters: the library defaults (Schmidt update of the heading while a
-    #: neighbour's velocity is unknown) plus the partial CI of velocity-only lists
-    #: (``ci_partial``: with eq. 5.10 each 1 Hz velocity list multiplied the unobserved
-    #: heading and position variances by 1/ω ≈ 1.8, so between the sparse sightings
-    #: tracks lost their heading and were dropped; first 300 s, (a): coverage
-    #: 0.13 -> 0.43, pair heading RMSE 1.05 -> 0.71 rad). The differential-drive prior
-    #: v_y = v_z = 0 (``nonholonomic_var``, the setting of relloc_sim.studies.mrclam)
-    #: is not used in (a) and (c): it disables the Schmidt update, and linearised at a
-    #: track's random birth heading it reads heading information into the tracks from
-    #: position fixes alone (first 300 s, (a) with / without it: position RMSE
-    #: 0.71 / 0.47 m, heading 0.78 / 0.71 rad, median ANEES 2.4 / 1.5; (c) heading
-    #: 0.99 / 0.88 rad).
-    fuser: dict[str, Any] = field(default_factory=lambda: asdict(FuserParams(ci_partial=True)))
-    #: per-configuration changes to ``fuser``: (b) keeps the differential-drive prior —
-    #: there every neighbour's velocity is known from its list, the Schmidt update does
-    #: not apply, and the prior helps (first 300 s: (b) heading RMSE 0.28 rad with it,
-    #: 0.30 without)
-    fuser_config: dict[str, dict[str, Any]] = field(
-        default_factory=lambda: {"b_map": {"nonholonomic_var": 1e-4}}
-    )
+    #: fuser parameters: fuser_node's shipped defaults (config/fuser_node.yaml through
+    #: relloc_fuser.node_config, as the node builds them: fusion mode ``relay``, no
+    #: ``ci_partial``, no differential-drive prior, the peer consistency check on) —
+    #: the product path is the evaluated path (issue 14). Until round 7 the
+    #: evaluation ran settings of its own here: fusion ``ci`` (the library default),
+    #: ``ci_partial`` on and, for (b), ``nonholonomic_var`` 1e-4; ``--fuser`` sets
+    #: them again for a comparison (recorded in the report)
+    fuser: dict[str, Any] = field(default_factory=lambda: asdict(fuser_params(_node())))
+    #: the wiring of selfloc_node to fuser_node in (b) and (c), which fuser_node.yaml
+    #: cannot ship (it also serves robots without self-localization): the fuser waits
+    #: for the first self-pose before it reports neighbours or sends its navigation
+    #: track (fuser_node ``await_self_pose: true``), and its odometry is delayed by the
+    #: calibrated latency (``odom_latency``, selfloc_node's). False: the node's YAML
+    #: value, for comparison
+    await_self_pose: bool = True
+    #: per-configuration changes to ``fuser`` (none by default)
+    fuser_config: dict[str, dict[str, Any]] = field(default_factory=dict)
     #: [m] a track is dropped beyond this position σ (the library's default; the
     #: fuser engineer's studies.mrclam uses 3 m: more coverage, larger errors)
     max_position_std: float = 1.0
     #: settings of the neighbours in the shared ``map`` frame (b), see
-    #: relloc_fuser.core.shared_frame.SharedFrameParams (library defaults)
-    shared: dict[str, Any] = field(default_factory=lambda: asdict(SharedFrameParams()))
+    #: relloc_fuser.core.shared_frame.SharedFrameParams (fuser_node's defaults)
+    shared: dict[str, Any] = field(default_factory=lambda: asdict(shared_params(_node())))
     #: [s from the dataset start] only samples in [t0, t1) are scored (None: all);
     #: the filters run over everything before, as a robot would
     score_window: tuple[float, float] | None = None
@@ -531,10 +552,10 @@ def run(ds: Any, calib: Calibration, settings: Settings, log: Any = None) -> dic
         sl: LandmarkEKF | EkfSlam | None = None
         if config == "b_map":
             sl = LandmarkEKF(lm_map, slp)
-            f.await_navigation_pose = True
+            f.await_navigation_pose = settings.await_self_pose
         elif config == "c_slam":
             sl = EkfSlam(slp)
-            f.await_navigation_pose = True
+            f.await_navigation_pose = settings.await_self_pose
         return _Robot(rid, f, sl, RobotSightingScreen(sp))
 
     teams = {c: {rid: make(c, rid) for rid in ids} for c in configs}
@@ -578,7 +599,7 @@ def run(ds: Any, calib: Calibration, settings: Settings, log: Any = None) -> dic
     K_INC = 7
     t_inc = (
         np.arange(t0 + 0.5 / settings.increment_rate, t_end, 1.0 / settings.increment_rate)
-        if settings.increment_rate > 0.0
+        if settings.increment_rate > 0.0 and any(fps[c].fusion == "relay" for c in configs)
         else np.zeros(0)
     )
     for arr, kind in ((tx, K_EXCH), (ts, K_SAMPLE), (tc, K_COLO), (t_inc, K_INC)):
@@ -1265,17 +1286,33 @@ def markdown(summary: dict[str, Any]) -> str:
             "inflations of a pair's self-pose prior after repeated gated sightings.",
         ]
     st = summary["settings"]
+    node_fp = asdict(fuser_params(_node()))
+    over = {k: v for k, v in st["fuser"].items() if node_fp.get(k, v) != v}
     cfg_over = "; ".join(
         f"{k}: " + ", ".join(f"{n} = {v}" for n, v in d.items())
         for k, d in st.get("fuser_config", {}).items()
     )
     lines += [
         "",
-        f"Fuser settings on this data: track lists exchanged at {st['exchange_rate']:g} Hz; "
-        f"ci_partial = {st['fuser'].get('ci_partial')} (velocity-only lists CI-fused on the "
-        "velocity rows, pose rows as consider states, instead of eq. 5.10's 1/ω scaling "
-        "of the whole covariance); nonholonomic_var = "
-        f"{st['fuser'].get('nonholonomic_var')}"
+        "Fuser settings on this data: fuser_node's shipped defaults "
+        "(config/fuser_node.yaml via relloc_fuser.node_config)"
+        + (
+            ", changed by --fuser: " + ", ".join(f"{n} = {v}" for n, v in over.items())
+            if over
+            else ""
+        )
+        + f"; fusion = {st['fuser'].get('fusion')}"
+        + (
+            f" (increment packets at {st['increment_rate']:g} Hz)"
+            if st["fuser"].get("fusion") == "relay"
+            else ""
+        )
+        + f"; await_self_pose = {st.get('await_self_pose')} in (b)/(c) (the selfloc_node "
+        "wiring; fuser_node.yaml ships false), odometry delayed by the calibrated latency"
+        + f"; track lists exchanged at {st['exchange_rate']:g} Hz; "
+        f"ci_partial = {st['fuser'].get('ci_partial')}; nonholonomic_var = "
+        f"{st['fuser'].get('nonholonomic_var')}; consistency_check = "
+        f"{st['fuser'].get('consistency_check')}"
         + (f"; per configuration: {cfg_over}" if cfg_over else "")
         + f"; tracks dropped beyond a position σ of {st['max_position_std']:g} m. "
         "Robot-to-robot sightings are sparse (camera field of view): a pair is sighted in "
@@ -1409,7 +1446,10 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--max-position-std", type=float, default=1.0, help="[m] fuser track-drop σ")
     ap.add_argument(
-        "--exchange-rate", type=float, default=1.0, help="[Hz] track lists between the fusers"
+        "--exchange-rate",
+        type=float,
+        default=None,
+        help="[Hz] track lists between the fusers (default: fuser_node broadcast_rate)",
     )
     ap.add_argument(
         "--relpose-target-velocities",
@@ -1419,6 +1459,21 @@ def main(argv: list[str] | None = None) -> int:
         "in their TrackLists (default; chosen on dataset 6's first half: TRACKING on 2 %% of "
         "its samples at 0.39 rad heading RMSE, ANEES 3.0), none (the node's own default), "
         "or off (section not run)",
+    )
+    ap.add_argument(
+        "--fuser",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="override a fuser parameter of fuser_node.yaml's defaults for every configuration "
+        "(comparison only, e.g. fusion=ci; the report records it)",
+    )
+    ap.add_argument(
+        "--await-self-pose",
+        choices=("true", "false"),
+        default="true",
+        help="fuser_node await_self_pose in (b)/(c): true (the selfloc_node wiring, default) "
+        "or false (fuser_node.yaml's value; comparison)",
     )
     ap.add_argument(
         "--shared",
@@ -1436,9 +1491,10 @@ def main(argv: list[str] | None = None) -> int:
     settings = Settings(
         duration=120.0 if args.quick else args.duration,
         centralized=not args.no_centralized,
+        await_self_pose=args.await_self_pose == "true",
         seed=args.seed,
         max_position_std=args.max_position_std,
-        exchange_rate=args.exchange_rate,
+        **({} if args.exchange_rate is None else {"exchange_rate": args.exchange_rate}),
         configs=tuple(c for c in args.configs.split(",") if c),
         colo_rate=args.colo_rate,
         colo_window=(
@@ -1447,6 +1503,9 @@ def main(argv: list[str] | None = None) -> int:
             else None
         ),
     )
+    for kv in args.fuser:
+        name, _, val = kv.partition("=")
+        settings.fuser[name] = _parse_like(settings.fuser[name], val)
     for kv in args.shared:
         name, _, val = kv.partition("=")
         settings.shared[name] = type(settings.shared[name])(float(val))
@@ -1486,6 +1545,15 @@ def main(argv: list[str] | None = None) -> int:
     out.with_suffix(".md").write_text(md)
     print(md)
     return 0
+
+
+def _parse_like(old: Any, val: str) -> Any:
+    """``val`` converted to the type of ``old`` (bool: true/false/1/0)."""
+    if isinstance(old, bool):
+        if val.lower() not in ("true", "false", "1", "0"):
+            raise ValueError(f"not a bool: {val!r}")
+        return val.lower() in ("true", "1")
+    return type(old)(val)
 
 
 def protocol_table(runs: list[Protocol], summaries: dict[str, dict[str, Any]]) -> list[str]:

@@ -1,16 +1,23 @@
 """The product path is the evaluated path: an MRCLAM excerpt through the node classes (issue 14).
 
 Five ``SelfLocNode`` + five ``FuserNode`` instances (known map, the shipped
-parameter files' settings plus the evaluation's calibration) are built
+parameter files' settings plus the evaluation's calibration; the fuser in its
+shipped fusion mode ``relay`` — increment packets at its ``relay_rate`` — and
+in ``ci``) are built
 in-process; the test calls their subscription callbacks and timers in data
 time order and hands every published message to its subscribers directly
 (no DDS, no spinning; stamps shifted to just before the wall clock, which the
 nodes check them against, and the fusers' clock is the data time):
 odometry and landmark sightings to the selfloc nodes,
 their ``relloc/self_pose`` to the fuser nodes, robot sightings to the fuser
-nodes, the track lists to the other fusers. The fusers' published relative
+nodes, the track lists and increment packets to the other fusers. The fusers' published relative
 estimates are scored against Vicon and compared with
 ``relloc_sim.mrclam_eval`` (configuration b) on the same excerpt.
+
+The evaluation takes its fuser settings from fuser_node.yaml
+(``relloc_sim.mrclam_eval.Settings``), so the nodes get no fuser overrides
+but the deployment's wiring of selfloc_node to fuser_node (``await_self_pose``,
+``odom_latency``) and the replay's input rate bounds.
 
 Differences between the two paths, by design of the evaluation: it screens
 robot sightings against the landmark map (the nodes have no screen) and
@@ -21,7 +28,6 @@ Skipped without ../shared/data.
 from __future__ import annotations
 
 import time
-from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -47,10 +53,12 @@ def _pose_error(gl, gi, est):
     return np.hypot(est[0] - truth[0], est[1] - truth[1])
 
 
-def test_nodes_reproduce_the_evaluation():
+@pytest.mark.parametrize("fusion", ["relay", "ci"])
+def test_nodes_reproduce_the_evaluation(fusion):
     from nav_msgs.msg import Odometry
     from rclpy.parameter import Parameter
 
+    from relloc_filters.validation import RateLimiter
     from relloc_fuser.fuser_node import FuserNode
     from relloc_fuser.msg_conv import sec_to_stamp
     from relloc_fuser.selfloc_node import SelfLocNode
@@ -62,13 +70,14 @@ def test_nodes_reproduce_the_evaluation():
     calib = me.calibrate(me.crop(full, 0.0, WINDOW[0]))  # calibrated before the excerpt
     ds = me.crop(full, *WINDOW)
     settings = me.Settings(configs=("b_map",), centralized=False, seed=1, colo_rate=0.0)
+    assert settings.fuser["fusion"] == "relay"  # the evaluation runs the node's default
+    settings.fuser["fusion"] = fusion
     summary = me.summarize(me.run(ds, calib, settings), calib, settings)
     ev = summary["configs"]["b_map"]["relative_mean"]
 
     ids = sorted(ds.robots)
     slp = calib.landmark_params(settings.gate_probability, settings.seed)
     lm = sorted(ds.landmarks)
-    fp = asdict(me.FuserParams(**{**settings.fuser, **settings.fuser_config["b_map"]}))
     P = Parameter
     rclpy.init()
     selfloc: dict[int, SelfLocNode] = {}
@@ -103,8 +112,7 @@ def test_nodes_reproduce_the_evaluation():
                 parameter_overrides=[
                     P("robot_id", value=rid),
                     P("seed", value=settings.seed + rid),
-                    P("ci_partial", value=bool(fp["ci_partial"])),
-                    P("nonholonomic_var", value=float(fp["nonholonomic_var"])),
+                    P("fusion", value=fusion),
                     P("await_self_pose", value=True),
                     P("odom_latency", value=calib.latency),
                     P("max_input_rate", value=1e5),
@@ -126,6 +134,16 @@ def test_nodes_reproduce_the_evaluation():
                 (r, now[0], msg)
             )
             fn.marker_pub.publish = lambda msg: None  # type: ignore[method-assign]
+            if fusion == "relay":
+
+                def to_peers(msg, sender=rid):
+                    for j, other in fusers.items():
+                        if j != sender:
+                            other._on_increments(msg)
+
+                fn.inc_pub.publish = to_peers  # type: ignore[method-assign]
+                # the replay runs faster than real time: no wall-clock packet budget
+                fn._limits["increments"] = RateLimiter(1e9, burst=1e9)
 
         # events in data time order: (t, order, kind, robot, index)
         ev_list: list[tuple[float, int, str, int, int]] = []
@@ -148,6 +166,10 @@ def test_nodes_reproduce_the_evaluation():
             ev_list += [(float(t), 5, "exch", rid, 0) for rid in ids]
         for t in np.arange(t0 + 0.5, t_end, 1.0):
             ev_list += [(float(t), 6, "est", rid, 0) for rid in ids]
+        if fusion == "relay":
+            rate = settings.increment_rate
+            for t in np.arange(t0 + 0.5 / rate, t_end, 1.0 / rate):
+                ev_list += [(float(t), 7, "inc", rid, 0) for rid in ids]
         ev_list.sort()
         off = time.time() - t_end - 5.0  # data stamps just behind the wall clock
         period = 1.0 / settings.fuser_odom_rate
@@ -187,9 +209,17 @@ def test_nodes_reproduce_the_evaluation():
                 selfloc[rid]._publish()
             elif kind == "exch":
                 fusers[rid]._broadcast()
+            elif kind == "inc":
+                fusers[rid]._send_increments()
             else:
                 fusers[rid]._publish_estimates()
         counters = {rid: dict(fusers[rid].fuser.shared.counters) for rid in ids}
+        relayed = sum(
+            fusers[rid].fuser.relay.counters["increment_fused"]
+            for rid in ids
+            if fusers[rid].fuser.relay is not None
+        )
+        modes = {fusers[rid].params.fusion for rid in ids}
         frames = {rid: fusers[rid].fuser.shared.frame for rid in ids}
         debug = {
             rid: (
@@ -205,6 +235,9 @@ def test_nodes_reproduce_the_evaluation():
             n.destroy_node()
         rclpy.shutdown()
 
+    assert modes == {fusion}
+    if fusion == "relay":
+        assert relayed > 0  # the increment packets reached the peers' relay filters
     assert set(frames.values()) == {"map"}, debug  # every fuser localized in the shared frame
     assert sum(c.get("fused", 0) for c in counters.values()) > 0  # sightings refined poses
     err = []

@@ -82,7 +82,8 @@ class FuserParams:
             with it (--quick: §5.4.3 median heading ratio to the centralized
             EKF 5.28 -> 5.93, §6.3.2 1->4 heading RMSE 0.0088 -> 0.0105 rad;
             §5.4.2 3 × 40 s: 1->3 0.126 -> 0.128 rad). Turn it on where
-            sightings are sparse and intermittent (mrclam_eval does).
+            sightings are sparse and intermittent (fuser_node ships it off, and so
+            relloc_sim.mrclam_eval runs it since it takes the node's settings).
         ci_partial_handover: the partial form of ``ci_partial`` for the velocity
             lists that reach a track whose robot's velocity is not known
             (``velocity_info_age``), whatever ``ci_partial``: the first
