@@ -35,6 +35,8 @@
     default_azimuth_variance: 0.010247330001624878  # [rad^2] (5.8 deg)^2, ultrasonic AOA
     default_elevation_variance: 0.19038588736669287  # [rad^2] (25 deg)^2
     attitude_timeout: 1.0        # [s] older imu/data does not level fixes (unlevelled_*, WARN)
+    bearing_bias_sigma: 0.0017453292519943296  # [rad] (0.1 deg) bearing error shared by own fixes
+                                 #   for seconds; bounded by the relay filter like the tilt error
     seed: 0
     consistency_check: true      # quarantine peers whose lists keep failing the χ² check
     consistency_p: 0.9999        # χ² gate probability of that check

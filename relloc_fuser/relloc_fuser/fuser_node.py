@@ -122,6 +122,7 @@ from relloc_fuser.core.guard import Plausibility, check_stamp
 from relloc_fuser.core.intake import ENCODINGS, TrackListIntake, seal
 from relloc_fuser.core.params import FuserParams
 from relloc_fuser.core.peek import peek_track_list
+from relloc_fuser.core.relay import bearing_bias_covariance
 from relloc_fuser.core.schedule import ListScheduler
 from relloc_fuser.core.tracks import TrackList
 from relloc_fuser.latency import LatencyQueue
@@ -272,6 +273,14 @@ _PARAMETERS: list[tuple[str, object, str, object]] = [
         "attitude_timeout",
         1.0,
         "[s] imu/data older than this does not level fixes (counted, WARN)",
+        _POS,
+    ),
+    (
+        "bearing_bias_sigma",
+        math.radians(0.1),
+        "[rad] σ of the bearing error an observer's fixes share for seconds (calibration "
+        "residual, rotation during the measurement instant's uncertainty): in each fix's "
+        "covariance, bounded by the relay filter like the levelling error; 0 = none",
         _POS,
     ),
     ("seed", 0, "seed of the random birth headings and RANSAC sampling", None),
@@ -469,6 +478,7 @@ class FuserNode(Node):
             float(g("default_elevation_variance").value),
         )
         self.attitude_timeout = float(g("attitude_timeout").value)
+        self.bearing_bias_sigma = float(g("bearing_bias_sigma").value)
         self.frames = declare_frame_parameters(
             self, self.robot_id, FUSER_NEIGHBOUR_FRAME, FUSER_NEIGHBOUR_ODOM
         )
@@ -653,13 +663,17 @@ class FuserNode(Node):
         except validation.Rejected as exc:
             self.rejected[f"measurement_{exc.reason}"] += 1
             return None
-        # the levelling error's share of R (to_stabilized: [y*]x Σ_tilt [y*]x^T) is the
-        # same in this robot's fixes for seconds: the relay filter bounds it
-        # (relay.SharedErrorBound); the local filters take R as it is
+        # the levelling error's share of R (to_stabilized: [y*]x Σ_tilt [y*]x^T) and the
+        # bearing bias (added to R here) are the same in this robot's fixes for seconds:
+        # the relay filter bounds them (relay.SharedErrorBound); the local filters take R
         Rc = None
         if np.any(tilt) and self.converter.needs_attitude(m.header.frame_id):
             Y = skew(z)
             Rc = Y @ tilt @ Y.T
+        if self.bearing_bias_sigma > 0.0 and math.isfinite(m.azimuth_variance):
+            B = bearing_bias_covariance(z, self.bearing_bias_sigma)
+            R = R + B
+            Rc = B if Rc is None else Rc + B
         return Measurement(int(m.target_id), z, R, Rc)
 
     def _relative_height(self, target_id: int, t: float) -> tuple[float, float] | None:

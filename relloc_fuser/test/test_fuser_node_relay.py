@@ -81,14 +81,15 @@ def test_relay_packets_out_and_in(node: FuserNode) -> None:
 
 def test_relayed_fix_bounds_the_levelling_error(node: FuserNode) -> None:
     """A fix in base_link levelled with an attitude of known tilt covariance: the local
-    fuser gets R with the tilt share once (rangebearing.to_stabilized), the relayed
-    increment R + (n − 1)·R_c (relay.SharedErrorBound); a fix already in
-    base_stabilized has no levelling error and is relayed with its R."""
+    fuser gets R with the tilt share and the bearing bias once (rangebearing.to_stabilized,
+    relay.bearing_bias_covariance), the relayed increment R + (n − 1)·R_c
+    (relay.SharedErrorBound); a fix already in base_stabilized has no levelling error
+    and shares only the bearing bias."""
     from sensor_msgs.msg import Imu
 
     from relloc_filters.geometry import skew
     from relloc_filters.rangebearing import tilt_covariance
-    from relloc_fuser.core.relay import sight_R
+    from relloc_fuser.core.relay import bearing_bias_covariance, sight_R
     from relloc_msgs.msg import RangeBearing
 
     t0 = node.get_clock().now().nanoseconds * 1e-9
@@ -108,9 +109,16 @@ def test_relayed_fix_bounds_the_levelling_error(node: FuserNode) -> None:
     meas = node._measurement(m, t0 + 0.01)
     assert meas is not None and meas.R_correlated is not None
     Y = skew(meas.z)
-    Rc = Y @ tilt_covariance([1.0, 0, 0, 0], np.array(imu.orientation_covariance)) @ Y.T
+    B = bearing_bias_covariance(meas.z, node.bearing_bias_sigma)
+    assert node.bearing_bias_sigma == pytest.approx(np.radians(0.1))  # the shipped default
+    Rt = Y @ tilt_covariance([1.0, 0, 0, 0], np.array(imu.orientation_covariance)) @ Y.T
+    Rc = Rt + B
     np.testing.assert_allclose(meas.R_correlated, Rc, atol=1e-15)
-    assert Rc[2, 2] == pytest.approx(25.0 * 1e-5, rel=1e-6)  # (r σ_tilt)² along z
+    assert Rt[2, 2] == pytest.approx(25.0 * 1e-5, rel=1e-6)  # (r σ_tilt)² along z
+    # the bias: (r σ_b)² across the line of sight, nothing along it
+    u = meas.z / np.linalg.norm(meas.z)
+    assert u @ B @ u == pytest.approx(0.0, abs=1e-15)
+    assert np.trace(B) == pytest.approx(2.0 * 25.0 * node.bearing_bias_sigma**2, rel=1e-9)
     relay = node.fuser.relay
     assert relay is not None
     relay.take_outgoing()
@@ -121,7 +129,9 @@ def test_relayed_fix_bounds_the_levelling_error(node: FuserNode) -> None:
     m.header.frame_id = "robot1/base_stabilized"
     m.header.stamp = sec_to_stamp(t0 + 0.02)
     stab = node._measurement(m, t0 + 0.02)
-    assert stab is not None and stab.R_correlated is None
+    assert stab is not None and stab.R_correlated is not None
+    np.testing.assert_allclose(stab.R_correlated, B, atol=1e-15)
     node._on_rb(m)
     (inc,) = relay.take_outgoing()
-    np.testing.assert_allclose(sight_R(inc), stab.R, rtol=1e-5, atol=1e-12)
+    n = 2.0 * 20.0 * 2.0  # two fixes in the 1 s of assumed history
+    np.testing.assert_allclose(sight_R(inc), stab.R + (n - 1.0) * B, rtol=1e-5, atol=1e-12)

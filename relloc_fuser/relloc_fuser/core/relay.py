@@ -335,6 +335,25 @@ class SharedErrorBound:
         return np.asarray(R, float) + (n - 1.0) * Rc
 
 
+def bearing_bias_covariance(z: FloatArray, sigma: float) -> FloatArray:
+    """Covariance (3, 3) [m²] that a bearing bias of σ [rad] about any axis ⟂ the line of
+    sight puts on a fix z (3,) [m]: a rotation δφ moves it by −[z]× δφ, so with
+    E[δφ δφᵀ] = σ² I, σ² [z]× [z]×ᵀ = σ² (|z|² I − z zᵀ) (no range part).
+
+    The share of a fix's error that is the same in the observer's fixes for seconds
+    besides the levelling error (:class:`SharedErrorBound` bounds both): the sensor's
+    calibration residual and the observer's rotation during the uncertainty of a
+    slot's measurement instant (the ultrasonic flight takes up to 26 ms at 9 m). In the
+    hardware-emulation demo (default scenario, seed 2, robots turning at 0.15-0.33
+    rad/s) the IR azimuth errors of single pairs had means of 0.02-0.2° over 40 s
+    against a 0.3° σ: the relay filter, whose heading σ reached 0.05°, took them for
+    white and reported heading errors of 2.3-2.9σ (ANEES 8.5-15.4 from t = 8 s on
+    the four pairs with robot 2; the relative_pose_node, σ 20 mm, 1.4-3.2).
+    """
+    z = np.asarray(z, float)
+    return float(sigma) ** 2 * (float(z @ z) * np.eye(3) - np.outer(z, z))
+
+
 @dataclass
 class _Entry:
     """A robot entering (x, P given) or leaving (x None) the filter at time t."""
