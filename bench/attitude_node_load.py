@@ -1,6 +1,7 @@
 """CPU load of attitude_node at a 1 kHz IMU: one node process, node defaults (shipped YAML).
 
     python bench/attitude_node_load.py [--quick] [--rate 1000] [--seconds 20] [--domain-id 193]
+                                       [--param input_poll_period:=0.02 ...] [--no-write]
 
 A feeder (this process) publishes ``imu/data_raw`` at ``--rate`` Hz and ``imu/mag`` at
 100 Hz into ``/robot1`` (a still, level IMU with seeded noise; stamps 1/rate apart) and
@@ -16,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 import time
 from typing import Any
@@ -32,7 +34,23 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--domain-id", type=int, default=193)
     ap.add_argument("--quick", action="store_true", help="8 s window")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        metavar="NAME:=VALUE",
+        help="override a node parameter (YAML value syntax; the results name it)",
+    )
+    ap.add_argument("--no-write", action="store_true", help="print only (no results file)")
     a = ap.parse_args(argv)
+    import yaml
+
+    overrides = {}
+    for item in a.param:
+        name, sep, value = item.partition(":=")
+        if not sep:
+            ap.error(f"--param {item!r}: expected NAME:=VALUE")
+        overrides[name] = yaml.safe_load(value)
     seconds = 8.0 if a.quick else a.seconds
     t_start = time.monotonic()
 
@@ -56,7 +74,11 @@ def main(argv: list[str] | None = None) -> int:
         from relloc_filters.core.attitude.service import node_yaml_path
 
         proc = pg.start(
-            "relloc_filters", "attitude_node", namespace="/robot1", params_file=node_yaml_path()
+            "relloc_filters",
+            "attitude_node",
+            namespace="/robot1",
+            params_file=node_yaml_path(),
+            params=overrides or None,
         )
         node = rclpy.create_node("attitude_load_feeder", context=ctx)
         pub_imu = node.create_publisher(Imu, "/robot1/imu/data_raw", qos_profile_sensor_data)
@@ -138,6 +160,8 @@ def main(argv: list[str] | None = None) -> int:
         "node_cpu_per_estimate_us": cpu / max(n_out, 1) * 1e6,
         "cpu_at_1khz": cpu / max(n_out, 1) * 1000.0,
         "node_alive": alive,
+        "parameter_overrides": {k: str(v) for k, v in overrides.items()},
+        "load_average_at_end": list(os.getloadavg()),
     }
     md = "\n".join(
         [
@@ -163,10 +187,18 @@ def main(argv: list[str] | None = None) -> int:
             ),
             "",
             "CPU per estimate includes the node's message conversion, checks, filter update,"
-            " publish and DDS work; the projected figure scales it to 1000 estimates/s.",
+            " publish and DDS work; the projected figure scales it to 1000 estimates/s."
+            + (
+                " Parameter overrides: "
+                + ", ".join(f"`{k}: {v}`" for k, v in overrides.items())
+                + "."
+                if overrides
+                else ""
+            ),
         ]
     )
-    write_result("attitude_node_load", res, md, seed=a.seed, quick=a.quick, t_start=t_start)
+    if not a.no_write:
+        write_result("attitude_node_load", res, md, seed=a.seed, quick=a.quick, t_start=t_start)
     print(md)
     return 0 if alive and math.isfinite(res["cpu_at_1khz"]) else 1
 

@@ -40,5 +40,9 @@
     base_frame: robot{id}/base_link # body frame = IMU frame (parent of the /tf transform)
     stabilized_frame: robot{id}/base_stabilized  # zero-roll-pitch frame (thesis §3.3.4)
     publish_tf: false               # /tf base_frame -> stabilized_frame once per estimate
-    input_poll_period: 0.01         # [s] inputs taken together this often (at most this much
-                                    #   latency; 0 = one executor wake-up per message, ~4x the CPU)
+    input_poll_period: 0.02         # [s] inputs taken (by a thread) and filtered together this
+                                    #   often: adds at most this much delay to imu/data, the
+                                    #   estimates are the same. 20 ms keeps a 1 kHz IMU under 10 %
+                                    #   of a core on a loaded 2-core machine (10 ms: 10.6-13 %;
+                                    #   bench/results/attitude_node_load.md); 0 = one executor
+                                    #   wake-up per message, ~4x the CPU

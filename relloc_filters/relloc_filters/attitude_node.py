@@ -179,11 +179,14 @@ PARAMS: dict[str, tuple[int, Any, str, tuple[float, float] | None]] = {
         None,
     ),
     "publish_tf": (_B, False, "broadcast base_frame -> stabilized_frame on /tf", None),
+    # 20 ms: a 1 kHz IMU then costs < 10 % of a core on the loaded 2-core bench machine
+    # (bench/results/attitude_node_load.md: 10 ms gave 10.6-13 % there); the estimates do
+    # not depend on it (every sample filtered, stamps kept), only imu/data's delay does
     "input_poll_period": (
         _D,
-        0.01,
-        "[s] inputs taken (by a thread) and filtered together every this long "
-        "(0: one executor wake-up per message)",
+        0.02,
+        "[s] inputs taken (by a thread) and filtered together every this long: adds up to "
+        "this much delay to imu/data (0: one executor wake-up per message)",
         (0.0, 0.1),
     ),
 }
@@ -292,7 +295,20 @@ class AttitudeNode(Node):
     def _admit(self, stream: str, msg: Any) -> tuple[float, float | None]:  # odometry
         """Rate budget and stamp form of one input; returns (stamp, reference time)."""
         self._budget.check(stream)
-        return stamp_of(msg.header.stamp), stamp_reference(self, self._clock_check)
+        return stamp_of(msg.header.stamp), self._reference()
+
+    def _reference(self) -> float | None:
+        """:func:`stamp_reference`: the node clock (None without the clock check), read
+        when the input layer took the messages being applied (one reading per poll),
+        else now."""
+        if not self._clock_check:
+            return None
+        now = self.inputs.taken_at
+        if now is None:
+            return stamp_reference(self, True)
+        if now <= 0.0:
+            raise validation.Rejected("clock_unset", "node clock not set (use_sim_time, no /clock)")
+        return now
 
     def _log_reset(self) -> None:
         if self.service.resets > self._resets_logged:
@@ -310,7 +326,7 @@ class AttitudeNode(Node):
         self.service.on_mag(
             validation.stamp_seconds(m.sec, m.nanosec, "stamp"),
             TESLA_TO_MICROTESLA * np.array(m.v1, dtype=float),
-            stamp_reference(self, self._clock_check),
+            self._reference(),
         )
         self._log_reset()
 
@@ -335,9 +351,7 @@ class AttitudeNode(Node):
         self._budget.check("imu")
         t = validation.stamp_seconds(m.sec, m.nanosec, "stamp")
         gyro = np.array(m.v1, dtype=float)
-        est = self.service.on_imu(
-            t, gyro, np.array(m.v2, dtype=float), stamp_reference(self, self._clock_check)
-        )
+        est = self.service.on_imu(t, gyro, np.array(m.v2, dtype=float), self._reference())
         self._log_reset()
         if est is None:
             return
@@ -373,7 +387,7 @@ class AttitudeNode(Node):
         if not kept:
             return
         try:
-            now = stamp_reference(self, self._clock_check)
+            now = self._reference()
         except validation.Rejected as exc:
             for _ in kept:
                 guard.reject("imu", exc)
@@ -415,11 +429,11 @@ class AttitudeNode(Node):
         F[:, 13:16] = run.rate
         F[:, 16:25] = self._const[:9]
         F[:, 28:37] = self._const[9:]
-        rows = [kept[i] for i in run.indices]
-        F[:, 25:28] = [m.v2 for _, m in rows]
+        F[:, 25:28] = run.acc  # the samples' own values (validated floats of m.v2)
         publish = self.pub.publish
         tf = self.tf
-        for j, (t, m) in enumerate(rows):
+        for j, i in enumerate(run.indices):
+            t, m = kept[i]
             publish(cdr.imu_head(m.sec, m.nanosec, m.frame_id) + F[j].tobytes())
             if tf is not None:
                 tf.send([self._stabilized_transform(t, q[j])])

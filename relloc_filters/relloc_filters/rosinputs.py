@@ -188,6 +188,10 @@ class InputStreams:
         self._busy = False
         self._drain_ok = True
         self.drained = 0  # messages applied by drains (not by the executor)
+        #: the node clock [s] when the messages being applied were taken (None outside an
+        #: application): callbacks may judge stamps against it instead of reading the
+        #: clock once per message (~10 µs a reading; one per poll at a 1 kHz IMU)
+        self.taken_at: float | None = None
         #: called after every batch of messages applied from one executor callback
         #: (publish-on-update nodes publish there once per batch, not per message)
         self.after_batch: Callable[[], None] | None = None
@@ -334,7 +338,8 @@ class InputStreams:
         with self.lock:
             self._refresh_clock()
             msg, parsed = self._parsed(entry, msg)
-            key = self._record(entry, parsed, info, self._now())
+            self.taken_at = now = self._now()
+            key = self._record(entry, parsed, info, now)
             if self._busy:
                 entry.callback(msg)
                 return
@@ -348,7 +353,8 @@ class InputStreams:
         if not self._drain_ok:
             return pending
         n = seq0
-        now = self._now()  # one clock reading per pass (a 1 kHz IMU: ~100 µs a call saved)
+        # one clock reading per pass (a 1 kHz IMU: ~100 µs a call saved)
+        self.taken_at = now = self._now()
         try:
             for entry in self._inputs:
                 s = entry.sub
@@ -400,6 +406,7 @@ class InputStreams:
                 run_entry.batch(run)
         finally:
             self._busy = False
+            self.taken_at = None
         if pending and self.after_batch is not None:
             self.after_batch()
 

@@ -45,7 +45,7 @@ from collections import Counter
 from collections.abc import Generator, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -289,8 +289,7 @@ def make_filter(cfg: AttitudeServiceConfig) -> AttitudeFilter:
     return filter_from_settings(node_settings(cfg))
 
 
-@dataclass(frozen=True)
-class ImuOne:
+class ImuOne(NamedTuple):
     """One result of :meth:`AttitudeService.on_imu_batch` from the per-sample path:
     item ``index`` gave ``estimate`` (None: rejected, counted)."""
 
@@ -298,19 +297,19 @@ class ImuOne:
     estimate: AttitudeEstimate | None
 
 
-@dataclass(frozen=True)
-class ImuRun:
+class ImuRun(NamedTuple):
     """Results of :meth:`AttitudeService.on_imu_batch` from one pass of the compiled loop:
     items ``indices`` (increasing) were accepted, with q̂ ``q_wxyz`` (N, 4), ω̂_b
-    ``gyro_bias`` (N, 3), their gyro samples ``gyro`` (N, 3), ``gyro - gyro_bias``
-    ``rate`` (N, 3) and the published covariance of each (``covariance``, the same
-    array object while it does not change). Everything in it is finite (else the
-    items took the per-sample path)."""
+    ``gyro_bias`` (N, 3), their gyro and accelerometer samples ``gyro``, ``acc`` (N, 3,
+    as given), ``gyro - gyro_bias`` ``rate`` (N, 3) and the published covariance of
+    each (``covariance``, the same array object while it does not change). Everything
+    in it is finite (else the items took the per-sample path)."""
 
     indices: list[int]
     q_wxyz: FloatArray
     gyro_bias: FloatArray
     gyro: FloatArray
+    acc: FloatArray
     rate: FloatArray
     covariance: list[FloatArray]
 
@@ -595,7 +594,8 @@ class AttitudeService:
         has_mag = any(m is not None for m in M)
         Ma = np.array([nan3 if m is None else m for m in M]) if has_mag else None
         Ga = np.array(W)
-        q, b, flags, hgain = f.steps(np.array(T), Ga, np.array(A), Ma)
+        Aa = np.array(A)
+        q, b, flags, hgain = f.steps(np.array(T), Ga, Aa, Ma)
         rate = Ga - b
         # a NaN or inf anywhere makes the sum so (a finite overflow only costs the redo)
         if not math.isfinite(float(q.sum()) + float(rate.sum())):
@@ -636,7 +636,7 @@ class AttitudeService:
         est = f.estimate(T[-1], mag_used=fl[-1] == 1, mag_disturbed=fl[-1] == 2)
         object.__setattr__(est, "covariance", covs[-1])
         self.last = est
-        return ImuRun(idx, q, b, Ga, rate, covs)
+        return ImuRun(idx, q, b, Ga, Aa, rate, covs)
 
     def _imu_checked(self, t: float, w: list[float], a: list[float]) -> AttitudeEstimate | None:
         """:meth:`on_imu` after the sample passed the input and stamp checks."""
