@@ -401,7 +401,7 @@ class AttitudeNode(Node):
                 self._log_reset()
                 if out.estimate is None:
                     continue
-                t, m = kept[out.index]
+                t, m = kept[out.item]
                 try:
                     self._publish_one(t, m, np.array(m.v1, dtype=float), out.estimate)
                 except validation.Rejected as exc:  # non-finite state (reset): as _on_imu

@@ -291,9 +291,9 @@ def make_filter(cfg: AttitudeServiceConfig) -> AttitudeFilter:
 
 class ImuOne(NamedTuple):
     """One result of :meth:`AttitudeService.on_imu_batch` from the per-sample path:
-    item ``index`` gave ``estimate`` (None: rejected, counted)."""
+    item ``item`` gave ``estimate`` (None: rejected, counted)."""
 
-    index: int
+    item: int
     estimate: AttitudeEstimate | None
 
 
