@@ -276,6 +276,7 @@ class AttitudeNode(Node):
             raw=True,
             parse=cdr.imu_sample,
             batch=self._on_imu_batch,
+            batch_tag="imu",
         )
         self.inputs.subscribe(
             MagneticField,
@@ -285,6 +286,8 @@ class AttitudeNode(Node):
             stamp=stamp,
             raw=True,
             parse=cdr.mag_sample,
+            batch=self._on_imu_batch,
+            batch_tag="mag",
         )
         self.inputs.subscribe(Odometry, "odom", self._on_odom, rate_hz=STREAM_RATE_HZ["odom"])
         self.create_timer(1.0, self._diagnostics)
@@ -358,41 +361,58 @@ class AttitudeNode(Node):
         self._publish_one(t, m, gyro, est)
 
     @guarded("imu")
-    def _on_imu_batch(self, msgs: list[Any]) -> None:
-        """The IMU messages of one poll (consecutive in stamp order): each checked as in
-        :meth:`_on_imu` (a rejection counted per message), the clock read once, the
-        accepted samples through :meth:`AttitudeService.on_imu_batch`, the messages of a
-        compiled run built from one array. Publishes exactly what one :meth:`_on_imu`
-        call per message would (``test_attitude_batch``)."""
+    def _on_imu_batch(self, msgs: list[tuple[str, Any]]) -> None:
+        """The IMU and magnetometer messages of one poll (consecutive in stamp order, tag
+        ``imu`` or ``mag``): each checked as in :meth:`_on_imu` / :meth:`_on_mag` (a
+        rejection counted per message), the clock read once, the accepted samples through
+        :meth:`AttitudeService.on_imu_batch`, the messages of a compiled run built from
+        one array. Publishes exactly what one :meth:`_on_imu` / :meth:`_on_mag` call per
+        message would (``test_attitude_batch``)."""
         guard = callback_guard(self)
-        parsed: list[cdr.Sample] = []
-        for msg in msgs:
+        parsed: list[tuple[str, cdr.Sample]] = []
+        n_kind = {"imu": 0, "mag": 0}
+        for tag, msg in msgs:
             try:
-                parsed.append(_sample(cdr.imu_sample, msg))
+                parsed.append(
+                    (tag, _sample(cdr.imu_sample if tag == "imu" else cdr.mag_sample, msg))
+                )
+                n_kind[tag] += 1
             except validation.Rejected as exc:
-                guard.reject("imu", exc)
-        n_ok = self._budget.take("imu", len(parsed))  # the rate budget, as n checks
-        if n_ok < len(parsed):
-            rate = self._budget.limiters["imu"].max_rate
-            over = validation.Rejected("rate_exceeded", f"more than {rate:g} Hz")
-            for _ in range(len(parsed) - n_ok):
-                guard.reject("imu", over)
+                guard.reject(tag, exc)
+        # the rate budgets, as one check per message (the first ones pass)
+        n_ok = {tag: self._budget.take(tag, n) for tag, n in n_kind.items()}
+        for tag, n in n_kind.items():
+            if n_ok[tag] < n:
+                rate = self._budget.limiters[tag].max_rate
+                over = validation.Rejected("rate_exceeded", f"more than {rate:g} Hz")
+                for _ in range(n - n_ok[tag]):
+                    guard.reject(tag, over)
         kept: list[tuple[float, cdr.Sample]] = []
+        items: list[tuple[Any, ...]] = []
         stamp_seconds = validation.stamp_seconds
-        for m in parsed[:n_ok]:
+        seen = {"imu": 0, "mag": 0}
+        for tag, m in parsed:
+            seen[tag] += 1
+            if seen[tag] > n_ok[tag]:
+                continue
             try:
-                kept.append((stamp_seconds(m.sec, m.nanosec, "stamp"), m))
+                t = stamp_seconds(m.sec, m.nanosec, "stamp")
             except validation.Rejected as exc:
-                guard.reject("imu", exc)
+                guard.reject(tag, exc)
+                continue
+            kept.append((t, m))
+            if tag == "imu":
+                items.append((t, m.v1, m.v2))
+            else:
+                items.append((t, TESLA_TO_MICROTESLA * np.array(m.v1, dtype=float)))
         if not kept:
             return
         try:
             now = self._reference()
         except validation.Rejected as exc:
-            for _ in kept:
-                guard.reject("imu", exc)
+            for it in items:
+                guard.reject("imu" if len(it) == 3 else "mag", exc)
             return
-        items = [(t, m.v1, m.v2) for t, m in kept]
         for out in self.service.on_imu_batch(items, now):
             if type(out) is ImuRun:
                 self._publish_run(out, kept)

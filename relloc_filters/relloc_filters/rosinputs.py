@@ -46,9 +46,10 @@ are then counted from the publication sequence gaps only (the companion's
 **Parsed once, applied in runs** (:meth:`InputStreams.subscribe` ``parse`` and
 ``batch``): a raw subscription can name a parser; the parsed object is what the stamp
 function and the callback get (a buffer it refuses goes to the callback as it came,
-which rejects it). A ``batch`` callback gets every run of consecutive messages of that
-input (in the stamp order of the drain) in one call, so a 1 kHz stream can be filtered
-ten samples at a time; messages of other inputs between them split the runs.
+which rejects it). A ``batch`` callback gets every run of consecutive messages of the
+inputs that share it (in the stamp order of the drain) in one call, as ``(tag,
+message)`` pairs, so a 1 kHz stream can be filtered ten samples at a time; messages of
+other inputs between them split the runs.
 """
 
 from __future__ import annotations
@@ -143,7 +144,8 @@ class _Input:
     callback: Callable[[Any], object]
     stamp: Callable[[Any], float] | None
     parse: Callable[[Any], Any] | None = None
-    batch: Callable[[list[Any]], object] | None = None
+    batch: Callable[[list[tuple[str, Any]]], object] | None = None
+    tag: str = ""
 
 
 #: stands for the parse result of a message its parser refused (no stamp is read)
@@ -208,7 +210,8 @@ class InputStreams:
         stamp: Callable[[Any], float] | None = header_stamp,
         raw: bool = False,
         parse: Callable[[Any], Any] | None = None,
-        batch: Callable[[list[Any]], object] | None = None,
+        batch: Callable[[list[tuple[str, Any]]], object] | None = None,
+        batch_tag: str | None = None,
     ) -> Subscription:
         """Subscribe ``callback`` to ``topic``; QoS from ``rate_hz`` unless ``qos`` is given.
 
@@ -218,8 +221,9 @@ class InputStreams:
         then read bytes or be None). ``parse``: applied once to every message taken;
         ``stamp`` and the callbacks get its result (a message it raises ValueError for:
         the message itself, without a stamp). ``batch``: called instead of
-        ``callback`` with each run of consecutive messages of this input (module
-        docstring); ``callback`` stays the one-message entry.
+        ``callback`` with each run of consecutive messages of the inputs subscribed
+        with this same callable, as ``(batch_tag, message)`` pairs (tag default: the
+        topic; module docstring); ``callback`` stays the one-message entry.
         """
         entry: _Input | None = None
 
@@ -241,7 +245,9 @@ class InputStreams:
             event_callbacks=events,
             raw=raw,
         )
-        entry = _Input(sub, sub.topic_name, callback, stamp, parse, batch)
+        entry = _Input(
+            sub, sub.topic_name, callback, stamp, parse, batch, batch_tag or sub.topic_name
+        )
         self._inputs.append(entry)
         self.start_polling()
         return sub
@@ -389,21 +395,22 @@ class InputStreams:
         # else (no reception times): kept in the order taken
         self._busy = True
         try:
-            run: list[Any] = []  # consecutive messages of one input with a batch callback
-            run_entry: _Input | None = None
+            # consecutive messages of the inputs that share one batch callback
+            run: list[tuple[str, Any]] = []
+            run_batch: Callable[[list[tuple[str, Any]]], object] | None = None
             for _, _, entry, msg in pending:
-                if run and entry is not run_entry:
-                    assert run_entry is not None and run_entry.batch is not None
-                    run_entry.batch(run)
+                if run and entry.batch != run_batch:  # bound methods: equal, not identical
+                    assert run_batch is not None
+                    run_batch(run)
                     run = []
                 if entry.batch is not None:
-                    run_entry = entry
-                    run.append(msg)
+                    run_batch = entry.batch
+                    run.append((entry.tag, msg))
                 else:
                     entry.callback(msg)
             if run:
-                assert run_entry is not None and run_entry.batch is not None
-                run_entry.batch(run)
+                assert run_batch is not None
+                run_batch(run)
         finally:
             self._busy = False
             self.taken_at = None

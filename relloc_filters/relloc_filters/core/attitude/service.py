@@ -452,27 +452,32 @@ class AttitudeService:
 
     def on_imu_batch(
         self,
-        items: Sequence[tuple[float, ArrayLike, ArrayLike]],
+        items: Sequence[tuple[Any, ...]],
         now: float | None = None,
     ) -> Iterator[ImuOne | ImuRun]:
-        """:meth:`on_imu` for each ``(t, gyro, acc)`` of ``items`` (one poll's IMU
-        samples, consecutive: no magnetometer or odometry sample between them), in order,
-        with the same results and counters (module doc). Yields the results in item
-        order, as :class:`ImuOne` (per-sample path) and :class:`ImuRun` (compiled loop);
-        a caller that resets the service between two results (a non-finite output) is
-        seen by the items after it. Rejected items of a run yield nothing."""
+        """:meth:`on_imu` for each ``(t, gyro, acc)`` and :meth:`on_mag` for each ``(t,
+        mag)`` of ``items`` (one poll's samples in stamp order, no odometry between
+        them), in order, with the same results and counters (module doc). Yields the
+        results in item order, as :class:`ImuOne` (per-sample path; a magnetometer item
+        gives None) and :class:`ImuRun` (compiled loop); a caller that resets the service
+        between two results (a non-finite output) is seen by the items after it.
+        Rejected and magnetometer items of a run yield nothing."""
         n = len(items)
         k = 0
         while k < n:
             if not self._batchable():
-                t, g, a = items[k]
-                yield ImuOne(k, self.on_imu(t, g, a, now))
+                it = items[k]
+                if len(it) == 2:
+                    self.on_mag(it[0], it[1], now)
+                    yield ImuOne(k, None)
+                else:
+                    yield ImuOne(k, self.on_imu(it[0], it[1], it[2], now))
                 k += 1
                 continue
             k = yield from self._imu_run(items, k, now)
 
     def _imu_run(
-        self, items: Sequence[tuple[float, ArrayLike, ArrayLike]], k0: int, now: float | None
+        self, items: Sequence[tuple[Any, ...]], k0: int, now: float | None
     ) -> Generator[ImuOne | ImuRun, None, int]:
         """The checks of items k0.. (as :meth:`on_imu`) until one needs the per-sample
         path, the accepted ones through the compiled loop; returns the next item."""
@@ -480,21 +485,28 @@ class AttitudeService:
         cov = self.covariance
         assert isinstance(f, RincfFast) and cov is not None and f.t is not None
         guard = self.guards["imu"]
+        mguard = self.guards["mag"]
         # what the run changes, for the (rare) way back: the checks' rejections are
         # counted only when the run is kept
         snap = (
             guard.last,
             list(guard._pending),
+            mguard.last,
+            list(mguard._pending),
             array("d", f._S),
             array("d", f._P),
             f.t,
             cov.state(),
             self._mag_fused_t,
+            self._mag,
+            self._mag_t,
         )
         rejected: list[str] = []
-        use_mag = self.cfg.use_mag and self._mag is not None
+        cfg_mag = self.cfg.use_mag
+        use_mag = cfg_mag and self._mag is not None
         mag_row = self._mag.tolist() if use_mag and self._mag is not None else None
         mag_t, timeout = self._mag_t, self.cfg.mag_timeout
+        mag_max = validation.MAX_MAG_FIELD_UT
         isfinite = math.isfinite
         w_max, a_max = validation.MAX_ANGULAR_RATE, validation.MAX_ACCELERATION
         vector3 = validation.vector3
@@ -503,12 +515,30 @@ class AttitudeService:
         W: list[list[float]] = []
         A: list[list[float]] = []
         M: list[list[float] | None] = []
+        MT: list[float] = []  # the stamp of the freshest magnetometer sample at each row
         t_last = f.t
         tail: tuple[int, float, list[float], list[float], bool] | None = None
+        mag_tail: tuple[int, float, list[float]] | None = None
         n = len(items)
         k = k0
         while k < n:
-            t, g, a_in = items[k]
+            it = items[k]
+            if len(it) == 2:  # a magnetometer sample: on_mag, for the rows after it
+                try:
+                    mv = vector3(it[1], "magnetic field", mag_max, nonzero=True)
+                    mverdict = mguard.check(it[0], now)
+                except validation.Rejected as e:
+                    rejected.append(f"mag_{e.reason}")
+                    k += 1
+                    continue
+                if mverdict == "reset":
+                    mag_tail = (k, float(it[0]), mv)
+                    break
+                self._mag, self._mag_t = np.array(mv), float(it[0])
+                mag_row, mag_t, use_mag = mv, self._mag_t, cfg_mag
+                k += 1
+                continue
+            t, g, a_in = it
             try:
                 # vector3's checks; what passes them plainly is taken here, the rest by it
                 if type(g) is tuple and len(g) == 3:
@@ -545,20 +575,29 @@ class AttitudeService:
             W.append(w)
             A.append(a)
             M.append(mag_row if use_mag and abs(t - mag_t) <= timeout else None)
+            MT.append(mag_t)
             t_last = t
             k += 1
         if idx:
-            run = self._run_compiled(idx, T, W, A, M)
+            run = self._run_compiled(idx, T, W, A, M, MT)
             if run is None:  # not finite: back to the state before, every item per sample
-                (guard.last, pending, S, P, f.t, cstate, self._mag_fused_t) = snap
-                guard._pending[:] = pending
-                f._S[:] = S
-                f._P[:] = P
-                cov.restore(cstate)
-                stop = tail[0] + 1 if tail is not None else k
+                (gl, gp, ml, mp, S, P, f.t, cstate, self._mag_fused_t, self._mag, self._mag_t) = (
+                    snap
+                )
+                guard.last, mguard.last = gl, ml  # type: ignore[assignment]
+                guard._pending[:] = gp  # type: ignore[index]
+                mguard._pending[:] = mp  # type: ignore[index]
+                f._S[:] = S  # type: ignore[index]
+                f._P[:] = P  # type: ignore[index]
+                cov.restore(cstate)  # type: ignore[arg-type]
+                stop = tail[0] + 1 if tail is not None else mag_tail[0] + 1 if mag_tail else k
                 for j in range(k0, stop):
-                    t, g, a_in = items[j]
-                    yield ImuOne(j, self.on_imu(t, g, a_in, now))
+                    it = items[j]
+                    if len(it) == 2:
+                        self.on_mag(it[0], it[1], now)
+                        yield ImuOne(j, None)
+                    else:
+                        yield ImuOne(j, self.on_imu(it[0], it[1], it[2], now))
                 return stop
             for r in rejected:
                 self.rejected[r] += 1
@@ -572,6 +611,12 @@ class AttitudeService:
                 self.reset("imu")
             yield ImuOne(j, self._imu_checked(t, w, a))
             return j + 1
+        if mag_tail is not None:  # a jump back of the magnetometer stamps: on_mag's reset
+            j, t, mv = mag_tail
+            self.reset("mag")
+            self._mag, self._mag_t = np.array(mv), t
+            yield ImuOne(j, None)
+            return j + 1
         return k
 
     def _run_compiled(
@@ -581,6 +626,7 @@ class AttitudeService:
         W: list[list[float]],
         A: list[list[float]],
         M: list[list[float] | None],
+        MT: list[float],
     ) -> ImuRun | None:
         """Checked, accepted samples through the compiled loop and the covariance; the
         counters as :meth:`_imu_checked`. None (state to be restored by the caller) if
@@ -611,9 +657,9 @@ class AttitudeService:
             t_prev = t
             u = fl[i] == 1
             used.append(u)
-            new.append(self._mag_t != fused)
+            new.append(MT[i] != fused)
             if u:
-                fused = self._mag_t
+                fused = MT[i]
         covs = cov.update_many(dts, used, new, hgain.tolist(), False, q, rate)
         last = None
         for c in covs:
