@@ -27,7 +27,8 @@ their track lists at ``exchange_rate`` (1 Hz). Configurations:
 Fuser settings are fuser_node's shipped defaults (``config/fuser_node.yaml``
 read through :mod:`relloc_fuser.node_config`, the functions the node builds its
 settings with): fusion mode ``relay`` (increment packets at ``relay_rate``), the
-peer consistency check, lists at ``broadcast_rate``. The deployment wiring of
+peer consistency check, lists at ``broadcast_rate``, the bearing bias the node
+adds to every fix's covariance (``bearing_bias_sigma``). The deployment wiring of
 selfloc_node to fuser_node that the YAML cannot ship (``await_self_pose``, the
 calibrated ``odom_latency``) is :attr:`Settings.await_self_pose` and the
 calibration. ``--fuser NAME=VALUE`` changes one for a comparison (the report
@@ -94,6 +95,7 @@ from relloc_filters.geometry import (
 from relloc_fuser.core.centralized import CentralizedEKF
 from relloc_fuser.core.fuser import Fuser, Measurement
 from relloc_fuser.core.params import FuserParams
+from relloc_fuser.core.relay import bearing_bias_covariance
 from relloc_fuser.core.shared_frame import SharedFrameParams, compose_planar
 from relloc_fuser.node_config import fuser_params, load_node_params, shared_params
 from relloc_fuser.selfloc import calibration as cal
@@ -440,6 +442,11 @@ class Settings:
     #: ``relay_rate``; not used by the other fusion modes)
     increment_rate: float = field(default_factory=lambda: float(_node()["relay_rate"]))
     fuser_odom_rate: float = 10.0  # [Hz] odometry to the fusers (block averages)
+    #: [rad] bearing error shared by an observer's fixes, added to the fusers' R as
+    #: fuser_node does (its ``bearing_bias_sigma``)
+    bearing_bias_sigma: float = field(
+        default_factory=lambda: float(_node().get("bearing_bias_sigma", 0.0))
+    )
     sample_rate: float = 1.0  # [Hz] evaluation samples (offset by half a period)
     gate_probability: float = 0.999  # self-localization and screening gates
     seed: int = 0
@@ -769,6 +776,10 @@ def run(ds: Any, calib: Calibration, settings: Settings, log: Any = None) -> dic
                 )
         elif kind == K_RR:
             target, z, R, R1 = robot_meas(rid, k)
+            # fuser_node adds the bearing bias an observer's fixes share for seconds to
+            # each fix's R and its correlated part (fuser_node._measurement); the
+            # centralized EKF, the evaluation's reference, keeps R
+            B = bearing_bias_covariance(z, settings.bearing_bias_sigma)
             screened: str | None = None  # (b)'s screen verdict, reused by the centralized EKF
             for c in configs:
                 rb = teams[c][rid]
@@ -782,7 +793,7 @@ def run(ds: Any, calib: Calibration, settings: Settings, log: Any = None) -> dic
                 if c == "b_map":
                     screened = reason
                 if reason is None:
-                    rb.fuser.correct(t, [Measurement(target, z, R)])
+                    rb.fuser.correct(t, [Measurement(target, z, R + B, B)])
             if cen is not None and screened is not None:
                 cen_rejected["screen"] += 1
             elif cen is not None:
