@@ -944,7 +944,9 @@ class FuserNode(Node):
             self.intake.count("increments_rate_exceeded")
             return
         k = self.key
-        got = increments_from_msg(msg, k.secret if k else None, k.key_id if k else 0)
+        got = increments_from_msg(
+            msg, k.secret if k else None, k.key_id if k else 0, self.fuser.increment_known
+        )
         if isinstance(got, str):
             self.intake.count(f"increments_{got}")
             return

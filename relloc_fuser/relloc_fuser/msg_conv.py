@@ -8,6 +8,7 @@ Quaternions leave the math as ROS ``xyzw`` (yaw-only, the 2.5D estimate).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -85,13 +86,17 @@ def _packed(msg: RelayIncrementsMsg) -> PackedIncrements:
 
 
 def increments_from_msg(
-    msg: RelayIncrementsMsg, secret: bytes | None = None, key_id: int = 0
+    msg: RelayIncrementsMsg,
+    secret: bytes | None = None,
+    key_id: int = 0,
+    known: Callable[[int, int], bool] | None = None,
 ) -> IncrementPacket | str:
     """relloc_msgs/RelayIncrements → IncrementPacket, or the reason it is refused.
 
     With a team key: ``unsigned``, ``wrong_key`` or ``forged`` unless the tag
     verifies. Replays need no session check: every increment is fused once by
     (origin, sequence), and one older than the relay log is refused as late.
+    ``known``: keys already logged, left out unbuilt (:func:`relay.unpack`).
     """
     p = _packed(msg)
     if secret is not None:
@@ -101,7 +106,7 @@ def increments_from_msg(
             return "wrong_key"
         if not p.verify(secret, bytes(msg.auth_tag)):
             return "forged"
-    return unpack(p)
+    return unpack(p, known)
 
 
 def signed_list_to_msg(env: SignedList, frame_id: str) -> TrackListMsg:

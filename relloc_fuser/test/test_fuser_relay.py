@@ -392,3 +392,168 @@ def test_relay_monitor_survives_identified_clutter() -> None:
     f.head.t = 0.0
     f._apply_entries(f.head, [_Entry(0.0, 2, np.zeros(4), np.eye(4))])
     assert f.head.ekf is not None and f.head.ekf.monitor.max_gated_in_window == 5
+
+
+def _team_increments(seed: int, t_end: float) -> tuple[list, list, dict]:
+    """Own increments of robot 1 and the peers' (2, 3) of a moving 3-robot team, stamped
+    (robot r at k·DT + r ms: distinct per robot as over DDS), and robot 1's entry blocks."""
+    rng = np.random.default_rng(seed)
+    ids = (1, 2, 3)
+    g = {1: np.zeros(3), 2: np.array([2.0, 1.0, 0.5]), 3: np.array([-1.0, 3.0, -1.0])}
+    src = {r: RelayFilter(r) for r in ids}
+    for k in range(round(t_end / DT) + 1):
+        t = k * DT
+        for r in ids:
+            v = np.array([0.3, 0.0, 0.0, 0.05 * r])
+            if k > 0:
+                th = g[r][2] + 0.5 * v[3] * DT
+                g[r] = g[r] + DT * np.array([math.cos(th) * v[0], math.sin(th) * v[0], v[3]])
+            u = v + rng.normal(0.0, 1.0, 4) * np.sqrt([1e-4, 1e-4, 1e-4, 1e-6])
+            src[r].own_odometry(t + 1e-3 * r, u, Q_ODOM)
+        if k % 2 == 0:
+            for a in ids:
+                for b in ids:
+                    if a != b:
+                        d = rot_z(g[a][2]).T @ np.array([*(g[b][:2] - g[a][:2]), 0.0])
+                        z = d + rng.normal(0.0, 0.01, 3)
+                        src[a].own_sighting(t + 1e-3 * a, b, z, 1e-4 * np.eye(3))
+    own = list(src[1].take_outgoing())
+    peers = [inc for r in (2, 3) for inc in src[r].take_outgoing()]
+    P0 = np.diag([1e-3, 1e-3, 1e-4, 1e-3])
+    blocks = {
+        r: (_rel(np.zeros(3), g0), P0) for r, g0 in ((2, [2.0, 1.0, 0.5]), (3, [-1.0, 3.0, -1.0]))
+    }
+    return own, peers, {k: (np.asarray(x, float), P) for k, (x, P) in blocks.items()}
+
+
+def test_estimate_independent_of_arrival_order_and_queries() -> None:
+    """Every increment logged at once in stamp order and one estimate, against the same
+    increments arriving in 10 Hz packets per peer with random delays (up to 0.6 s, each
+    peer's in order, the two peers interleaved differently) and an estimate asked at
+    20 Hz in between: the final estimates are equal to the last bit, and so is every
+    intermediate one to a filter given only the increments that had arrived by then
+    in stamp order (replays start where the new increments change the result; the
+    prediction to the asked time never enters the filter)."""
+    t_end = 3.0
+    own, peers, blocks = _team_increments(7, t_end)
+    ref = RelayFilter(1)
+    ref.enter(0.2, blocks)
+    for inc in sorted(own + peers, key=lambda i: i.t):
+        ref.add(inc)
+    want = ref.estimate(t_end + 0.01)
+    assert set(want) == {2, 3}
+    for seed in (1, 2):
+        rng = np.random.default_rng(seed)
+        arrivals = [(inc.t, 0, inc) for inc in own]
+        for r in (2, 3):
+            mine = [i for i in peers if i.origin == r]
+            period = 0.1
+            for k in range(math.ceil((t_end + 0.1) / period)):
+                pkt = [i for i in mine if k * period <= i.t < (k + 1) * period]
+                arrive = (k + 1) * period + rng.uniform(0.0, 0.5)
+                arrivals += [(arrive, 1, i) for i in pkt]
+        arrivals.sort(key=lambda a: (a[0], a[1]))  # stable: each peer's order kept
+        f = RelayFilter(1)
+        f.enter(0.2, blocks)
+        next_q = 0.0
+        log = []
+        known: list = []
+        for ta, _, inc in arrivals:
+            while next_q < ta:
+                if next_q > 0.5:
+                    got = f.estimate(next_q)
+                    if next_q > 1.5 and seed == 1 and len(log) < 5:
+                        part = RelayFilter(1)
+                        part.enter(0.2, blocks)
+                        for i in sorted(known, key=lambda i: i.t):
+                            part.add(i)
+                        exp = part.estimate(next_q)
+                        for r in exp:
+                            np.testing.assert_array_equal(got[r][0], exp[r][0])
+                            np.testing.assert_array_equal(got[r][1], exp[r][1])
+                        log.append(next_q)
+                next_q += 0.05
+            f.add(inc)
+            known.append(inc)
+        got = f.estimate(t_end + 0.01)
+        assert f.counters["increment_too_late"] == 0
+        for r in (2, 3):
+            np.testing.assert_array_equal(got[r][0], want[r][0])
+            np.testing.assert_array_equal(got[r][1], want[r][1])
+        assert f.counters["rewinds"] > 10 and (seed != 1 or len(log) == 5)
+
+
+def test_replay_bounded_late_increments_dropped() -> None:
+    """A peer whose increments come 3 s late (beyond ``max_delay`` 1 s) is dropped and
+    counted (``increment_too_late``), never replayed: the events processed per estimate
+    stay those of the last packet period, as without that peer; 0.5 s late is merged."""
+    t_end = 4.0
+    own, peers, blocks = _team_increments(3, t_end)
+    out = {}
+    for lag in (0.0, 0.5, 3.0):
+        f = RelayFilter(1)
+        f.enter(0.2, blocks)
+        arrivals = sorted(
+            [(i.t, i) for i in own] + [(i.t + (lag if i.origin == 3 else 0.05), i) for i in peers],
+            key=lambda a: a[0],
+        )
+        per = []
+        q = 0.5
+        for ta, inc in arrivals:
+            while q < ta:
+                n0 = f.counters["events_replayed"]
+                f.estimate(q)
+                if 1.5 <= q <= t_end:  # while robot 1's own data flows
+                    per.append(f.counters["events_replayed"] - n0)
+                q += 0.1
+            f.add(inc)
+        out[lag] = (max(per), dict(f.counters))
+    # robot 1's and 2's events of ~0.15 s (3 odometry and 3 sighting streams of 2 robots)
+    assert out[0.0][0] <= 20, out[0.0]
+    assert out[0.5][1].get("increment_too_late", 0) == 0
+    assert out[3.0][1]["increment_too_late"] > 100
+    assert out[3.0][0] <= out[0.0][0], (out[3.0][0], out[0.0][0])
+    assert out[0.5][0] > 2 * out[0.0][0]  # merged by a replay of its 0.5 s
+
+
+def test_duplicates_not_built_and_no_needless_forwarding() -> None:
+    """A packet's increments with a key the receiver has are counted duplicates without
+    being unpacked; in a team where everyone hears everyone's packets nothing is
+    forwarded, even when some lists are never accepted (robot 2 never fuses 3's list:
+    before, 1 read '2 does not hear 3' from 2's list and re-sent 3's increments to all)."""
+    from relloc_fuser.core.relay import IncrementPacket, pack, unpack
+
+    f = RelayFilter(1)
+    incs = tuple(odom_increment(2, k + 1, k * DT, np.zeros(4), Q_ODOM) for k in range(6))
+    for inc in incs[:4]:
+        f.add(inc)
+    got = unpack(pack(IncrementPacket(2, 0.3, incs)), lambda o, s: (o, s) in f.seen)
+    assert not isinstance(got, str)
+    assert got.duplicates == 4 and [i.sequence for i in got.increments] == [5, 6]
+
+    p = FuserParams(fusion="relay")
+    fs = {r: Fuser(r, p) for r in (1, 2, 3)}
+    for k in range(60):
+        t = k * DT
+        for r in fs.values():
+            r.odometry(t, np.array([0.1, 0.0, 0.0]), 0.0)
+        if k % 2 == 1:
+            pkts = {r: fs[r].increment_packet() for r in fs}
+            for s, pkt in pkts.items():
+                assert pkt is not None
+                for d in fs:
+                    if d != s:
+                        fs[d].receive_increments(pkt)
+        if k == 20:  # after the first packets (who hears whom is known from then on)
+            for fu in fs.values():
+                assert fu.relay is not None
+                fu.relay.counters["increment_duplicate"] = 0
+        if k % 10 == 9:
+            lists = {r: fs[r].track_list() for r in fs}
+            for s, lst in lists.items():
+                for d in fs:
+                    if d != s and (s, d) != (3, 2):
+                        fs[d].fuse(lst)
+    for r, fu in fs.items():
+        assert fu.relay is not None
+        assert fu.relay.counters["increment_duplicate"] == 0, (r, fu.relay.counters)

@@ -341,9 +341,7 @@ class CentralizedEKF:
             self.x = x0 + 0.5 * dt * f
             f2 = self._f()
             self.x = x0 + dt * f2
-            for r in self.order:
-                k = self.index[r]
-                self.x[k + 3] = wrap_angle(self.x[k + 3])
+            self._wrap_headings()
             Fdt = F * dt
             Phi = np.eye(len(self.x)) + Fdt + 0.5 * Fdt @ Fdt
             Qc = G @ Q @ G.T
@@ -398,10 +396,13 @@ class CentralizedEKF:
         IKH = np.eye(n) - K @ H
         self.P = IKH @ self.P @ IKH.T + K @ R @ K.T
         self.P = 0.5 * (self.P + self.P.T)
-        for r in self.order:
-            k = self.index[r]
-            self.x[k + 3] = wrap_angle(self.x[k + 3])
+        self._wrap_headings()
         return True
+
+    def _wrap_headings(self) -> None:
+        """Every pose block's heading into (−π, π] (:func:`wrap_angle`, all at once)."""
+        hk = [self.index[r] + 3 for r in self.order]
+        self.x[hk] = wrap_angle(self.x[hk])
 
     def estimate(self, robot_id: int) -> tuple[FloatArray, FloatArray]:
         """Pose (4,) and covariance (4, 4) of robot i in {L}."""

@@ -230,10 +230,12 @@ class Fuser:
         if p.fusion == "relay":
             self.relay = RelayFilter(
                 robot_id, p.relay_window, p.accel_psd, p.turn_accel_psd,
-                max_position_std=self.max_position_std,
+                max_position_std=self.max_position_std, max_delay=p.relay_max_delay,
             )  # fmt: skip
         #: fuser time of the last accepted list per sender, and the peers it says it hears
         self._peers_of: dict[int, frozenset[int]] = {}
+        #: fusion="relay": fuser time of the last admitted increment packet per sender
+        self._heard_increments: dict[int, float] = {}
         #: fusion="relay": per robot, when its leading CI component was first seen
         #: heading-initialised (RELAY_ENTRY_SETTLE)
         self._relay_fit_since: dict[int, float] = {}
@@ -1041,14 +1043,31 @@ class Fuser:
         if self.quarantined_until.get(i, -math.inf) > self.t or not self._admit(i):
             self.rejected["increments_refused"] += 1
             return 0
+        self._heard_increments[i] = self.t
+        self.relay.counters["increment_duplicate"] += pkt.duplicates
         n0 = self.relay.counters["increment_fused"]
         self._relay_receive(i, pkt.increments, pkt.peers)
         self._relay_enter()
         return self.relay.counters["increment_fused"] - n0
 
-    def _peers(self) -> tuple[int, ...]:
+    def increment_known(self, origin: int, sequence: int) -> bool:
+        """(origin, sequence) already logged by the relay filter (a duplicate)."""
+        return self.relay is not None and (origin, sequence) in self.relay.seen
+
+    def _heard(self) -> set[int]:
+        """Senders heard directly within 3 s: an accepted list or an admitted increment
+        packet. The packets count: they come at ``relay_rate`` while lists are throttled
+        and refused for reasons that say nothing about the link (registration, a stale
+        list on a loaded node), and a peer that hears j only through lists was told by
+        its neighbours to relay j's increments back to everyone who already has them
+        (DDS bench, 5 robots all in range: 4815 of 14264 received increments new)."""
         now = float(self.t or 0.0)
-        return tuple(sorted(r for r, s in self.last_exchange.items() if now - s <= 3.0))
+        out = {r for r, s in self.last_exchange.items() if now - s <= 3.0}
+        out.update(r for r, s in self._heard_increments.items() if now - s <= 3.0)
+        return out
+
+    def _peers(self) -> tuple[int, ...]:
+        return tuple(sorted(self._heard()))
 
     def _relay_receive(
         self, sender: int, increments: tuple[Increment, ...], peers: tuple[int, ...]
@@ -1070,11 +1089,9 @@ class Fuser:
         """Relay origin j's increments iff a peer p heard within 3 s (p ≠ j) does not list
         j among the peers it hears itself: two-hop (and, by repetition, multi-hop)
         delivery without flooding a fully connected team."""
-        now = float(self.t or 0.0)
         return any(
             p != origin and p in self._peers_of and origin not in self._peers_of[p]
-            for p, s in self.last_exchange.items()
-            if now - s <= 3.0
+            for p in self._heard()
         )
 
     def _relay_enter(self) -> None:
@@ -1292,7 +1309,7 @@ class Fuser:
         keep = set(self.mixtures) | self.team
         for table in (
             self.last_exchange, self.last_sequence, self.last_stamp, self._last_fail,
-            self._team_seen,
+            self._team_seen, self._heard_increments,
         ):  # fmt: skip
             for r in [r for r in table if r not in keep]:
                 del table[r]

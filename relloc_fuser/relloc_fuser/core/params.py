@@ -67,6 +67,9 @@ class FuserParams:
             EKF; its estimates replace the CI ones for the robots it covers).
         relay_window: [s] log the relay filter keeps to merge late increments
             (≥ the longest interval between lists of any peer, plus relays).
+        relay_max_delay: [s] replay bound of the relay filter: increments stamped
+            more than this before the newest one are dropped and counted
+            (``increment_too_late``, :class:`~relloc_fuser.core.relay.RelayFilter`).
         ci_partial: with ``fusion="ci"``, an equivalent measurement of velocity
             rows only (navigation fusion, eq. 5.8, and the indirect velocity)
             is CI-fused on those rows while the pose rows are consider
@@ -214,6 +217,7 @@ class FuserParams:
     default_var_omega: float = 1e-6
     fusion: str = "ci"
     relay_window: float = 8.0
+    relay_max_delay: float = 1.0
     ci_partial: bool = False
     ci_partial_handover: bool = True
     local_update: str = "ekf"
@@ -259,6 +263,8 @@ class FuserParams:
             raise ValueError("fusion must be 'ci', 'sd', 'ici' or 'relay'")
         if not 0.5 <= self.relay_window <= 60.0:
             raise ValueError("relay_window must be in [0.5, 60] s")
+        if not 0.1 <= self.relay_max_delay <= self.relay_window:
+            raise ValueError("relay_max_delay must be in [0.1 s, relay_window]")
         if not 0.0 < self.consistency_p < 1.0:
             raise ValueError("consistency_p must be in (0, 1)")
         if self.quarantine_after < 1 or self.release_after < 1:

@@ -116,31 +116,42 @@ class Increment:
         return WIRE_HEADER + 4 * len(self.values)
 
     def valid(self) -> bool:
-        """Well formed and physically plausible (a receiver drops anything else)."""
+        """Well formed and physically plausible (a receiver drops anything else).
+
+        Plain Python on the 8 or 9 values (no arrays: every received increment
+        is checked); R positive definite by its leading principal minors
+        (Sylvester's criterion), the same set as its smallest eigenvalue > 0.
+        """
         if self.kind not in _N_VALUES or len(self.values) != _N_VALUES[self.kind]:
             return False
         if not (1 <= self.origin <= 65535 and self.sequence >= 0 and math.isfinite(self.t)):
             return False
-        v = np.asarray(self.values, float)
-        if not np.all(np.isfinite(v)):
+        v = self.values
+        if not all(math.isfinite(a) for a in v):
             return False
         if self.kind == ODOM:
-            return bool(np.all(np.abs(v[:3]) < 50.0) and abs(v[3]) < 20.0 and np.all(v[4:] > 0))
+            return (
+                abs(v[0]) < 50.0 and abs(v[1]) < 50.0 and abs(v[2]) < 50.0 and abs(v[3]) < 20.0
+                and v[4] > 0 and v[5] > 0 and v[6] > 0 and v[7] > 0
+            )  # fmt: skip
         if not 1 <= self.target <= 65535 or self.target == self.origin:
             return False
-        if np.linalg.norm(v[:3]) > 1e4:
+        if math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]) > 1e4:
             return False
-        try:
-            return bool(np.linalg.eigvalsh(sight_R(self))[0] > 0.0)
-        except np.linalg.LinAlgError:
-            return False
+        a, b, c, d, e, f = v[3:9]  # R = [[a, b, c], [b, d, e], [c, e, f]]
+        m2 = a * d - b * b
+        m3 = a * (d * f - e * e) - b * (b * f - c * e) + c * (b * e - c * d)
+        return a > 0.0 and m2 > 0.0 and m3 > 0.0
 
 
 def sight_R(inc: Increment) -> FloatArray:
-    """R (3, 3) of a SIGHT increment."""
-    R = np.zeros((3, 3))
-    R[_IU] = inc.values[3:9]
-    return R + np.triu(R, 1).T
+    """R (3, 3) of a SIGHT increment (built once per increment: replays reuse it)."""
+    R = inc.__dict__.get("_R")
+    if R is None:
+        a, b, c, d, e, f = inc.values[3:9]
+        R = np.array([[a, b, c], [b, d, e], [c, e, f]], float)
+        object.__setattr__(inc, "_R", R)
+    return R.copy()
 
 
 def odom_increment(origin: int, seq: int, t: float, u: FloatArray, q: FloatArray) -> Increment:
@@ -171,6 +182,8 @@ class IncrementPacket:
     stamp: float
     increments: tuple[Increment, ...]
     peers: tuple[int, ...] = ()
+    #: increments :func:`unpack` left out as already known (``known``), not built
+    duplicates: int = 0
 
     def wire_bytes(self) -> int:
         """CDR size [B]: header ≈ 24 + sender 2 + stamp 8 + two sequence lengths."""
@@ -222,6 +235,7 @@ class HoldError:
         self.n = np.zeros(nh)
         self.q = np.zeros(4)  # PSD of the newest sample [m²/s, rad²/s]
         self.period = 0.0  # exponential average of the sample spacing [s]
+        self._table: tuple[FloatArray, FloatArray, FloatArray] | None = None
 
     def add(self, t: float, u: FloatArray, q: FloatArray) -> None:
         """A sample u (4,) with noise PSD q (4,) at t; only samples newer than the last count."""
@@ -254,6 +268,21 @@ class HoldError:
         keep = bisect.bisect_left(self.t, t - 2.0 * self.HORIZONS[-1])
         if keep > 100:
             del self.t[:keep], self.u[:keep], self.S[:keep]
+        self._table = None
+
+    def _tables(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """(τ knots, D at the knots, the held sample's q per component) of :meth:`variance`,
+        rebuilt only after a new sample."""
+        tab = self._table
+        if tab is None:
+            e = np.maximum(self.e2, 0.0)
+            e = np.column_stack([e[:, :3].max(axis=1)] * 3 + [e[:, 3]])
+            e = np.maximum.accumulate(e, axis=0)
+            ts = np.concatenate([[0.0], self.tau])
+            vs = np.vstack([np.zeros(4), e])
+            q = np.array([self.q[:3].max()] * 3 + [self.q[3]])
+            tab = self._table = (ts, vs, q)
+        return tab
 
     def variance(self, tau: float, bound: FloatArray) -> FloatArray:
         """V(τ) (4,) [m²/s² · s², rad²] of holding the last input over τ ≥ 0 s."""
@@ -261,16 +290,11 @@ class HoldError:
         cv = np.asarray(bound, float) * tau**3 / 3.0
         if self.n[-1] < 1.0 / self.alpha:
             return cv
-        e = np.maximum(self.e2, 0.0)
-        e = np.column_stack([e[:, :3].max(axis=1)] * 3 + [e[:, 3]])
-        e = np.maximum.accumulate(e, axis=0)
-        ts = np.concatenate([[0.0], self.tau])
-        vs = np.vstack([np.zeros(4), e])
+        ts, vs, q = self._tables()
         if tau <= ts[-1]:
             d = np.array([np.interp(tau, ts, vs[:, c]) for c in range(4)])
         else:
             d = vs[-1] + np.asarray(bound, float) * (tau**3 - ts[-1] ** 3) / 3.0
-        q = np.array([self.q[:3].max()] * 3 + [self.q[3]])
         held = np.maximum(q / max(self.period, 1e-3) * tau**2 - q * tau, 0.0)
         return np.maximum(self.margin * d + held, self.floor * cv)
 
@@ -398,6 +422,22 @@ class RelayFilter:
             with their R as if all of it were white).
         gate_probability: sightings beyond this χ²_3 quantile are not fused.
         max_position_std: [m] a robot less certain than this leaves the filter.
+        max_delay: [s] replay bound: an increment stamped more than this before
+            the newest one logged is dropped (``increment_too_late``), not merged
+            by a replay. A replay costs every event after the late one, so
+            without a bound a node that falls behind makes its peers' replays
+            longer, they fall behind and send theirs later in turn (measured over
+            DDS: the replayed span grew from 0.1 s to 9.5 s). Dropped, not fused at
+            the present with an out-of-sequence method: an odometry increment is an
+            input, not a measurement (no OOSM update exists for it), and an OOSM
+            update of a sighting needs the cross-covariance of the present state
+            with the state at its stamp, which in this nonlinear joint filter is
+            what the replay computes; an approximation of it could count the same
+            information twice, a dropped increment only loses it (consistent).
+            A peer whose increments all come later than this is only predicted,
+            its odometry soon counts as missing (:meth:`has_odometry`) and the
+            CI fuser serves it. 1 s: ten increment packets (``relay_rate``
+            10 Hz) or two hops at the packet rate with margin; capped at ``window``.
     """
 
     def __init__(
@@ -411,9 +451,11 @@ class RelayFilter:
         snapshot_spacing: float = 0.04,
         max_step: float = 0.1,
         tilt_correlation_time: float = 20.0,
+        max_delay: float = 1.0,
     ) -> None:
         self.l = local_id
         self.window = window
+        self.max_delay = min(float(max_delay), float(window))
         self.accel_psd = accel_psd
         self.turn_accel_psd = turn_accel_psd
         self.gate = float(chi2.ppf(gate_probability, 3))
@@ -436,6 +478,8 @@ class RelayFilter:
         self.events: list[tuple[tuple[float, int, int, int], Increment]] = []
         self.entries: list[_Entry] = []
         self.latest_odom: dict[int, float] = {}
+        #: per robot: the newest odometry stamp dropped as too late (a gap in its samples)
+        self.odom_gap: dict[int, float] = {}
         #: per robot: newest identified sighting it took or was the target of
         self.latest_sight: dict[int, float] = {}
         #: per robot: how fast its odometry input changes (extrapolation noise)
@@ -491,13 +535,29 @@ class RelayFilter:
         if inc.key in self.seen:
             self.counters["increment_duplicate"] += 1
             return False
-        if not inc.valid():
-            self.counters["increment_invalid"] += 1
-            return False
         if inc.t <= self.base.t:
             self.counters["increment_late"] += 1
             return False
+        if inc.t < self.newest - self.max_delay:
+            # beyond the replay bound (class docstring): dropped, never replayed; a gap
+            # in a robot's odometry is predicted with the held input's noise
+            self.counters["increment_too_late"] += 1
+            if inc.kind == ODOM:
+                self.odom_gap[inc.origin] = max(self.odom_gap.get(inc.origin, -math.inf), inc.t)
+            return False
+        if not inc.valid():
+            self.counters["increment_invalid"] += 1
+            return False
         self.seen.add(inc.key)
+        # the oldest time whose processing this increment changes: its stamp, and for
+        # the origin's newest odometry sample the one before it (the steps between were
+        # predicted with the held input's extra noise, :meth:`_predict`; in stamp order
+        # with the sample known they have none)
+        dirty = inc.t
+        if inc.kind == ODOM:
+            # (no further back than the replay bound: older steps keep that noise)
+            prev = self.latest_odom.get(inc.origin, inc.t)
+            dirty = min(dirty, max(prev, self.newest - self.max_delay))
         key = (inc.t, inc.kind, inc.origin, inc.sequence)
         bisect.insort(self.events, (key, inc), key=lambda e: e[0])
         if inc.kind == SIGHT:
@@ -509,7 +569,7 @@ class RelayFilter:
             self.motion.setdefault(inc.origin, HoldError()).add(
                 inc.t, np.asarray(v[:4]), np.asarray(v[4:])
             )
-        self.dirty_from = min(self.dirty_from, inc.t)
+        self.dirty_from = min(self.dirty_from, dirty)
         self.newest = max(self.newest, inc.t)
         self.counters["increment_fused" if inc.origin != self.l else "increment_own"] += 1
         if relay:
@@ -545,17 +605,23 @@ class RelayFilter:
     def estimate(self, t: float) -> dict[int, tuple[FloatArray, FloatArray]]:
         """Pose (4,) and covariance (4, 4) in {L} of every robot in the filter at t."""
         self._bring_to(t)
-        ekf = self.head.ekf
-        if ekf is None:
+        if self.head.ekf is None:
             return {}
+        # the prediction from the last event to t on a copy: the head stays at its
+        # events, so the estimate does not depend on when (or how often) it is asked
+        out = _copy_state(self.head)
+        self._predict(out, t)
+        ekf = out.ekf
+        assert ekf is not None
         return {r: ekf.estimate(r) for r in ekf.order[1:]}
 
     def _bring_to(self, t: float) -> None:
+        """Head := every event stamped ≤ t processed, by one replay from the last snapshot
+        before the oldest time a new increment changes (:meth:`add`), or straight on."""
         if self.dirty_from <= self.head.t:
             self._rewind(self.dirty_from)
-            self._replay(max(t, self.head.t))
-        elif t > self.head.t:
-            self._replay(t)
+            self.counters["rewinds"] += 1
+        self._replay(max(t, self.head.t))
         self.dirty_from = math.inf
         self._prune(t)
 
@@ -579,6 +645,7 @@ class RelayFilter:
         """
         h = self.head
         i = bisect.bisect_right(self.events, h.t, key=lambda e: e[0][0])
+        i0 = i
         j = bisect.bisect_right([e.t for e in self.entries], h.t)
         while True:
             t_ev = self.events[i][0][0] if i < len(self.events) else math.inf
@@ -623,7 +690,7 @@ class RelayFilter:
                 return
             if not self.snapshots or t_next - self.snapshots[-1].t >= self.snapshot_spacing:
                 self.snapshots.append(_copy_state(h))
-        self._predict(h, t_end)
+        self.counters["events_replayed"] += i - i0
 
     def _predict(self, h: _State, t: float) -> None:
         if t <= h.t:
@@ -641,6 +708,9 @@ class RelayFilter:
             bound = np.array([self.accel_psd] * 3 + [self.turn_accel_psd])
             for r in ekf.u:
                 last = self.latest_odom.get(r, -math.inf)
+                if last >= mid and mid <= self.odom_gap.get(r, -math.inf):
+                    # samples around mid were dropped (too late): held since the last one
+                    last = h.last_u[r][0] if r in h.last_u else -math.inf
                 if last < mid:  # no later sample known: extrapolate, held input's error
                     q0 = h.last_u[r][2] if r in h.last_u else np.array([1e-4] * 3 + [1e-6])
                     held[r] = ekf.q[r]
@@ -834,11 +904,16 @@ def pack(pkt: IncrementPacket) -> PackedIncrements:
     )
 
 
-def unpack(p: PackedIncrements) -> IncrementPacket | str:
+def unpack(
+    p: PackedIncrements, known: Callable[[int, int], bool] | None = None
+) -> IncrementPacket | str:
     """The message's arrays → IncrementPacket, or the reason it is malformed.
 
     Lengths must agree (one entry per increment, 8 or 9 values by kind); each
     increment is checked again (:meth:`Increment.valid`) when the filter logs it.
+    ``known(origin, sequence)``: True for a key the receiver has logged already;
+    those increments are counted in ``duplicates`` and not built (a cheap key
+    check before any per-increment work; the packet's signature covers all of it).
     """
     n = len(p.origin)
     if n > MAX_PACKET_INCREMENTS or len(p.peers) > 256:
@@ -853,17 +928,22 @@ def unpack(p: PackedIncrements) -> IncrementPacket | str:
     sizes = np.where(kinds == ODOM, _N_VALUES[ODOM], _N_VALUES[SIGHT])
     if int(sizes.sum()) != len(p.values):
         return "bad_shape"
-    ends = np.cumsum(sizes)
-    vals = np.asarray(p.values, np.float64)
+    ends = np.cumsum(sizes).tolist()
+    origin, seq = np.asarray(p.origin).tolist(), np.asarray(p.sequence).tolist()
+    keep = [k for k in range(n) if known is None or not known(origin[k], seq[k])]
+    vals = np.asarray(p.values, np.float64).tolist()
+    stamps, kl, target = (
+        np.asarray(p.stamps, np.float64).tolist(),
+        kinds.tolist(),
+        np.asarray(p.target).tolist(),
+    )
+    sz = sizes.tolist()
     incs = tuple(
         Increment(
-            int(p.origin[k]),
-            int(p.sequence[k]),
-            float(p.stamps[k]),
-            int(kinds[k]),
-            int(p.target[k]),
-            tuple(float(v) for v in vals[ends[k] - sizes[k] : ends[k]]),
+            origin[k], seq[k], stamps[k], kl[k], target[k], tuple(vals[ends[k] - sz[k] : ends[k]])
         )
-        for k in range(n)
+        for k in keep
     )
-    return IncrementPacket(int(p.sender_id), float(p.stamp), incs, tuple(int(x) for x in p.peers))
+    return IncrementPacket(
+        int(p.sender_id), float(p.stamp), incs, tuple(int(x) for x in p.peers), n - len(keep)
+    )
