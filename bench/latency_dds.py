@@ -240,10 +240,14 @@ WHERE_THE_TIME_GOES = (
     "in-process before 65d9d7c, ~1.3 ms after at load 3); what remains a message is the "
     "time-ordered IEKF prediction and update and, per publish, the estimate of every target. "
     "`fuser_node` with `fusion: relay` (the default since 1b8ebb8): for every estimate "
-    "published, the relay filter rewinds to the oldest increment received since the last one "
-    "and replays the team's events from there (96 % of the node's time in a profile). With "
-    "five robots the nodes then fall behind by seconds in every publishing mode at this load; "
-    "the `fusion: ci` rows are the node without it."
+    "published, the relay filter rewinds to the last snapshot before the oldest time the "
+    "increments received since the last one change and replays the team's events from there "
+    "(96 % of the node's time in a profile at 6d8efe5, when the replayed span grew to 9.5 s "
+    "as the nodes fell behind; since 3880384 it is bounded, `relay_max_delay` 1 s). "
+    "In-process, 5 library fusers fed like this benchmark: 140-200 ms CPU per second of "
+    "data per robot, half of it the relay filter's joint EKF (its prediction and correction, "
+    "each event ~1.4-1.9 times with the replays); five such nodes still ask more of the two "
+    "shared cores than they get at this load; the `fusion: ci` rows are the node without it."
 )
 
 
@@ -510,6 +514,12 @@ def main(argv: list[str] | None = None) -> int:
         "10 Hz, 25 s after 5 s)",
     )
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument(
+        "--only",
+        default="",
+        help="run only the configurations whose node label starts with this (e.g. "
+        "'fuser_node'); results then go to latency_dds_<label>.{json,md}",
+    )
     ap.add_argument("--domain-id", type=int, default=191)
     ap.add_argument("--feeder", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--duration", type=float, default=0.0, help=argparse.SUPPRESS)
@@ -536,6 +546,10 @@ def main(argv: list[str] | None = None) -> int:
             (RELPOSE, 0.0),
         ]
     )
+    if a.only:
+        plan = [(spec, rate) for spec, rate in plan if spec.label.startswith(a.only)]
+        if not plan:
+            ap.error(f"no configuration starts with {a.only!r}")
     configs = []
     for spec, rate in plan:
         print(f"{spec.label} publish_rate {rate:g} Hz ...", flush=True)
@@ -650,7 +664,8 @@ def main(argv: list[str] | None = None) -> int:
         "processing_relpose": proc_rp,
         "robots": N_ROBOTS,
     }
-    write_result("latency_dds", out, md, seed=a.seed, quick=a.quick, t_start=t_start)
+    name = "latency_dds" + (f"_{a.only.split()[0]}" if a.only else "")
+    write_result(name, out, md, seed=a.seed, quick=a.quick, t_start=t_start)
     print(md)
     return 0
 

@@ -43,7 +43,13 @@ Why it stays consistent (and where it falls back):
   before enough samples and beyond 1.6 s); when the samples arrive later the
   log is replayed with them;
 * increments older than the log window (``relay_window``) are dropped and
-  counted (``increment_late``): information lost, not double-counted;
+  counted (``increment_late``), and so are those stamped more than the replay
+  bound ``max_delay`` before the newest one (``increment_too_late``, see
+  :class:`RelayFilter`): information lost, not double-counted;
+* estimates do not depend on arrival order or on when they are asked: one
+  replay per estimate from the last snapshot before the oldest time the new
+  increments change (:meth:`RelayFilter.add`), the prediction to the asked
+  time on a copy;
 * a robot enters the filter (peer joining) from l's CI mixture estimate
   (§5.3, consistent but correlated with the filter through earlier
   measurements): the stacked covariance of (filter, new blocks) is bounded
