@@ -209,13 +209,7 @@ FUSER_CI = NodeSpec(
     "relloc_fuser",
     "fuser_node",
     "relloc/estimates",
-    lambda r, rate, seed: {
-        "robot_id": r,
-        "publish_rate": rate,
-        "broadcast_rate": 1.0,
-        "seed": seed + r,
-        "fusion": "ci",
-    },
+    lambda r, rate, seed: {**FUSER.params(r, rate, seed), "fusion": "ci"},
 )
 RELPOSE = NodeSpec(
     "relative_pose_node",
