@@ -7,7 +7,8 @@
 #
 # Options
 #   --id N            robot id (namespace /robotN), required
-#   --nodes LIST      comma list of: sensor, attitude, relpose, fuser, selfloc
+#   --nodes LIST      comma list of: sensor, attitude, relpose, fuser, selfloc (with selfloc,
+#                     fuser_node gets await_self_pose true and selfloc_node.yaml's odom_latency)
 #                     (default: sensor,attitude,relpose,fuser)
 #   --port DEV        serial port of the sensor node / XBee (sensor_node's 'port')
 #   --params FILE     extra ROS params file applied to every node after the
@@ -80,6 +81,7 @@ start_node() {  # start_node <label> <package> <executable> [extra ros args...]
   defaults="$(ls "$ROOT/$pkg/config/$exe.yaml" 2>/dev/null || true)"
   local args=(--ros-args -r "__ns:=$NS")
   [ -n "$defaults" ] && args+=(--params-file "$defaults")
+  [ -n "${WIRING:-}" ] && args+=(--params-file "$WIRING")
   [ -n "$PARAMS" ] && args+=(--params-file "$PARAMS")
   [ "$SIMTIME" = 1 ] && args+=(-p use_sim_time:=true)
   args+=("$@")
@@ -125,7 +127,18 @@ for n in "${WANT[@]}"; do
     fuser)
       extra=(-p "robot_id:=$ID")
       [ -n "$KEY" ] && extra+=(-p "team_key_file:=$KEY")
-      start_node fuser_node relloc_fuser fuser_node "${extra[@]}" ;;
+      WIRING=""
+      if [[ ",$NODES," == *,selfloc,* ]]; then
+        # with selfloc_node the fuser waits for the first self pose and dates odometry
+        # as selfloc_node does (its shipped odom_latency); --params may override both
+        WIRING="$LOGDIR/fuser_selfloc_wiring.yaml"
+        latency="$(sed -n 's/^ *odom_latency: *\([0-9.eE+-]*\).*/\1/p' \
+          "$ROOT/relloc_fuser/config/selfloc_node.yaml" | head -n 1)"
+        printf '/**:\n  ros__parameters:\n    await_self_pose: true\n    odom_latency: %s\n' \
+          "${latency:-0.0}" > "$WIRING"
+      fi
+      start_node fuser_node relloc_fuser fuser_node "${extra[@]}"
+      WIRING="" ;;
     selfloc) start_node selfloc_node relloc_fuser selfloc_node -p "robot_id:=$ID" ;;
     *) echo "robot.sh: unknown node '$n' (sensor, attitude, relpose, fuser, selfloc)" >&2; exit 2 ;;
   esac

@@ -205,3 +205,55 @@ def test_robot_script_stops_the_rest_when_a_node_dies(tmp_path: Path) -> None:
     assert proc.returncode != 0
     assert "relative_pose_node exited" in out and "all nodes stopped" in out, out
     assert wait_for(lambda: not any(psutil.pid_exists(p) for p in _node_pids(out)), 10)
+
+
+def test_robot_script_wires_the_fuser_to_selfloc(tmp_path: Path) -> None:
+    """With selfloc_node in --nodes, fuser_node waits for the first self pose and dates
+    odometry with selfloc_node's latency (what mrclam_eval evaluates), from a params
+    file before the user's --params, so the user's file still overrides it."""
+    user = tmp_path / "mine.yaml"
+    user.write_text("/**:\n  ros__parameters:\n    p_d: 0.9\n")
+    proc = subprocess.Popen(
+        [
+            str(ROOT / "scripts/robot.sh"),
+            "--id",
+            "7",
+            "--nodes",
+            "fuser,selfloc",
+            "--params",
+            str(user),
+            "--domain",
+            "139",
+            "--log-dir",
+            str(tmp_path),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
+    try:
+
+        def fuser_cmdline() -> list[str] | None:
+            for p in psutil.process_iter(["cmdline"]):
+                c = p.info["cmdline"] or []
+                if any(a.endswith("/fuser_node") for a in c) and "__ns:=/robot7" in c:
+                    return c
+            return None
+
+        assert wait_for(lambda: fuser_cmdline() is not None, 30)
+        c = fuser_cmdline()
+        assert c is not None
+        files = [c[k + 1] for k, a in enumerate(c) if a == "--params-file"]
+        wiring = tmp_path / "fuser_selfloc_wiring.yaml"
+        assert files[1:] == [str(wiring), str(user)], c
+        text = wiring.read_text()
+        assert "await_self_pose: true" in text and "odom_latency: 0.2" in text, text
+        log = tmp_path / "fuser_node.log"
+        # the node took the files (a bad parameter would end it with a traceback)
+        assert wait_for(lambda: log.exists() and "fuser_node" in log.read_text(), 30)
+        time.sleep(1.0)
+        assert fuser_cmdline() is not None and "Traceback" not in log.read_text()
+    finally:
+        os.killpg(proc.pid, signal.SIGTERM)
+        proc.communicate(timeout=30)
