@@ -99,6 +99,7 @@ from relloc_filters.rangebearing import (
     DEFAULT_ELEVATION_VARIANCE,
     DEFAULT_GROUND_HEIGHT_VARIANCE,
     DEFAULT_RANGE_VARIANCE,
+    ELEVATION_UNMEASURED_VARIANCE,
     AltitudeBook,
     AttitudeLevel,
     UnknownVariances,
@@ -671,7 +672,10 @@ class FuserNode(Node):
             Y = skew(z)
             Rc = Y @ tilt @ Y.T
         if self.bearing_bias_sigma > 0.0 and math.isfinite(m.azimuth_variance):
-            B = bearing_bias_covariance(z, self.bearing_bias_sigma)
+            var_el = m.elevation_variance or self.unknown_variances.elevation_variance
+            B = bearing_bias_covariance(
+                z, self.bearing_bias_sigma, var_el < ELEVATION_UNMEASURED_VARIANCE
+            )
             R = R + B
             Rc = B if Rc is None else Rc + B
         return Measurement(int(m.target_id), z, R, Rc)

@@ -394,9 +394,13 @@ def test_relay_monitor_survives_identified_clutter() -> None:
     assert f.head.ekf is not None and f.head.ekf.monitor.max_gated_in_window == 5
 
 
-def _team_increments(seed: int, t_end: float) -> tuple[list, list, dict]:
+def _team_increments(
+    seed: int, t_end: float, clutter: tuple[int, ...] = ()
+) -> tuple[list, list, dict]:
     """Own increments of robot 1 and the peers' (2, 3) of a moving 3-robot team, stamped
-    (robot r at k·DT + r ms: distinct per robot as over DDS), and robot 1's entry blocks."""
+    (robot r at k·DT + r ms: distinct per robot as over DDS), and robot 1's entry blocks.
+    At the steps k in ``clutter`` robot 2 also reports a false sighting of robot 3, 3 m
+    off (a detection that carries the slot's identity)."""
     rng = np.random.default_rng(seed)
     ids = (1, 2, 3)
     g = {1: np.zeros(3), 2: np.array([2.0, 1.0, 0.5]), 3: np.array([-1.0, 3.0, -1.0])}
@@ -417,6 +421,8 @@ def _team_increments(seed: int, t_end: float) -> tuple[list, list, dict]:
                         d = rot_z(g[a][2]).T @ np.array([*(g[b][:2] - g[a][:2]), 0.0])
                         z = d + rng.normal(0.0, 0.01, 3)
                         src[a].own_sighting(t + 1e-3 * a, b, z, 1e-4 * np.eye(3))
+        if k in clutter:
+            src[2].own_sighting(t + 2.5e-3, 3, np.array([3.0, -3.0, 0.0]), 1e-4 * np.eye(3))
     own = list(src[1].take_outgoing())
     peers = [inc for r in (2, 3) for inc in src[r].take_outgoing()]
     P0 = np.diag([1e-3, 1e-3, 1e-4, 1e-3])
@@ -481,6 +487,43 @@ def test_estimate_independent_of_arrival_order_and_queries() -> None:
             np.testing.assert_array_equal(got[r][0], want[r][0])
             np.testing.assert_array_equal(got[r][1], want[r][1])
         assert f.counters["rewinds"] > 10 and (seed != 1 or len(log) == 5)
+
+
+def test_divergence_monitor_replayed_with_its_filter() -> None:
+    """The divergence monitor is part of the checkpointed state: a replay re-records its
+    sightings from the checkpoint's monitor, not on top of what the first pass recorded.
+    Three false sightings (gated; a single stamp-order pass keeps going, 5 of the last 20
+    would declare divergence) and late packets with an estimate at 20 Hz, which replay
+    each of them many times: no divergence either, and the same monitor counts. With one
+    monitor shared by the checkpoints, the replays counted each false sighting again and
+    emptied the filter."""
+    t_end = 3.0
+    own, peers, blocks = _team_increments(7, t_end, clutter=(10, 20, 30))
+    ref = RelayFilter(1)
+    ref.enter(0.2, blocks)
+    for inc in sorted(own + peers, key=lambda i: i.t):
+        ref.add(inc)
+    want = ref.estimate(t_end + 0.01)
+    assert ref.counters["divergence"] == 0
+    assert ref.head.ekf is not None and ref.head.ekf.monitor.counters["gated"] == 3
+    rng = np.random.default_rng(3)
+    arrivals = [(inc.t, inc) for inc in own]
+    arrivals += [(inc.t + rng.uniform(0.2, 0.6), inc) for inc in peers]
+    arrivals.sort(key=lambda a: a[0])
+    f = RelayFilter(1)
+    f.enter(0.2, blocks)
+    next_q = 0.5
+    for ta, inc in arrivals:
+        while next_q < ta:
+            f.estimate(next_q)
+            next_q += 0.05
+        f.add(inc)
+    got = f.estimate(t_end + 0.01)
+    assert f.counters["rewinds"] > 10 and f.counters["divergence"] == 0
+    assert f.head.ekf is not None
+    assert f.head.ekf.monitor.counters == ref.head.ekf.monitor.counters
+    for r in (2, 3):
+        np.testing.assert_allclose(got[r][0], want[r][0], atol=1e-9)
 
 
 def test_replay_bounded_late_increments_dropped() -> None:
@@ -557,3 +600,19 @@ def test_duplicates_not_built_and_no_needless_forwarding() -> None:
     for r, fu in fs.items():
         assert fu.relay is not None
         assert fu.relay.counters["increment_duplicate"] == 0, (r, fu.relay.counters)
+
+
+def test_bearing_bias_covariance_parts() -> None:
+    """σ²(|z|²I − zzᵀ) across the line of sight; without a measured elevation only the
+    azimuth's rotation about the vertical (no height part, none along the sight)."""
+    from relloc_fuser.core.relay import bearing_bias_covariance
+
+    z = np.array([3.0, 4.0, 1.0])
+    u = z / np.linalg.norm(z)
+    full = bearing_bias_covariance(z, 0.01)
+    az = bearing_bias_covariance(z, 0.01, elevation=False)
+    for B in (full, az):
+        assert u @ B @ u == pytest.approx(0.0, abs=1e-15)
+        assert np.all(np.linalg.eigvalsh(B) > -1e-15)
+    assert np.trace(full) == pytest.approx(2.0 * 26.0 * 1e-4)
+    assert np.allclose(az[2], 0.0) and np.trace(az) == pytest.approx(25.0 * 1e-4)

@@ -126,6 +126,21 @@ class DivergenceMonitor:
         self.nis.clear()
         self.gated.clear()
 
+    def copy(self) -> DivergenceMonitor:
+        """An independent copy (settings, window and counters): a filter state that is
+        checkpointed and replayed (core.relay) carries its own monitor."""
+        out = DivergenceMonitor(
+            max_consecutive_gated=self.max_consecutive_gated,
+            window=self.window,
+            nis_probability=self.nis_probability,
+            max_gated_in_window=self.max_gated_in_window,
+            consecutive_gated=self.consecutive_gated,
+        )
+        out.nis.extend(self.nis)
+        out.gated.extend(self.gated)
+        out.counters = Counter(self.counters)
+        return out
+
 
 class CentralizedEKF:
     """Centralized EKF of §5.2 over a team, relative to robot ``local_id``.

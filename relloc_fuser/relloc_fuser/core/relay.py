@@ -365,10 +365,13 @@ class SharedErrorBound:
         return np.asarray(R, float) + (n - 1.0) * Rc
 
 
-def bearing_bias_covariance(z: FloatArray, sigma: float) -> FloatArray:
-    """Covariance (3, 3) [m²] that a bearing bias of σ [rad] about any axis ⟂ the line of
-    sight puts on a fix z (3,) [m]: a rotation δφ moves it by −[z]× δφ, so with
-    E[δφ δφᵀ] = σ² I, σ² [z]× [z]×ᵀ = σ² (|z|² I − z zᵀ) (no range part).
+def bearing_bias_covariance(z: FloatArray, sigma: float, elevation: bool = True) -> FloatArray:
+    """Covariance (3, 3) [m²] that a bearing bias of σ [rad] puts on a fix z (3,) [m] in
+    {L*}: a rotation δφ moves it by −[z]× δφ, so with E[δφ δφᵀ] = σ² I,
+    σ² [z]× [z]×ᵀ = σ² (|z|² I − z zᵀ) (no range part). ``elevation`` False (a fix
+    whose height does not come from a measured elevation, e.g. placed at the robots'
+    relative height): the azimuth's part alone, a rotation about the vertical,
+    σ² w wᵀ with w = e_z × z.
 
     The share of a fix's error that is the same in the observer's fixes for seconds
     besides the levelling error (:class:`SharedErrorBound` bounds both): the sensor's
@@ -381,6 +384,9 @@ def bearing_bias_covariance(z: FloatArray, sigma: float) -> FloatArray:
     the four pairs with robot 2; the relative_pose_node, σ 20 mm, 1.4-3.2).
     """
     z = np.asarray(z, float)
+    if not elevation:
+        w = np.array([-z[1], z[0], 0.0])
+        return float(sigma) ** 2 * np.outer(w, w)
     return float(sigma) ** 2 * (float(z @ z) * np.eye(3) - np.outer(z, z))
 
 
@@ -412,6 +418,9 @@ def _copy_state(s: _State) -> _State:
         ekf.u, ekf.q = dict(s.ekf.u), dict(s.ekf.q)
         ekf.index = dict(s.ekf.index)
         ekf.order = list(s.ekf.order)
+        # its own monitor: a replay from this state re-records the sightings after it
+        # (shared, every replay counted them again: 3 false sightings became 16 gated)
+        ekf.monitor = s.ekf.monitor.copy()
     return _State(s.t, ekf, dict(s.last_u))
 
 
