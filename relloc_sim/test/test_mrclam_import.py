@@ -1,6 +1,6 @@
 """MRCLAM importer: the bag holds what the dataset holds, in the documented form.
 
-Needs ../shared/data/mrclam/MRCLAM_Dataset6 (skips with a message when absent).
+Needs ../shared/data/mrclam/MRCLAM_Dataset6 or /work/shared/data (skips with a message when absent).
 """
 
 from __future__ import annotations
@@ -23,6 +23,8 @@ DATA = Path(
         Path(__file__).resolve().parents[3] / 'shared' / 'data' / 'mrclam' / 'MRCLAM_Dataset6',
     )
 )
+if 'RELLOC_MRCLAM_DIR' not in os.environ and not DATA.is_dir():  # a clone elsewhere
+    DATA = Path('/work/shared/data/mrclam/MRCLAM_Dataset6')  # as the other data tests
 
 pytestmark = [
     pytest.mark.data,
