@@ -132,6 +132,7 @@ def test_short_demo_prints_finite_table_and_cleans_up(tmp_path: Path) -> None:
     with BagReader(bag) as reader:
         counts = reader.message_counts
     assert counts.get("/robot1/relloc/estimates", 0) > 10 and counts.get("/truth/robot1", 0) > 10
+    _bag_has_both_kinds_of_transform(bag)
     assert not _alive(list(seen.values())), _alive(list(seen.values()))
 
     # ... and it plays back with the project's player
@@ -160,6 +161,30 @@ def test_short_demo_prints_finite_table_and_cleans_up(tmp_path: Path) -> None:
         assert spin_until(node, lambda: len(got) >= 10, timeout=30), len(got)
         node.destroy_node()
     assert all(m.observer_id == 1 for m in got)
+
+
+def _bag_has_both_kinds_of_transform(bag: Path) -> None:
+    """/tf in the demo bag carries each robot's ``base_link → base_stabilized`` (attitude_node)
+    and every neighbour under ``base_stabilized`` from both estimators (fuser_node's
+    ``robotN/relloc/robotM``, relative_pose_node's ``robotN/relloc_iekf/robotM``)."""
+    from relloc_sim.bag.reader import BagReader
+
+    edges: set[tuple[str, str]] = set()
+    with BagReader(bag) as reader:
+        for m in reader.messages(["/tf"]):
+            edges |= {
+                (t.header.frame_id, t.child_frame_id) for t in reader.deserialize(m).transforms
+            }
+    robots = (1, 2, 3)
+    want = {(f"robot{n}/base_link", f"robot{n}/base_stabilized") for n in robots}
+    for kind in ("relloc", "relloc_iekf"):
+        want |= {
+            (f"robot{n}/base_stabilized", f"robot{n}/{kind}/robot{m}")
+            for n in robots
+            for m in robots
+            if m != n
+        }
+    assert want <= edges, sorted(want - edges)
 
 
 def _evaluate_gives_the_demo_tables(bag: Path, demo_out: str, tmp_path: Path) -> None:
