@@ -10,14 +10,16 @@ measured. The measurements therefore go through the wire protocol, the
 parser and the calibrated models exactly as on the real system.
 
 The emulator runs on the node clock (sim time under ``use_sim_time``, as in the
-demo): it measures the true poses interpolated at the node-clock time it handles
-a sync (position linearly, attitude by normalised quaternion interpolation, from the
-``/truth`` stamps; the array is the body frame, so a tilted MAV's array tilts with it
-and ``sensor_node``'s ``base_link`` fixes are levelled downstream), and ``sensor_node``
-schedules its TDMA slots and stamps its measurements on the same clock. So a simulator
-that runs slower than real time on a loaded machine (it slows its ``/clock`` rather
-than drop samples) gives the same measurements as one in real time, up to the /clock
-delay between the two processes.
+demo): it measures the true poses at the node-clock time it handles a sync,
+interpolated between the ``/truth`` samples (position linearly, attitude by normalised
+quaternion interpolation) or, past the newest one, extrapolated at its twist (the clock
+runs up to a /truth period ahead of the newest sample: holding it put the measurement
+up to 20 ms before its stamp). The array is the body frame, so a tilted MAV's array
+tilts with it and ``sensor_node``'s ``base_link`` fixes are levelled downstream.
+``sensor_node`` schedules its TDMA slots and stamps its measurements on the same clock.
+So a simulator that runs slower than real time on a loaded machine (it slows its
+``/clock`` rather than drop samples) gives the same measurements as one in real time,
+up to the /clock delay between the two processes.
 """
 
 from __future__ import annotations
@@ -26,13 +28,16 @@ import bisect
 import math
 import threading
 from collections import deque
-from typing import Any
+from dataclasses import replace
+from typing import Any, NamedTuple
 
+import numpy as np
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 
 from relloc_filters import validation
+from relloc_filters.geometry import quat_wxyz_exp, quat_wxyz_multiply, quat_wxyz_rotate
 from relloc_filters.rosutil import callback_guard, guarded, spin
 from relloc_sensor_driver.core.calibration import (
     NodeCalibration,
@@ -41,10 +46,33 @@ from relloc_sensor_driver.core.calibration import (
 )
 from relloc_sensor_driver.core.emulator import Faults, Noise, PtyLink, build_emulator, pump
 
-Pose = tuple[tuple[float, float, float], tuple[float, float, float, float]]
+Vec3 = tuple[float, float, float]
+Pose = tuple[Vec3, tuple[float, float, float, float]]
 MAX_WORLD_COORDINATE = 1e6  # [m] a true position beyond this is rejected (implausible)
 #: [s] of /truth kept per robot for the interpolation
 TRUTH_HISTORY_S = 2.0
+#: [s] longest extrapolation past the newest /truth sample (its twist, constant)
+MAX_EXTRAPOLATION_S = 0.1
+
+
+class TruthSample(NamedTuple):
+    """One /truth message: stamp [s], world position [m], attitude (w, x, y, z) world ←
+    body, body-frame linear velocity [m/s] and angular rate [rad/s] (the twist)."""
+
+    t: float
+    xyz: Vec3
+    q_wxyz: tuple[float, float, float, float]
+    v_body: Vec3
+    w_body: Vec3
+
+
+def extrapolate(s: TruthSample, dt: float) -> Pose:
+    """The pose ``dt`` [s] after the sample at its constant twist: p + R(q) v dt and
+    q ⊗ exp(ω dt) (first order in dt for the position; exact for a constant body rate)."""
+    q = np.asarray(s.q_wxyz)
+    xyz = np.asarray(s.xyz) + quat_wxyz_rotate(q, s.v_body) * dt
+    w, x, y, z = quat_wxyz_multiply(q, quat_wxyz_exp(np.asarray(s.w_body) * dt))
+    return (float(xyz[0]), float(xyz[1]), float(xyz[2])), (float(w), float(x), float(y), float(z))
 
 
 class EmulatorBridge(Node):
@@ -79,14 +107,37 @@ class EmulatorBridge(Node):
                 **ro,
             ),
         )
+        table_2_2 = Noise()
+        sigma: dict[str, float] = {}
+        for name, default, what in (
+            ("sigma_range", table_2_2.sigma_r, "[m] range noise std of the emulated nodes"),
+            ("sigma_azimuth", table_2_2.sigma_az, "[rad] IR azimuth noise std"),
+            ("sigma_elevation", table_2_2.sigma_el, "[rad] IR elevation noise std"),
+        ):
+            self.declare_parameter(
+                name,
+                default,
+                ParameterDescriptor(
+                    description=f"{what} (default: thesis Table 2.2; the demo passes its "
+                    "scenario's figures, with calibration files that report them)",
+                    **ro,
+                ),
+            )
+            sigma[name] = validation.finite_scalar(
+                self.get_parameter(name).value, name, strictly_positive=True
+            )
+        noise = replace(
+            table_2_2,
+            sigma_r=sigma["sigma_range"],
+            sigma_az=sigma["sigma_azimuth"],
+            sigma_el=sigma["sigma_elevation"],
+        )
         self.node_ids = [int(n) for n in self.get_parameter("node_ids").value]
         if len(self.node_ids) < 2:
             raise ValueError("node_ids needs at least two robots")
         self.poses: dict[int, Pose] = {}
-        #: per robot: (stamp [s], xyz, q_wxyz) of the last TRUTH_HISTORY_S of /truth
-        self.history: dict[
-            int, deque[tuple[float, tuple[float, float, float], tuple[float, float, float, float]]]
-        ] = {}
+        #: per robot: the last TRUTH_HISTORY_S of /truth, in stamp order
+        self.history: dict[int, deque[TruthSample]] = {}
         fmt = str(self.get_parameter("truth_topic_format").value)
         for rid in self.node_ids:
             self.create_subscription(Odometry, fmt.format(id=rid), self._truth_callback(rid), 10)
@@ -99,7 +150,7 @@ class EmulatorBridge(Node):
             self.node_ids,
             self._geometry,
             {n: own.get(n, cal) for n in self.node_ids},
-            Noise(),
+            noise,
             Faults(),
             seed=int(self.get_parameter("seed").value),
         )
@@ -124,15 +175,19 @@ class EmulatorBridge(Node):
             return
         pose = ((p.x, p.y, p.z), (q.w / n, q.x / n, q.y / n, q.z / n))
         self.poses[rid] = pose
+        v, w = msg.twist.twist.linear, msg.twist.twist.angular
+        twist = (v.x, v.y, v.z, w.x, w.y, w.z)
+        if not all(math.isfinite(c) for c in twist):
+            twist = (0.0,) * 6  # a pose without a usable twist is held, not extrapolated
         t = float(msg.header.stamp.sec) + 1e-9 * float(msg.header.stamp.nanosec)
         h = self.history.setdefault(rid, deque())
-        if h and t <= h[-1][0]:
-            if t < h[-1][0] - 1.0:  # time jumped back (simulator restart)
+        if h and t <= h[-1].t:
+            if t < h[-1].t - 1.0:  # time jumped back (simulator restart)
                 h.clear()
             else:
                 return
-        h.append((t, pose[0], pose[1]))
-        while h and h[0][0] < t - TRUTH_HISTORY_S:
+        h.append(TruthSample(t, pose[0], pose[1], twist[:3], twist[3:]))
+        while h and h[0].t < t - TRUTH_HISTORY_S:
             h.popleft()
 
     def _now(self) -> float:
@@ -140,20 +195,26 @@ class EmulatorBridge(Node):
 
     def _geometry(self, t: float) -> dict[int, Pose]:
         """True poses at node-clock time ``t`` [s]: interpolated between the /truth
-        samples around it (the newest one when ``t`` is past them)."""
+        samples around it; past the newest one (the node clock runs ahead of /truth by up
+        to its period, 20 ms at the demo's 50 Hz) extrapolated at that sample's twist
+        for at most MAX_EXTRAPOLATION_S; before the oldest, the oldest."""
         out: dict[int, Pose] = {}
         for rid, h in list(self.history.items()):
             samples = list(h)
             if not samples:
                 continue
-            k = bisect.bisect_left([s[0] for s in samples], t)
-            if k <= 0 or k >= len(samples):
-                _, xyz_end, yaw_end = samples[0 if k <= 0 else -1]
-                out[rid] = (xyz_end, yaw_end)
+            k = bisect.bisect_left([s.t for s in samples], t)
+            if k <= 0:
+                out[rid] = (samples[0].xyz, samples[0].q_wxyz)
                 continue
-            (t0, p0, q0), (t1, p1, q1) = samples[k - 1], samples[k]
-            a = (t - t0) / (t1 - t0)
-            x, y, z = (u + a * (v - u) for u, v in zip(p0, p1, strict=True))
+            if k >= len(samples):
+                end = samples[-1]
+                out[rid] = extrapolate(end, min(t - end.t, MAX_EXTRAPOLATION_S))
+                continue
+            s0, s1 = samples[k - 1], samples[k]
+            a = (t - s0.t) / (s1.t - s0.t)
+            x, y, z = (u + a * (v - u) for u, v in zip(s0.xyz, s1.xyz, strict=True))
+            q0, q1 = s0.q_wxyz, s1.q_wxyz
             sign = 1.0 if sum(u * v for u, v in zip(q0, q1, strict=True)) >= 0.0 else -1.0
             qi = [u + a * (sign * v - u) for u, v in zip(q0, q1, strict=True)]
             nq = math.sqrt(sum(c * c for c in qi))

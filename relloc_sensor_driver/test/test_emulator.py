@@ -154,3 +154,39 @@ def test_pty_link_unplug_replaces_the_device(tmp_path):
     assert os.path.islink(path) and os.path.exists(os.readlink(path))
     assert isinstance(first, str)
     link.close()
+
+
+def test_bridge_geometry_extrapolates_past_the_newest_truth_at_its_twist():
+    """emulator_bridge measures at its clock's time, which runs up to one /truth period
+    (20 ms in the demo) ahead of the newest /truth sample: the pose there is extrapolated
+    at that sample's body twist (holding it put a UGV turning at 0.8 rad/s 0.9° and
+    1.2 cm off), exact for the heading of a constant-rate turn, second order in the
+    position; between samples it interpolates; at most MAX_EXTRAPOLATION_S ahead."""
+    from types import SimpleNamespace
+
+    from relloc_sensor_driver.emulator_bridge import (
+        MAX_EXTRAPOLATION_S,
+        EmulatorBridge,
+        TruthSample,
+    )
+
+    v, w, radius = 0.6, 0.8, 0.6 / 0.8  # [m/s], [rad/s]: a circle of 0.75 m
+
+    def exact(t: float) -> tuple[np.ndarray, float]:
+        return radius * np.array([math.sin(w * t), 1.0 - math.cos(w * t), 0.0]), w * t
+
+    def sample(t: float) -> TruthSample:
+        p, yaw = exact(t)
+        q = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
+        return TruthSample(t, tuple(p), q, (v, 0.0, 0.0), (0.0, 0.0, w))
+
+    history = {1: [sample(0.02 * k) for k in range(10)]}  # 50 Hz up to t = 0.18 s
+    bridge = SimpleNamespace(history=history)
+    for t, tol in ((0.05, 1e-3), (0.18 + 0.015, 0.5 * v * w * 0.015**2 + 1e-12)):
+        ((xyz, q),) = EmulatorBridge._geometry(bridge, t).values()  # type: ignore[arg-type]
+        p, yaw = exact(t)
+        assert np.linalg.norm(np.asarray(xyz) - p) <= tol
+        assert abs(math.remainder(2 * math.atan2(q[3], q[0]) - yaw, math.tau)) < 1e-4
+    ((xyz, _),) = EmulatorBridge._geometry(bridge, 5.0).values()  # type: ignore[arg-type]
+    p_cap, _ = exact(0.18 + MAX_EXTRAPOLATION_S)
+    assert np.linalg.norm(np.asarray(xyz) - p_cap) < 0.5 * v * w * MAX_EXTRAPOLATION_S**2

@@ -60,33 +60,62 @@ ROBOT_NODES: tuple[tuple[str, str], ...] = (
 MAV_CAMERA_PITCH_DEG = -20.0
 
 
-def mav_calibration_files(out: Path, types: dict[int, str]) -> list[str]:
-    """sensor_node / emulator_bridge ``calibration_files`` entries (``'id=path'``): for
-    every MAV the default calibration with the camera pitched to
-    :data:`MAV_CAMERA_PITCH_DEG`, written to ``out``; [""] when there is no MAV."""
+def emulation_sensor_setup(
+    out: Path, scenario: str, robot_ids: Sequence[int]
+) -> tuple[dict[str, float], list[str]]:
+    """The hardware emulation's sensor, matched to the scenario's: (emulator_bridge's
+    ``sigma_range`` / ``sigma_azimuth`` / ``sigma_elevation``, the ``calibration_files``
+    entries ``'id=path'`` written to ``out`` for sensor_node and emulator_bridge alike).
+
+    The emulated nodes measure with the scenario's range/bearing noise (its first robot's;
+    the emulator has one noise model for all nodes) instead of Table 2.2's hardware figures
+    (IR azimuth 0.3°, the demo's §5.4 sensor 0.115°), and each node's calibration reports
+    them: range σ_r and the bearing floor ``sigma_floor`` set to the same figures, the pixel
+    noise scaled by the same ratio so that the propagated bearing std stays at the floor.
+    So the emulation and the plain demo differ in the measurement path only (serial bytes,
+    the driver's inverse models and gates, TDMA, stamps), not in the sensor's quality; the
+    emulation's own limits stay (the camera's field of view, ultrasonic azimuth 5.8° where
+    the IR marker is out of view). A MAV's camera is pitched to :data:`MAV_CAMERA_PITCH_DEG`.
+    """
     from dataclasses import replace
 
     from relloc_sensor_driver.core.calibration import DEG, NodeCalibration, default_calibration_path
+    from relloc_sim.core.scenario import load_scenario
 
+    sc = load_scenario(scenario)
+    rb = sc.robot(robot_ids[0]).sensors["range_bearing"]
+    noise = {
+        "sigma_range": rb.sigma_range,
+        "sigma_azimuth": rb.sigma_azimuth,
+        "sigma_elevation": rb.sigma_elevation,
+    }
     path = default_calibration_path()
     base = NodeCalibration.load(path) if path else NodeCalibration()
+    floor = (rb.sigma_azimuth, rb.sigma_elevation)
+    scale = min(f / f0 for f, f0 in zip(floor, base.camera.sigma_floor, strict=True))
     entries = []
-    for m, kind in sorted(types.items()):
-        if kind != "mav":
-            continue
-        roll, _, yaw = base.camera.rpy
-        cam = replace(base.camera, rpy=(roll, MAV_CAMERA_PITCH_DEG * DEG, yaw))
+    for m in robot_ids:
+        roll, pitch, yaw = base.camera.rpy
+        mav = sc.robot(m).type == "mav"
+        cam = replace(
+            base.camera,
+            rpy=(roll, MAV_CAMERA_PITCH_DEG * DEG if mav else pitch, yaw),
+            sigma_floor=floor,
+            sigma_px=(base.camera.sigma_px[0] * scale, base.camera.sigma_px[1] * scale),
+        )
         cal = replace(
             base,
             camera=cam,
+            range=replace(base.range, sigma_r=rb.sigma_range),
             node_id=m,
-            source=f"{base.source}; camera pitch "
-            f"{MAV_CAMERA_PITCH_DEG:g} deg (MAV mounting, relloc_sim.demo)",
+            source=f"{base.source}; scenario {sc.name}'s range/bearing noise"
+            + (f"; camera pitch {MAV_CAMERA_PITCH_DEG:g} deg (MAV mounting)" if mav else "")
+            + " (relloc_sim.demo)",
         )
         f = out / f"calibration_node{m}.yaml"
         cal.save(f)
         entries.append(f"{m}={f}")
-    return entries or [""]
+    return noise, entries
 
 
 @dataclass
@@ -422,7 +451,9 @@ class Demo:
             # measurements through the real driver: emulated sensor nodes on a pty,
             # one sensor_node as TDMA coordinator (Mesh) publishing per observer
             link = str(cfg.out.resolve() / "ttyRELLOC0")
-            cal_files = mav_calibration_files(cfg.out.resolve(), self.robot_types)
+            noise, cal_files = emulation_sensor_setup(
+                cfg.out.resolve(), cfg.scenario, self.robot_ids
+            )
             self._start(
                 "relloc_sensor_driver",
                 "emulator_bridge",
@@ -433,6 +464,7 @@ class Demo:
                     "seed": cfg.seed,
                     "use_sim_time": True,  # emulated nodes on the simulator's clock
                     "calibration_files": cal_files,  # the same cameras in both
+                    **noise,
                 },
             )
             self._start(

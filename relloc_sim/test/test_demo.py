@@ -300,20 +300,27 @@ def test_attitude_setup_levels_the_simulated_imu() -> None:
     assert tilt_rms({r: shipped for r in (1, 2, 3)}) > 0.6  # what the check guards against
 
 
-def test_hardware_emulation_setup_gives_mavs_a_downward_camera_and_altitudes(tmp_path: Path):
-    """--hardware-emulation: a MAV's node calibration (written for both emulator_bridge and
-    sensor_node) has the camera pitched down, so the emulated MAV sees the ground robots'
-    IR markers (demo_3robots seed 0, 60 s: 3->1 100 %, 3->2 >= 85 % IR, against 4 % / 10 %
-    with the thesis' level camera); both nodes get altitude_ids = MAVs, ground_ids = UGVs."""
+def test_hardware_emulation_setup_matches_the_scenario_sensor_and_tilts_mav_cameras(
+    tmp_path: Path,
+):
+    """--hardware-emulation: the emulated nodes measure with the scenario's range/bearing
+    noise and every node's calibration (written for both emulator_bridge and sensor_node)
+    reports it, so the driver's IR fixes are consistent with what was injected (normalised
+    azimuth/elevation errors of unit variance); a MAV's camera is pitched down, so the
+    emulated MAV sees the ground robots' IR markers (demo_3robots seed 0, 60 s: 3->1 100 %,
+    3->2 >= 85 % IR, against 4 % / 10 % with the thesis' level camera); both nodes get
+    altitude_ids = MAVs, ground_ids = UGVs."""
     import numpy as np
+    from scipy.stats import chi2
 
     from relloc_sensor_driver.core.calibration import MeasurementModel, NodeCalibration
-    from relloc_sensor_driver.core.emulator import EmulatedNode, relative_position
+    from relloc_sensor_driver.core.emulator import EmulatedNode, Noise, relative_position
+    from relloc_sim.core.scenario import load_scenario
     from relloc_sim.core.world import Simulator
     from relloc_sim.demo import (
         MAV_CAMERA_PITCH_DEG,
         altitude_setup,
-        mav_calibration_files,
+        emulation_sensor_setup,
         relative_pose_setup,
         scenario_robot_types,
     )
@@ -321,25 +328,48 @@ def test_hardware_emulation_setup_gives_mavs_a_downward_camera_and_altitudes(tmp
     types = scenario_robot_types("demo_3robots", [1, 2, 3])
     assert altitude_setup(types) == {"altitude_ids": [3], "ground_ids": [1, 2]}
     assert relative_pose_setup(1, types)[0]["altitude_ids"] == [3]
-    (entry,) = mav_calibration_files(tmp_path, types)
-    nid, path = entry.split("=")
-    cal3 = NodeCalibration.load(path)
-    assert nid == "3" and math.degrees(cal3.camera.rpy[1]) == pytest.approx(MAV_CAMERA_PITCH_DEG)
-    assert mav_calibration_files(tmp_path, {1: "ugv"}) == [""]
+    noise, entries = emulation_sensor_setup(tmp_path, "demo_3robots", [1, 2, 3])
+    rb = load_scenario("demo_3robots").robot(1).sensors["range_bearing"]
+    assert noise == {
+        "sigma_range": rb.sigma_range,
+        "sigma_azimuth": rb.sigma_azimuth,
+        "sigma_elevation": rb.sigma_elevation,
+    }
+    cals = {int(nid): NodeCalibration.load(path) for nid, path in (e.split("=") for e in entries)}
+    assert sorted(cals) == [1, 2, 3]
+    level_pitch = NodeCalibration().camera.rpy[1]
+    assert math.degrees(cals[3].camera.rpy[1]) == pytest.approx(MAV_CAMERA_PITCH_DEG)
+    assert cals[1].camera.rpy[1] == pytest.approx(level_pitch)
+    for cal in cals.values():
+        assert cal.range.sigma_r == pytest.approx(rb.sigma_range)
+        assert cal.camera.sigma_floor == pytest.approx((rb.sigma_azimuth, rb.sigma_elevation))
+    injected = Noise(sigma_r=rb.sigma_range, sigma_az=rb.sigma_azimuth, sigma_el=rb.sigma_elevation)
     sim = Simulator("demo_3robots")
     ir: dict[tuple[str, int], int] = {}
-    for name, cal in (("down", cal3), ("level", NodeCalibration())):
-        node = EmulatedNode(3, cal, rng=np.random.default_rng(0))
+    z2: list[float] = []  # squared normalised IR bearing errors of the matched sensor
+    for name, cal in (("down", cals[3]), ("level", NodeCalibration())):
+        node = EmulatedNode(
+            3, cal, injected if name == "down" else None, rng=np.random.default_rng(0)
+        )
         model = MeasurementModel({3: cal})
         for k in range(0, 600, 3):
             st = sim.states(0.1 * k)
             poses = {r: (tuple(s.p_world), float(s.yaw)) for r, s in st.items()}
             for tx in (1, 2):
-                rep, _ = node.measure(relative_position(poses, 3, tx), k, 0, tx, 0.1 * k)
+                rep, truth = node.measure(relative_position(poses, 3, tx), k, 0, tx, 0.1 * k)
                 m, _ = model.process(rep, 0.1 * k)  # type: ignore[arg-type]
-                ir[name, tx] = ir.get((name, tx), 0) + int(m is not None and m.bearing_source == 1)
+                seen = m is not None and m.bearing_source == 1
+                ir[name, tx] = ir.get((name, tx), 0) + int(seen)
+                if seen and name == "down":
+                    d_az = math.remainder(m.azimuth - truth.azimuth, math.tau)
+                    z2 += [
+                        d_az**2 / m.azimuth_variance,
+                        (m.elevation - truth.elevation) ** 2 / m.elevation_variance,
+                    ]
     assert ir["down", 1] >= 195 and ir["down", 2] >= 170
     assert ir["level", 1] <= 30 and ir["level", 2] <= 40
+    n = len(z2)
+    assert chi2.ppf(0.001, n) / n < float(np.mean(z2)) < chi2.ppf(0.999, n) / n, np.mean(z2)
 
 
 def test_demo_fusion_option_and_increments_recorded() -> None:
