@@ -53,19 +53,130 @@ of initial poses — never silently continues.
 
 from __future__ import annotations
 
+import math
 from collections import Counter, deque
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.stats import chi2
 
-from relloc_filters.geometry import rot_z, rot_z_derivative, wrap_angle
+from relloc_filters.geometry import rot_z, wrap_angle
 
 FloatArray = NDArray[np.float64]
 
 NAV = 0  #: id used for the navigation frame block {L*}
 _EZ = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+
+
+@lru_cache(maxsize=64)
+def _nis_limit(probability: float, window: int) -> float:
+    """χ²_{3·window} quantile at ``probability`` over ``window`` (the monitor's bound; a
+    replayed filter copies its monitor at every snapshot, and scipy's ppf costs 0.35 ms)."""
+    return float(chi2.ppf(probability, 3 * window)) / window
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """Index structure of one team layout (l, block order, input order, state size):
+    built once, shared by every filter (and every replayed copy) with that layout.
+
+    ``F_flat``: flat indices into F (n, n) of ``F[rows, rows + 1]``, ``F[rows + 1, rows]``,
+    ``F[rows, rows + 3]``, ``F[rows + 1, rows + 3]``; ``G0``: G (n, 4 · robots) with its
+    constant entries (the local input's −1s, the own input's z and heading 1s); ``G_flat``:
+    flat indices of its variable entries, ``G[rows, c_l + 3]`` = p_y, ``G[rows + 1, c_l + 3]``
+    = −p_x, then for the robot blocks ``G[r, c]`` = cos θ, ``G[r, c + 1]`` = −sin θ,
+    ``G[r + 1, c]`` = sin θ, ``G[r + 1, c + 1]`` = cos θ (the layout of the dense form,
+    eq. 5.1)."""
+
+    n: int
+    m: int
+    ids: tuple[int, ...]
+    rows: NDArray[np.intp]
+    eye: FloatArray
+    F_flat: NDArray[np.intp]
+    G0: FloatArray
+    G_flat: NDArray[np.intp]
+
+
+_LAYOUTS: dict[tuple[int, tuple[int, ...], tuple[int, ...], int], _Layout] = {}
+
+
+def _layout(l: int, order: tuple[int, ...], ids: tuple[int, ...], n: int) -> _Layout:
+    key = (l, order, ids, n)
+    lay = _LAYOUTS.get(key)
+    if lay is not None:
+        return lay
+    if len(_LAYOUTS) > 512:
+        _LAYOUTS.clear()
+    m = len(order)
+    rows = 4 * np.arange(m)
+    col = {r: 4 * k for k, r in enumerate(ids)}
+    mm = 4 * len(ids)
+    cl = col[l]
+    F_flat = np.concatenate(
+        (rows * n + rows + 1, (rows + 1) * n + rows, rows * n + rows + 3, (rows + 1) * n + rows + 3)
+    )
+    G0 = np.zeros((n, mm))
+    for a in range(3):
+        G0[rows + a, cl + a] = -1.0
+    G0[rows + 3, cl + 3] = -1.0
+    rr = rows[1:]  # the robot blocks (order[0] is NAV)
+    cc = np.array([col[r] for r in order[1:]], dtype=np.intp)
+    if rr.size:
+        G0[rr + 2, cc + 2] = 1.0
+        G0[rr + 3, cc + 3] = 1.0
+    G_flat = np.concatenate(
+        (
+            rows * mm + cl + 3,
+            (rows + 1) * mm + cl + 3,
+            rr * mm + cc,
+            rr * mm + cc + 1,
+            (rr + 1) * mm + cc,
+            (rr + 1) * mm + cc + 1,
+        )
+    )
+    eye = np.eye(n)
+    for arr in (rows, eye, F_flat, G0, G_flat):
+        arr.setflags(write=False)
+    lay = _LAYOUTS[key] = _Layout(n, m, ids, rows, eye, F_flat, G0, G_flat)
+    return lay
+
+
+def _inv3(S: FloatArray) -> FloatArray:
+    """Inverse of a 3 × 3 matrix by its adjugate in plain floats (numpy's inv costs ≈ 10 µs
+    of call overhead on 3 × 3; equal to it to rounding for the well-conditioned innovation
+    covariances here, S ≥ R); falls back to numpy for a (near-)singular S."""
+    (a, b, c), (d, e, f), (g, h, i) = S.tolist()
+    A, B, C = e * i - f * h, f * g - d * i, d * h - e * g
+    det = a * A + b * B + c * C
+    if not abs(det) > 1e-300:
+        return np.asarray(np.linalg.inv(S), dtype=np.float64)
+    r = 1.0 / det
+    return np.array(
+        (
+            (A * r, (c * h - b * i) * r, (b * f - c * e) * r),
+            (B * r, (a * i - c * g) * r, (c * d - a * f) * r),
+            (C * r, (b * g - a * h) * r, (a * e - b * d) * r),
+        )
+    )
+
+
+_COLUMNS: dict[tuple[int, int], NDArray[np.intp]] = {}
+
+
+def _columns(kt: int, ko: int) -> NDArray[np.intp]:
+    """State columns a sighting's H touches: the target's position (kt..kt+2, kt ≥ 0),
+    then the observer's pose (ko..ko+3, ko ≥ 0); −1: the block is robot l (no state)."""
+    cols = _COLUMNS.get((kt, ko))
+    if cols is None:
+        c = ([kt, kt + 1, kt + 2] if kt >= 0 else []) + (
+            [ko, ko + 1, ko + 2, ko + 3] if ko >= 0 else []
+        )
+        cols = _COLUMNS[(kt, ko)] = np.array(c, dtype=np.intp)
+        cols.setflags(write=False)
+    return cols
 
 
 @dataclass
@@ -100,7 +211,7 @@ class DivergenceMonitor:
     def __post_init__(self) -> None:
         self.nis = deque(maxlen=self.window)
         self.gated = deque(maxlen=self.window)
-        self._limit = float(chi2.ppf(self.nis_probability, 3 * self.window)) / self.window
+        self._limit = _nis_limit(float(self.nis_probability), int(self.window))
 
     def record(self, d2: float, gated: bool) -> bool:
         """One sighting's squared Mahalanobis distance; True when divergence is declared."""
@@ -113,7 +224,7 @@ class DivergenceMonitor:
         full = len(self.nis) == self.window
         if (
             self.consecutive_gated >= self.max_consecutive_gated
-            or (full and float(np.mean(self.nis)) > self._limit)
+            or (full and math.fsum(self.nis) / self.window > self._limit)
             or (k is not None and sum(self.gated) >= k)
         ):
             self.counters["divergence"] += 1
@@ -256,82 +367,80 @@ class CentralizedEKF:
         self.u[robot_id] = np.concatenate([np.asarray(v, float).reshape(3), [omega]])
         self.q[robot_id] = np.asarray(q, float).reshape(4)
 
-    def _blocks(self) -> tuple[np.ndarray, ...]:
+    def _layout(self) -> _Layout:
+        return _layout(self.l, tuple(self.order), tuple(self.u), len(self.x))
+
+    def _blocks(self, lay: _Layout | None = None) -> tuple[np.ndarray, ...]:
         """Per pose block of :attr:`order` (NAV first): its first state row, p (m, 3), θ
         (m,), cos θ, sin θ, the block's input (m, 4) (NAV: zero) and the local input (4,)."""
-        m = len(self.order)
-        rows = 4 * np.arange(m)
+        lay = lay or self._layout()
+        m = lay.m
         xb = self.x[: 4 * m].reshape(m, 4)
         uc = self._inputs()
         U = np.zeros((m, 4))
-        for b, r in enumerate(self.order):
-            if r != NAV:
-                U[b] = uc[r]
+        if m > 1:
+            U[1:] = [uc[r] for r in self.order[1:]]
         th = xb[:, 3]
-        return rows, xb[:, :3], th, np.cos(th), np.sin(th), U, np.asarray(uc[self.l], float)
+        return lay.rows, xb[:, :3], th, np.cos(th), np.sin(th), U, np.asarray(uc[self.l], float)
 
     def _f(self, blocks: tuple[np.ndarray, ...] | None = None) -> FloatArray:
         """The drift f of :meth:`_f_F_G` alone (the midpoint step needs no Jacobians)."""
-        rows, p, _, c, s, U, ul = self._blocks() if blocks is None else blocks
+        _, p, _, c, s, U, ul = self._blocks() if blocks is None else blocks
+        m = len(c)
         f = np.zeros(len(self.x))
+        fb = f[: 4 * m].reshape(m, 4)
         # R_θ v_i − v_l − ω_l [e_z]× p and ω_i − ω_l per block, all blocks at once
-        f[rows] = (c * U[:, 0] - s * U[:, 1]) - ul[0] + ul[3] * p[:, 1]
-        f[rows + 1] = (s * U[:, 0] + c * U[:, 1]) - ul[1] - ul[3] * p[:, 0]
-        f[rows + 2] = U[:, 2] - ul[2]
-        f[rows + 3] = U[:, 3] - ul[3]
+        fb[:, 0] = (c * U[:, 0] - s * U[:, 1]) - ul[0] + ul[3] * p[:, 1]
+        fb[:, 1] = (s * U[:, 0] + c * U[:, 1]) - ul[1] - ul[3] * p[:, 0]
+        fb[:, 2] = U[:, 2] - ul[2]
+        fb[:, 3] = U[:, 3] - ul[3]
         return f
 
-    def _f_F_G(self) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    def _f_F_G(
+        self, lay: _Layout | None = None, blocks: tuple[np.ndarray, ...] | None = None
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
         """Drift f (n,), its Jacobian F (n, n) and the input noise map G (n, 4 · robots)
-        of eq. (5.1), all pose blocks at once, and the input noise PSD Q."""
-        n = len(self.x)
-        ids = list(self.u)
-        col = {r: 4 * k for k, r in enumerate(ids)}
-        m = 4 * len(ids)
-        blocks = self._blocks()
-        rows, p, _, c, s, U, ul = blocks
+        of eq. (5.1), all pose blocks at once, and the input noise PSD: the diagonal of Q
+        (4 · robots,), in the order of :attr:`u` (Q = diag of it).
+
+        F and G are written at flat indices computed once per team layout (:class:`_Layout`):
+        ``F[rows, rows + 1]`` etc. as fancy-indexed assignments cost ≈ 10 numpy calls more
+        per step (the relay filter predicts ≈ 100 steps a second per replayed second)."""
+        lay = lay or self._layout()
+        n = lay.n
+        blocks = blocks or self._blocks(lay)
+        _, p, _, c, s, U, ul = blocks
         f = self._f(blocks)
         F = np.zeros((n, n))
-        G = np.zeros((n, m))
-        cl = col[self.l]
         # F: −ω_l [e_z]× on the position block, ∂(R_θ v_i)/∂θ in the heading column
-        F[rows, rows + 1] = ul[3]
-        F[rows + 1, rows] = -ul[3]
-        F[rows, rows + 3] = -s * U[:, 0] - c * U[:, 1]
-        F[rows + 1, rows + 3] = c * U[:, 0] - s * U[:, 1]
-        # G: the local input (−I, −[e_z]× p, −1) in every block ...
-        for a in range(3):
-            G[rows + a, cl + a] = -1.0
-        G[rows, cl + 3] = p[:, 1]
-        G[rows + 1, cl + 3] = -p[:, 0]
-        G[rows + 3, cl + 3] = -1.0
-        # ... and the block's own robot input (R_θ, 1), not for NAV
-        own = np.array([r != NAV for r in self.order])
-        rr, sv, cv = rows[own], s[own], c[own]
-        cc = np.array([col[r] for r in self.order if r != NAV], dtype=int)
-        if rr.size:
-            G[rr, cc] = cv
-            G[rr, cc + 1] = -sv
-            G[rr + 1, cc] = sv
-            G[rr + 1, cc + 1] = cv
-            G[rr + 2, cc + 2] = 1.0
-            G[rr + 3, cc + 3] = 1.0
+        F.reshape(-1)[lay.F_flat] = np.concatenate(
+            (
+                np.full(lay.m, ul[3]),
+                np.full(lay.m, -ul[3]),
+                -s * U[:, 0] - c * U[:, 1],
+                c * U[:, 0] - s * U[:, 1],
+            )
+        )
+        # G: the local input (−I, −[e_z]× p, −1) in every block (constant part in the
+        # template) and the block's own robot input (R_θ, 1), not for NAV
+        G = lay.G0.copy()
+        G.reshape(-1)[lay.G_flat] = np.concatenate((p[:, 1], -p[:, 0], c[1:], -s[1:], s[1:], c[1:]))
         if self.scale_index:
             # u_true = (1 + δ) u_odom: f uses the corrected inputs, F gets ∂f/∂δ
             raw_l = self.u[self.l]
             sl = self.scale_index[self.l]
             for r in self.order:
                 k = self.index[r]
-                p, th = self.x[k : k + 3], self.x[k + 3]
+                pk, th = self.x[k : k + 3], self.x[k + 3]
                 F[k : k + 3, sl] -= raw_l[:3]
-                F[k : k + 3, sl + 1] -= raw_l[3] * (_EZ @ p)
+                F[k : k + 3, sl + 1] -= raw_l[3] * (_EZ @ pk)
                 F[k + 3, sl + 1] -= raw_l[3]
                 if r != NAV:
                     si = self.scale_index[r]
                     F[k : k + 3, si] += rot_z(th) @ self.u[r][:3]
                     F[k + 3, si + 1] += self.u[r][3]
-        Q = np.diag(np.concatenate([self.q[r] for r in ids]))
-        return f, F, G, Q
+        q = np.concatenate([self.q[r] for r in lay.ids])
+        return f, F, G, q
 
     def _inputs(self) -> dict[int, FloatArray]:
         """Every robot's input (4,), corrected by its scale estimate when the state has one."""
@@ -348,25 +457,43 @@ class CentralizedEKF:
         if self.t is None:
             self.t = t
             return
+        lay = self._layout()
         while t - self.t > 1e-12:
             dt = min(max_dt, t - self.t)
-            f, F, G, Q = self._f_F_G()
+            blocks = self._blocks(lay)
+            f, F, G, q = self._f_F_G(lay, blocks)
             # mean: midpoint rule on the exact kinematics
-            x0 = self.x.copy()
+            x0 = self.x
             self.x = x0 + 0.5 * dt * f
-            f2 = self._f()
+            if self.scale_index:
+                f2 = self._f()  # the corrected inputs depend on the midpoint's scales
+            else:
+                _, _, _, _, _, U, ul = blocks
+                m = lay.m
+                th = self.x[3 : 4 * m : 4]
+                f2 = self._f(
+                    (
+                        lay.rows,
+                        self.x[: 4 * m].reshape(m, 4)[:, :3],
+                        th,
+                        np.cos(th),
+                        np.sin(th),
+                        U,
+                        ul,
+                    )
+                )
             self.x = x0 + dt * f2
             self._wrap_headings()
             Fdt = F * dt
-            Phi = np.eye(len(self.x)) + Fdt + 0.5 * Fdt @ Fdt
-            Qc = G @ Q @ G.T
+            Phi = lay.eye + Fdt + 0.5 * Fdt @ Fdt
+            Qc = (G * q) @ G.T  # G Q Gᵀ, Q diagonal
             FQ = F @ Qc
             Qd = Qc * dt + 0.5 * (FQ + FQ.T) * dt**2
             for k in self.scale_index.values():
                 Qd[k, k] += self.scale_psd * dt
                 Qd[k + 1, k + 1] += self.scale_psd * dt
-            self.P = Phi @ self.P @ Phi.T + Qd
-            self.P = 0.5 * (self.P + self.P.T)
+            P = Phi @ self.P @ Phi.T + Qd
+            self.P = 0.5 * (P + P.T)
             self.t += dt
         self.t = t
 
@@ -378,45 +505,63 @@ class CentralizedEKF:
         With ``gate`` (squared Mahalanobis), an innovation beyond it is rejected
         (real data: camera mis-detections). Returns True if applied. Every
         innovation goes to the divergence monitor (:attr:`diverged`).
+
+        H is nonzero only in the columns of the two pose blocks (the observer's
+        position and heading, the target's position), so the gain is built from
+        those ≤ 7 columns of P: P Hᵀ = P[:, c] H_cᵀ, S = H_c (P Hᵀ)[c] + R, and the
+        Joseph form (I − KH) P (I − KH)ᵀ + K R Kᵀ is applied expanded,
+        P − A − Aᵀ + K S Kᵀ with A = K (P Hᵀ)ᵀ (the same matrix: H P Hᵀ + R = S), with
+        no n × n identity or n × n product with H (test_centralized_lean: equal to
+        the dense form to 1e-12).
         """
-        n = len(self.x)
-        H = np.zeros((3, n))
-
-        def pose(r: int) -> tuple[FloatArray, float]:
-            if r == self.l:
-                return np.zeros(3), 0.0
-            k = self.index[r]
-            return self.x[k : k + 3], float(self.x[k + 3])
-
-        pi, thi = pose(observer)
-        pj, _ = pose(target)
-        Ri = rot_z(thi)
-        y = Ri.T @ (pj - pi)
-        if target != self.l:
-            k = self.index[target]
-            H[:, k : k + 3] = Ri.T
-        if observer != self.l:
-            k = self.index[observer]
-            H[:, k : k + 3] = -Ri.T
-            H[:, k + 3] = rot_z_derivative(thi).T @ (pj - pi)
-        S = H @ self.P @ H.T + R
-        nu = np.asarray(z, float) - y
-        d2 = float(nu @ np.linalg.solve(S, nu))
+        x = self.x
+        l = self.l
+        if observer == l:
+            ko = -1
+            pix = piy = piz = thi = 0.0
+        else:
+            ko = self.index[observer]
+            pix, piy, piz, thi = x[ko : ko + 4].tolist()
+        if target == l:
+            kt = -1
+            pjx = pjy = pjz = 0.0
+        else:
+            kt = self.index[target]
+            pjx, pjy, pjz = x[kt : kt + 3].tolist()
+        c, s = math.cos(thi), math.sin(thi)
+        dx, dy, dz = pjx - pix, pjy - piy, pjz - piz
+        # y = R_θiᵀ (p_j − p_i); its Jacobian: R_θiᵀ for p_j, −R_θiᵀ for p_i,
+        # (dR_θi/dθ)ᵀ (p_j − p_i) for θ_i
+        cols = _columns(kt, ko)
+        hrow = ([c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]) if kt >= 0 else ([], [], [])
+        Hl = (
+            [*hrow[0], -c, -s, 0.0, -s * dx + c * dy],
+            [*hrow[1], s, -c, 0.0, -c * dx - s * dy],
+            [*hrow[2], 0.0, 0.0, -1.0, 0.0],
+        ) if ko >= 0 else hrow  # fmt: skip
+        H = np.array(Hl)
+        PHt = self.P[:, cols] @ H.T
+        S = H @ PHt[cols] + R
+        z0, z1, z2 = np.asarray(z, float).tolist()
+        n0, n1, n2 = z0 - (c * dx + s * dy), z1 - (-s * dx + c * dy), z2 - dz
+        nu = np.array((n0, n1, n2))
+        Si = _inv3(S)
+        d2 = float(nu @ Si @ nu)
         if gate is not None and d2 > gate:
             self.diverged |= self.monitor.record(d2, True)
             return False
         self.diverged |= self.monitor.record(d2, False)
-        K = np.linalg.solve(S, H @ self.P).T
-        self.x = self.x + K @ nu
-        IKH = np.eye(n) - K @ H
-        self.P = IKH @ self.P @ IKH.T + K @ R @ K.T
-        self.P = 0.5 * (self.P + self.P.T)
+        K = PHt @ Si.T
+        self.x = x + K @ nu
+        A = K @ PHt.T
+        P = self.P - A - A.T + (K @ S) @ K.T
+        self.P = 0.5 * (P + P.T)
         self._wrap_headings()
         return True
 
     def _wrap_headings(self) -> None:
         """Every pose block's heading into (−π, π] (:func:`wrap_angle`, all at once)."""
-        hk = [self.index[r] + 3 for r in self.order]
+        hk = slice(3, 4 * len(self.order), 4)
         self.x[hk] = wrap_angle(self.x[hk])
 
     def estimate(self, robot_id: int) -> tuple[FloatArray, FloatArray]:

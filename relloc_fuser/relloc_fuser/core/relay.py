@@ -150,14 +150,38 @@ class Increment:
         return a > 0.0 and m2 > 0.0 and m3 > 0.0
 
 
-def sight_R(inc: Increment) -> FloatArray:
-    """R (3, 3) of a SIGHT increment (built once per increment: replays reuse it)."""
+def sight_R(inc: Increment, copy: bool = True) -> FloatArray:
+    """R (3, 3) of a SIGHT increment (built once per increment: replays reuse it;
+    ``copy`` False: the shared read-only array)."""
     R = inc.__dict__.get("_R")
     if R is None:
         a, b, c, d, e, f = inc.values[3:9]
         R = np.array([[a, b, c], [b, d, e], [c, e, f]], float)
+        R.setflags(write=False)
         object.__setattr__(inc, "_R", R)
-    return R.copy()
+    return R.copy() if copy else R
+
+
+def sight_z(inc: Increment) -> FloatArray:
+    """z (3,) of a SIGHT increment, built once (read-only)."""
+    z = inc.__dict__.get("_z")
+    if z is None:
+        z = np.array(inc.values[:3], float)
+        z.setflags(write=False)
+        object.__setattr__(inc, "_z", z)
+    return z
+
+
+def odom_arrays(inc: Increment) -> tuple[FloatArray, FloatArray]:
+    """(u (4,), q (4,)) of an ODOM increment, built once (replays reuse them; read-only)."""
+    uq = inc.__dict__.get("_uq")
+    if uq is None:
+        u, q = np.array(inc.values[:4], float), np.array(inc.values[4:8], float)
+        u.setflags(write=False)
+        q.setflags(write=False)
+        uq = (u, q)
+        object.__setattr__(inc, "_uq", uq)
+    return uq
 
 
 def odom_increment(origin: int, seq: int, t: float, u: FloatArray, q: FloatArray) -> Increment:
@@ -242,6 +266,7 @@ class HoldError:
         self.q = np.zeros(4)  # PSD of the newest sample [m²/s, rad²/s]
         self.period = 0.0  # exponential average of the sample spacing [s]
         self._table: tuple[FloatArray, FloatArray, FloatArray] | None = None
+        self._knots: list[float] = []
 
     def add(self, t: float, u: FloatArray, q: FloatArray) -> None:
         """A sample u (4,) with noise PSD q (4,) at t; only samples newer than the last count."""
@@ -259,18 +284,25 @@ class HoldError:
         self.t.append(float(t))
         self.u.append(u)
         self.S.append(S)
+        # every horizon at once (the same element-wise arithmetic as one at a time)
+        js, ks = [], []
         for j, h in enumerate(self.HORIZONS):
             k = bisect.bisect_right(self.t, t - h) - 1
-            if k < 0:
-                continue
-            span = t - self.t[k]
-            e = (S - self.S[k]) - self.u[k] * span
+            if k >= 0:
+                js.append(j)
+                ks.append(k)
+        if js:
+            tk = np.array([self.t[k] for k in ks])
+            span = t - tk
+            e = (S - np.array([self.S[k] for k in ks])) - np.array([self.u[k] for k in ks]) * span[
+                :, None
+            ]
             dt = max(self.period, 1e-3)
-            x = e**2 - q / dt * (span**2 - 0.5 * dt**2)
-            a = self.alpha if self.n[j] > 0 else 1.0
-            self.e2[j] = (1.0 - a) * self.e2[j] + a * x
-            self.tau[j] = (1.0 - a) * self.tau[j] + a * span
-            self.n[j] += 1
+            x = e**2 - (q / dt)[None, :] * (span**2 - 0.5 * dt**2)[:, None]
+            a = np.where(self.n[js] > 0, self.alpha, 1.0)
+            self.e2[js] = (1.0 - a)[:, None] * self.e2[js] + a[:, None] * x
+            self.tau[js] = (1.0 - a) * self.tau[js] + a * span
+            self.n[js] += 1
         keep = bisect.bisect_left(self.t, t - 2.0 * self.HORIZONS[-1])
         if keep > 100:
             del self.t[:keep], self.u[:keep], self.S[:keep]
@@ -288,6 +320,7 @@ class HoldError:
             vs = np.vstack([np.zeros(4), e])
             q = np.array([self.q[:3].max()] * 3 + [self.q[3]])
             tab = self._table = (ts, vs, q)
+            self._knots = ts.tolist()
         return tab
 
     def variance(self, tau: float, bound: FloatArray) -> FloatArray:
@@ -298,7 +331,14 @@ class HoldError:
             return cv
         ts, vs, q = self._tables()
         if tau <= ts[-1]:
-            d = np.array([np.interp(tau, ts, vs[:, c]) for c in range(4)])
+            # np.interp of each column, all four at once (its formula: the knot itself,
+            # else slope · (τ − τ_j) + D_j on the interval τ_j ≤ τ < τ_{j+1})
+            tl = self._knots
+            j = bisect.bisect_right(tl, tau) - 1
+            if j >= len(tl) - 1 or tau == tl[j]:
+                d = vs[j]
+            else:
+                d = (vs[j + 1] - vs[j]) / (tl[j + 1] - tl[j]) * (tau - tl[j]) + vs[j]
         else:
             d = vs[-1] + np.asarray(bound, float) * (tau**3 - ts[-1] ** 3) / 3.0
         held = np.maximum(q / max(self.period, 1e-3) * tau**2 - q * tau, 0.0)
@@ -473,6 +513,8 @@ class RelayFilter:
         self.max_delay = min(float(max_delay), float(window))
         self.accel_psd = accel_psd
         self.turn_accel_psd = turn_accel_psd
+        self._bound = np.array([accel_psd] * 3 + [turn_accel_psd], float)
+        self._bound.setflags(write=False)
         self.gate = float(chi2.ppf(gate_probability, 3))
         self.max_position_std = max_position_std
         self.snapshot_spacing = snapshot_spacing
@@ -677,23 +719,23 @@ class RelayFilter:
                 group.append(self.events[i][1])
                 i += 1
             odo = [e for e in group if e.kind == ODOM]
-            # trapezoidal input over the interval ending at a sample (as simrun feeds §5.2)
-            if h.ekf is not None:
+            # trapezoidal input over the interval ending at a sample (as simrun feeds §5.2);
+            # the inputs are set directly (CentralizedEKF.set_input's copies, once per
+            # sample and replay, cost more than the filter step of a short interval)
+            ekf = h.ekf
+            if ekf is not None:
                 for e in odo:
-                    if e.origin in h.ekf.u and e.origin in h.last_u:
-                        u_old = h.last_u[e.origin][1]
-                        u_new = np.asarray(e.values[:4])
-                        h.ekf.set_input(
-                            e.origin, 0.5 * (u_old[:3] + u_new[:3]), 0.5 * (u_old[3] + u_new[3]),
-                            np.asarray(e.values[4:]),
-                        )  # fmt: skip
+                    if e.origin in ekf.u and e.origin in h.last_u:
+                        u_new, q_new = odom_arrays(e)
+                        ekf.u[e.origin] = 0.5 * (h.last_u[e.origin][1] + u_new)
+                        ekf.q[e.origin] = q_new
             self._predict(h, t_next)
             for e in odo:
-                h.last_u[e.origin] = (e.t, np.asarray(e.values[:4]), np.asarray(e.values[4:]))
+                u_new, q_new = odom_arrays(e)
+                h.last_u[e.origin] = (e.t, u_new, q_new)
                 if h.ekf is not None and e.origin in h.ekf.u:
-                    h.ekf.set_input(
-                        e.origin, np.asarray(e.values[:3]), e.values[3], np.asarray(e.values[4:])
-                    )
+                    h.ekf.u[e.origin] = u_new
+                    h.ekf.q[e.origin] = q_new
             if group_en:
                 self._apply_entries(h, group_en)
             for e in group:
@@ -716,11 +758,11 @@ class RelayFilter:
             return
         if ekf.t is None:
             ekf.t = h.t
+        bound = self._bound
         while t - ekf.t > 1e-12:
             dt = min(self.max_step, t - ekf.t)
             mid = ekf.t + 0.5 * dt
             held = {}
-            bound = np.array([self.accel_psd] * 3 + [self.turn_accel_psd])
             for r in ekf.u:
                 last = self.latest_odom.get(r, -math.inf)
                 if last >= mid and mid <= self.odom_gap.get(r, -math.inf):
@@ -757,11 +799,11 @@ class RelayFilter:
         ekf = h.ekf
         if ekf is None:
             return
-        known = set(ekf.order[1:]) | {self.l}
-        if e.origin not in known or e.target not in known:
+        idx, l = ekf.index, self.l
+        if (e.origin not in idx and e.origin != l) or (e.target not in idx and e.target != l):
             self.counters["sighting_outside_filter"] += 1
             return
-        ok = ekf.correct(e.origin, e.target, np.asarray(e.values[:3]), sight_R(e), self.gate)
+        ok = ekf.correct(e.origin, e.target, sight_z(e), sight_R(e, copy=False), self.gate)
         if not ok:
             self.counters["sighting_gated"] += 1
 
