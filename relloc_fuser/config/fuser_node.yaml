@@ -12,6 +12,9 @@
     publish_rate: 10.0           # [Hz] relloc/estimates, relloc/markers
     fusion: relay                # relay (issue 16: CI + measurement relay) | ci (eq. 5.10) | sd (eq. 5.9) | ici (inverse CI, Noack 2017)
     relay_rate: 10.0             # [Hz] increment packets on /relloc/increments (fusion relay)
+    relay_window: 8.0            # [s] relay log kept for replays; older increments dropped (increment_late)
+    relay_max_delay: 1.0         # [s] replay bound: increments stamped more than this before the newest
+                                 #   are dropped (increment_too_late), not replayed (CPU bound; <= relay_window)
     local_update: ekf            # ekf (eq. 5.4) | iekf (thesis §4.3.2)
     heading_init_var: 0.003      # [rad^2] registration trigger (§5.3.5)
     consider_heading: true       # local fixes leave heading/velocity alone until the neighbour

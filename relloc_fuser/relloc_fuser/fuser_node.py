@@ -193,6 +193,20 @@ _PARAMETERS: list[tuple[str, object, str, object]] = [
         _RATE,
     ),
     (
+        "relay_window",
+        _LIB.relay_window,
+        "[s] log the relay filter keeps for replays; increments older than the newest "
+        "stamp minus this are dropped (increment_late); 0.5-60",
+        FloatingPointRange(from_value=0.5, to_value=60.0, step=0.0),
+    ),
+    (
+        "relay_max_delay",
+        _LIB.relay_max_delay,
+        "[s] replay bound of the relay filter: increments stamped more than this before "
+        "the newest one are dropped (increment_too_late), not replayed; 0.1-relay_window",
+        FloatingPointRange(from_value=0.1, to_value=60.0, step=0.0),
+    ),
+    (
         "local_update",
         _LIB.local_update,
         "local correction: 'ekf' (eq. 5.4) or 'iekf' (thesis §4.3.2)",

@@ -26,6 +26,8 @@ FUSER_FIELDS: dict[str, type] = {
     "p_k": float,
     "clutter_density": float,
     "fusion": str,
+    "relay_window": float,
+    "relay_max_delay": float,
     "local_update": str,
     "heading_init_var": float,
     "consider_heading": bool,

@@ -57,3 +57,30 @@ def test_shipped_yaml_gives_the_node_defaults(ros: None) -> None:
         node.destroy_node()
     for k, (f, _) in SHARED_FIELDS.items():
         assert getattr(sp, f) == values[k]
+
+
+@pytest.mark.parametrize(
+    ("window", "max_delay", "ok"), [(4.0, 0.5, True), (4.0, 5.0, False), (0.2, 0.1, False)]
+)
+def test_relay_bounds_are_node_parameters(window: float, max_delay: float, ok: bool) -> None:
+    """relay_window / relay_max_delay reach the relay filter; a replay bound beyond the
+    window (or a window out of range) stops the node at construction."""
+    from relloc_fuser.fuser_node import FuserNode
+
+    args = ["-p", f"relay_window:={window}", "-p", f"relay_max_delay:={max_delay}"]
+    rclpy.init(args=["--ros-args", *args])
+    try:
+        if not ok:
+            with pytest.raises(Exception, match="relay_"):
+                FuserNode(parameter_overrides=[]).destroy_node()
+            return
+        node = FuserNode(parameter_overrides=[])
+        try:
+            assert node.params.relay_window == window
+            assert node.params.relay_max_delay == max_delay
+            relay = node.fuser.relay
+            assert relay is not None and relay.window == window and relay.max_delay == max_delay
+        finally:
+            node.destroy_node()
+    finally:
+        rclpy.try_shutdown()
