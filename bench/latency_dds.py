@@ -241,7 +241,11 @@ WHERE_THE_TIME_GOES = (
     "In-process, 5 library fusers fed like this benchmark: 140-200 ms CPU per second of "
     "data per robot, half of it the relay filter's joint EKF (its prediction and correction, "
     "each event ~1.4-1.9 times with the replays); five such nodes still ask more of the two "
-    "shared cores than they get at this load; the `fusion: ci` rows are the node without it."
+    "shared cores than they get at this load; the `fusion: ci` rows are the node without it. "
+    "Since the lean joint EKF (correction on the ≤ 7 columns of P a sighting touches, "
+    "prediction from index layouts built once per team; estimates equal to 2e-14) the "
+    "relay filter of one robot costs 79-81 ms CPU per second of data in "
+    "`bench/relay_replay.py` (142-181 ms before, interleaved runs at load 13-14)."
 )
 
 

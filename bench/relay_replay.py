@@ -1,15 +1,21 @@
 """CPU of the relay filter's rewind/replay (``fusion="relay"``) on a synthetic 5-robot stream.
 
     python bench/relay_replay.py [--seconds 20] [--robots 5] [--delay 0.03] [--profile]
+                                 [--no-write]
 
 The stream of bench/latency_dds.py without DDS: every robot moves (velocity random
 walk), sends 20 Hz odometry and 10 Hz identified sightings of every other robot as
 increments in 10 Hz packets (own phase per robot), each packet reaches every other
 robot after ``--delay`` s plus up to as much again at random; robot 1's
 :class:`~relloc_fuser.core.relay.RelayFilter` logs what arrives and is asked for its
-estimate at 10 Hz. Reported: CPU per estimate (p50, p99, mean [ms]), events replayed
-per estimate (p50, max) and the filter's counters. ``--profile`` prints a cProfile of
-the run. No timing asserts (DESIGN §5).
+estimate at 10 Hz. When a declared divergence has emptied the filter, the robots enter
+again at the next estimate from the truth with the entry noise (fuser_node re-enters
+them from its CI estimates). Reported: CPU per estimate (p50, p99, mean [ms]), CPU per
+increment logged and per second of data (logging + estimates, i.e. the filter's whole
+cost), events replayed per estimate (p50, max), the filter's counters, and the mean
+NEES of the 4 robots' estimates (ideal 4). ``--profile`` prints a cProfile of the run.
+Results: ``bench/results/relay_replay.{md,json}`` (``--no-write``: print only). No timing
+asserts (DESIGN §5).
 """
 
 from __future__ import annotations
@@ -22,6 +28,7 @@ import time
 from typing import Any
 
 import numpy as np
+from common import fmt, table, write_result
 
 from relloc_filters.geometry import rot_z, wrap_angle
 from relloc_fuser.core.relay import Increment, RelayFilter
@@ -37,7 +44,7 @@ def _rel(g1: np.ndarray, g2: np.ndarray) -> np.ndarray:
 
 def stream(seed: int, seconds: float, n: int, delay: float) -> list[tuple[float, str, Any]]:
     """Robot 1's inputs in arrival order: ("own", Increment), ("recv", Increment),
-    ("enter", blocks), ("estimate", t), each with its arrival time."""
+    ("enter", blocks), ("estimate", (t, true poses id → (4,))), each with its arrival time."""
     rng = np.random.default_rng(seed)
     ids = list(range(1, n + 1))
     g = {r: np.array([2.0 * math.cos(r), 2.0 * math.sin(r), float(r)]) for r in ids}
@@ -96,17 +103,28 @@ def stream(seed: int, seconds: float, n: int, delay: float) -> list[tuple[float,
             ev.append((t + 0.0015, "enter", blocks))
             entered = True
         if k % 2 == 1:
-            ev.append((t + 0.0015, "estimate", t + 0.0015))
+            truth = {r: _rel(g[1], g[r]) for r in ids[1:]}
+            ev.append((t + 0.0015, "estimate", (t + 0.0015, truth)))
     ev.sort(key=lambda e: e[0])
     return ev
 
 
+P0 = np.diag([1e-3, 1e-3, 1e-4, 1e-3])  #: entry covariance of the stream's robots
+
+
 def run(
-    ev: list[tuple[float, str, Any]], filt: RelayFilter | None = None
-) -> tuple[list[float], list[int], list[dict[int, tuple[np.ndarray, np.ndarray]]], RelayFilter]:
-    """Feed robot 1's filter; CPU [s] and events replayed per estimate, the estimates."""
+    ev: list[tuple[float, str, Any]], filt: RelayFilter | None = None, seed: int = 0
+) -> tuple[
+    list[float], list[int], list[dict[int, tuple[np.ndarray, np.ndarray]]], RelayFilter, dict
+]:
+    """Feed robot 1's filter; CPU [s] and events replayed per estimate, the estimates, the
+    filter, and totals (CPU [s] of the whole run, NEES samples, re-entries)."""
     f = filt if filt is not None else RelayFilter(1)
-    cpu, replayed, ests = [], [], []
+    rng = np.random.default_rng(seed + 1000)
+    cpu, replayed, ests, nees = [], [], [], []
+    reentries = 0
+    entered = False
+    c_all = time.process_time()
     for ta, kind, obj in ev:
         if kind == "own":
             f.add(obj)
@@ -114,15 +132,32 @@ def run(
             f.add(obj, relay=True)
         elif kind == "enter":
             f.enter(ta, obj)
+            entered = True
         else:
+            t, truth = obj
+            if entered and not f.robots and not any(e.x is not None for e in f.entries):
+                # emptied by a declared divergence: enter again (the node: from CI)
+                f.enter(
+                    t,
+                    {
+                        r: (x + rng.multivariate_normal(np.zeros(4), P0), P0)
+                        for r, x in truth.items()
+                    },
+                )
+                reentries += 1
             n0 = f.counters["events_replayed"]
             c0 = time.process_time()
-            est = f.estimate(obj)
+            est = f.estimate(t)
             cpu.append(time.process_time() - c0)
             replayed.append(f.counters["events_replayed"] - n0)
             ests.append(est)
             f.take_outgoing(lambda o: False)
-    return cpu, replayed, ests, f
+            for r, (x, P) in est.items():
+                d = x - truth[r]
+                d[3] = wrap_angle(d[3])
+                nees.append(float(d @ np.linalg.solve(P, d)))
+    total = {"cpu_s": time.process_time() - c_all, "nees": nees, "reentries": reentries}
+    return cpu, replayed, ests, f, total
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -132,22 +167,85 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--delay", type=float, default=0.03)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--profile", action="store_true")
+    ap.add_argument("--no-write", action="store_true", help="print only (no results file)")
     a = ap.parse_args(argv)
+    t_start = time.monotonic()
     ev = stream(a.seed, a.seconds, a.robots, a.delay)
     prof = cProfile.Profile() if a.profile else None
     if prof:
         prof.enable()
-    cpu, rep, _, f = run(ev)
+    cpu, rep, _, f, tot = run(ev, seed=a.seed)
     if prof:
         prof.disable()
         pstats.Stats(prof).sort_stats("cumulative").print_stats(25)
     ms = np.array(cpu) * 1e3
+    n_inc = f.counters["increment_own"] + f.counters["increment_fused"]
+    res = {
+        "seconds": a.seconds,
+        "robots": a.robots,
+        "delay_s": a.delay,
+        "estimates": len(ms),
+        "cpu_per_estimate_ms": {
+            "p50": float(np.percentile(ms, 50)),
+            "p99": float(np.percentile(ms, 99)),
+            "mean": float(ms.mean()),
+        },
+        "cpu_per_increment_ms": 1e3 * tot["cpu_s"] / max(n_inc, 1),
+        "cpu_per_data_second_ms": 1e3 * tot["cpu_s"] / a.seconds,
+        "increments": n_inc,
+        "events_replayed_per_estimate": {"p50": float(np.percentile(rep, 50)), "max": max(rep)},
+        "robots_at_end": f.robots,
+        "reentries": tot["reentries"],
+        "mean_nees": float(np.mean(tot["nees"])) if tot["nees"] else None,
+        "counters": dict(sorted(f.counters.items())),
+    }
+    c = res["cpu_per_estimate_ms"]
     print(
-        f"estimates {len(ms)}: CPU p50 {np.percentile(ms, 50):.2f} p99 {np.percentile(ms, 99):.2f}"
-        f" mean {ms.mean():.2f} ms; events replayed p50 {np.percentile(rep, 50):.0f}"
-        f" max {max(rep)}; robots {f.robots}"
+        f"estimates {len(ms)}: CPU p50 {c['p50']:.2f} p99 {c['p99']:.2f} mean {c['mean']:.2f} ms;"
+        f" per increment {res['cpu_per_increment_ms']:.3f} ms, per s of data"
+        f" {res['cpu_per_data_second_ms']:.0f} ms; events replayed p50"
+        f" {res['events_replayed_per_estimate']['p50']:.0f} max {max(rep)}; robots {f.robots};"
+        f" re-entries {tot['reentries']}; mean NEES {fmt(res['mean_nees'])}"
     )
-    print(dict(sorted(f.counters.items())))
+    print(res["counters"])
+    if not a.no_write:
+        md = "\n".join(
+            [
+                "# Relay filter CPU: rewind/replay of a synthetic team stream (no DDS)",
+                "",
+                f"Robot 1's `RelayFilter` ({a.robots} robots, {a.seconds:g} s of data: 20 Hz "
+                "odometry and 10 Hz sightings of every other robot per robot, increments in "
+                f"10 Hz packets arriving {a.delay:g}-{2 * a.delay:g} s late; estimate asked at "
+                "10 Hz). CPU is process time of this process; per increment and per second of "
+                "data include logging (`add`) and the estimates. See the script's docstring.",
+                "",
+                table(
+                    [
+                        "estimates",
+                        "CPU per estimate p50 / p99 / mean [ms]",
+                        "CPU per increment [ms]",
+                        "CPU per s of data [ms]",
+                        "events replayed per estimate p50 / max",
+                        "re-entries after divergence",
+                        "mean NEES (ideal 4)",
+                    ],
+                    [
+                        [
+                            len(ms),
+                            f"{fmt(c['p50'])} / {fmt(c['p99'])} / {fmt(c['mean'])}",
+                            fmt(res["cpu_per_increment_ms"], 3),
+                            fmt(res["cpu_per_data_second_ms"], 0),
+                            f"{res['events_replayed_per_estimate']['p50']:.0f} / {max(rep)}",
+                            tot["reentries"],
+                            fmt(res["mean_nees"]),
+                        ]
+                    ],
+                ),
+                "",
+                f"Counters: {res['counters']}",
+            ]
+        )
+        write_result("relay_replay", res, md, seed=a.seed, quick=False, t_start=t_start)
     return 0
 
 
