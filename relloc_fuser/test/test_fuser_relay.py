@@ -246,6 +246,24 @@ def test_fuser_relay_mode_packets() -> None:
         FuserParams(fusion="bogus")
 
 
+def test_relay_estimate_is_tracking_only_while_its_heading_is_known(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A robot the relay filter serves is TRACKING (heading_initialized) only while its
+    heading variance is under ``heading_init_var``, as for the CI tracks: it was always
+    True, so an isolated robot's fuser claimed TRACKING for a neighbour 3.1 rad off
+    (test_partition)."""
+    p = FuserParams(fusion="relay")
+    f = Fuser(1, p)
+    f.odometry(0.0, np.array([0.1, 0.0, 0.0]), 0.0)
+    assert f.relay is not None
+    for var, tracking in ((0.5, False), (0.5 * p.heading_init_var, True)):
+        P4 = np.diag([0.01, 0.01, 0.01, var])
+        monkeypatch.setattr(f.relay, "estimate", lambda t, P4=P4: {2: (np.zeros(4), P4)})
+        est = f.estimates()[2]
+        assert est.heading_initialized is tracking and est.P[3, 3] == var
+
+
 def test_fuser_relays_to_a_peer_that_does_not_hear_the_origin() -> None:
     """Chain 3 - 2 - 1: robot 2 relays 3's increments to 1 (1 is not among 3's peers)
     and does not relay 1's own back to 1; a fully connected pair relays nothing."""

@@ -1691,7 +1691,9 @@ class Fuser:
                 P[:4, :4] = P4
                 P[:4, 4:] = P[4:, :4] = 0.0  # the relay filter has no velocity states
                 n = 1 if e is None else e.n_components
-                out[rid] = Estimate(rid, x, P, 1.0, n, True)
+                # TRACKING only while the heading is known (a robot the filter only
+                # predicts, e.g. cut off from its odometry, loses it)
+                out[rid] = Estimate(rid, x, P, 1.0, n, bool(P4[3, 3] < thr))
         return out
 
     def n_tracks(self) -> int:
