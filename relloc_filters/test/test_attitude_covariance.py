@@ -27,6 +27,7 @@ import pytest
 from scipy.stats import chi2
 
 from relloc_filters.core.attitude.covariance import (
+    _COV_KERNEL,
     HEADING_UNKNOWN_VAR,
     RincfCovariance,
     initial_attitude_covariance,
@@ -213,3 +214,41 @@ def test_propagation_stays_bounded_at_broad_rotation_rates() -> None:
         cov.update(0.01, True, k % 3 == 0, 1.0, False, [1.0, 0.0, 0.0, 0.0], [9.0, -9.0, 9.0])
     assert np.all(np.isfinite(cov.P_aug))
     assert np.max(np.linalg.eigvalsh(cov.attitude_covariance())) < np.max(np.linalg.eigvalsh(P0))
+
+
+@pytest.mark.skipif(_COV_KERNEL is None, reason="_rincf_kernel.cov_propagate not built")
+def test_compiled_propagation_equals_the_numpy_one() -> None:
+    """The compiled ``cov_propagate`` against the numpy form, every branch (9D/6D, a new
+    magnetometer sample, a heading-gain factor, low-pass on/off, odometry-compensated
+    samples, fast rotation) over 3000 propagations of both: equal to 1e-12 relative."""
+    noise = AttitudeNoise(sample_rate=FS)
+    rng = np.random.default_rng(3)
+    for tau in (3.0, None):
+        a = RincfCovariance(
+            noise, rincf_design(noise), selective=True, acc_heading_compensation=True,
+            acc_lowpass_tau=tau, compiled=True,
+        )  # fmt: skip
+        b = RincfCovariance(
+            noise, rincf_design(noise), selective=True, acc_heading_compensation=True,
+            acc_lowpass_tau=tau, compiled=False,
+        )  # fmt: skip
+        for c in (a, b):
+            c.initialise([0.1, 0.2, 9.8], [0.0, 20.0, -40.0])
+        for k in range(3000):
+            q = rng.normal(size=4)
+            q /= np.linalg.norm(q)
+            w = rng.normal(0.0, 5.0, 3) * (k % 3 == 0)
+            args = (
+                float(rng.uniform(0.001, 0.012)),
+                bool(rng.random() < 0.7),
+                bool(rng.random() < 0.2),
+                1.0 if rng.random() < 0.8 else float(rng.random()),
+                bool(rng.random() < 0.1),
+            )
+            a.update(*args, q, w)
+            b.update(*args, q, w)
+            scale = float(np.abs(b.P_aug).max())
+            assert np.max(np.abs(a.P_aug - b.P_aug)) <= 1e-12 * scale
+            assert np.max(np.abs(a.attitude_covariance() - b.attitude_covariance())) <= 1e-12 * (
+                float(np.abs(b.attitude_covariance()).max())
+            )

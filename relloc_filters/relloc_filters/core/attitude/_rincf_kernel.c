@@ -26,6 +26,8 @@
  *       heading-gain factor the covariance propagation needs); the checks of
  *       RincfFast.update (a rejected sample repeats the last state); the filter must be
  *       initialised (t_prev: its last accepted stamp). Module constant RUN_HGAIN = 1.
+ *
+ *   cov_propagate(...): one propagation of covariance.RincfCovariance (below).
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -544,12 +546,202 @@ done:
     return result;
 }
 
+/* ---------------------------------------------------------------------------------------
+ * One propagation of covariance.RincfCovariance (its _propagate_py, the numpy form, says
+ * what each block is): P_out = sym(U (Φ P Φᵀ + W) Uᵀ) of the 15-state error
+ * z = (δμ, β, e, ν̄, n_b). The same matrices, built from the same expressions; the
+ * products are summed in index order (numpy's BLAS blocks them otherwise: the two agree
+ * to rounding, ~1e-16 relative, not bit for bit; the tests check 1e-12).
+ *
+ *   cov_propagate(P_in, consts, P_out, dt, s, gamma, heading_gain, wx, wy, wz,
+ *                 lowpass, mag_used, new)
+ *       P_in, P_out: (15, 15) float64 (P_in is read only); consts: COV_LEN float64,
+ *       K_a, K_b, K_acc (6x3 each, row-major), C_a, C_b, N_a, N_b (3x3), r_b1, q_mu,
+ *       q_beta, r_a1 (layout COV_* below, covariance.py builds it); (wx, wy, wz): Î_ω
+ *       [rad/s] in the earth frame.
+ */
+enum { COV_KA = 0, COV_KB = 18, COV_KACC = 36, COV_CA = 54, COV_CB = 63, COV_NA = 72,
+       COV_NB = 81, COV_RB1 = 90, COV_QMU = 91, COV_QBETA = 92, COV_RA1 = 93, COV_LEN = 94 };
+#define CN 15
+
+/* out = A M Aᵀ (CN x CN, row-major), sums in index order */
+static void congruence(const double *A, const double *M, double *out)
+{
+    double T[CN * CN];
+    for (int i = 0; i < CN; i++)
+        for (int j = 0; j < CN; j++) {
+            double acc = 0.0;
+            for (int k = 0; k < CN; k++)
+                acc += A[i * CN + k] * M[k * CN + j];
+            T[i * CN + j] = acc;
+        }
+    for (int i = 0; i < CN; i++)
+        for (int j = 0; j < CN; j++) {
+            double acc = 0.0;
+            for (int k = 0; k < CN; k++)
+                acc += T[i * CN + k] * A[j * CN + k];
+            out[i * CN + j] = acc;
+        }
+}
+
+/* c (3x3) = a (3x3, row stride sa) b (3x3) */
+static void mul33(const double *a, int sa, const double *b, double *c)
+{
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++)
+            c[3 * i + j] = a[sa * i] * b[j] + a[sa * i + 1] * b[3 + j] + a[sa * i + 2] * b[6 + j];
+}
+
+static void cov_propagate(const double *Pin, const double *K, double *Pout, double dt, double s,
+                          double gamma, double hg, const double *w, int lowpass, int mag_used,
+                          int is_new)
+{
+    enum { MU = 0, BETA = 3, LAG = 6, NU = 9, NB = 12 };
+    double Phi[CN * CN], P[CN * CN], U[CN * CN], Q[CN * CN];
+    for (int i = 0; i < CN * CN; i++) {
+        Phi[i] = 0.0;
+        U[i] = 0.0;
+        P[i] = Pin[i];
+    }
+    for (int i = 0; i < CN; i++)
+        Phi[i * CN + i] = U[i * CN + i] = 1.0;
+    /* Φ: δμ, e -= ½Δt β; β rotated by exp(Δt [Î_ω]×) (so3_exp); e, ν̄ decay by γ */
+    double phi[3] = {w[0] * dt, w[1] * dt, w[2] * dt};
+    double angle = sqrt(phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2]);
+    double Kx[9] = {0.0, -phi[2], phi[1], phi[2], 0.0, -phi[0], -phi[1], phi[0], 0.0};
+    double KK[9];
+    mul33(Kx, 3, Kx, KK);
+    double c1, c2;
+    if (angle < 1e-9) {
+        c1 = 1.0;
+        c2 = 0.5;
+    } else {
+        c1 = sin(angle) / angle;
+        c2 = (1.0 - cos(angle)) / (angle * angle);
+    }
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++) {
+            double e = (i == j ? 1.0 : 0.0) + (angle < 1e-9 ? Kx[3 * i + j] : c1 * Kx[3 * i + j]);
+            Phi[(BETA + i) * CN + BETA + j] = e + c2 * KK[3 * i + j];
+        }
+    for (int i = 0; i < 3; i++) {
+        Phi[(MU + i) * CN + BETA + i] = -0.5 * dt;
+        Phi[(LAG + i) * CN + BETA + i] = lowpass ? -0.5 * dt : 0.0;
+        Phi[(LAG + i) * CN + LAG + i] = gamma;
+        Phi[(NU + i) * CN + NU + i] = gamma;
+    }
+    if (mag_used && is_new) { /* a new magnetometer sample: its noise, uncorrelated */
+        for (int i = NB; i < CN; i++)
+            for (int j = 0; j < CN; j++)
+                P[i * CN + j] = P[j * CN + i] = 0.0;
+        for (int i = NB; i < CN; i++)
+            P[i * CN + i] = K[COV_RB1] / dt;
+    }
+    congruence(Phi, P, Q);
+    double q_mu = K[COV_QMU] * dt;
+    double q_beta = K[COV_QBETA] * dt;
+    double q_nu = (1.0 - gamma) * (1.0 - gamma) * K[COV_RA1] / dt;
+    for (int i = 0; i < 3; i++) {
+        Q[(MU + i) * CN + MU + i] += q_mu;
+        if (lowpass) {
+            Q[(MU + i) * CN + LAG + i] += q_mu;
+            Q[(LAG + i) * CN + MU + i] += q_mu;
+            Q[(LAG + i) * CN + LAG + i] += q_mu;
+        }
+        Q[(BETA + i) * CN + BETA + i] += q_beta;
+        Q[(NU + i) * CN + NU + i] += q_nu;
+    }
+    /* U: the correction by G_a = s K_a (or s K_acc) and G_b = s K_b (heading row × hg) */
+    double Ga[18], Gb[18];
+    const double *Ka = mag_used ? K + COV_KA : K + COV_KACC;
+    for (int i = 0; i < 18; i++)
+        Ga[i] = s * Ka[i];
+    if (mag_used) {
+        for (int i = 0; i < 18; i++)
+            Gb[i] = s * K[COV_KB + i];
+        if (hg != 1.0)
+            for (int j = 0; j < 3; j++)
+                Gb[6 + j] *= hg;
+    }
+    for (int r = 0; r < 2; r++) { /* rows 0-2 (δμ) and 3-5 (β) */
+        double GaCa[9], GaNa[9], GbCb[9], GbNb[9];
+        mul33(Ga + 9 * r, 3, K + COV_CA, GaCa);
+        mul33(Ga + 9 * r, 3, K + COV_NA, GaNa);
+        if (mag_used) {
+            mul33(Gb + 9 * r, 3, K + COV_CB, GbCb);
+            mul33(Gb + 9 * r, 3, K + COV_NB, GbNb);
+        }
+        for (int i = 0; i < 3; i++)
+            for (int j = 0; j < 3; j++) {
+                int row = (3 * r + i) * CN;
+                double u_mu = -GaCa[3 * i + j];
+                if (mag_used)
+                    u_mu -= GbCb[3 * i + j];
+                if (r == 0 && i == j)
+                    u_mu += 1.0;
+                U[row + MU + j] = u_mu;
+                U[row + LAG + j] = GaCa[3 * i + j];
+                U[row + NU + j] = -GaNa[3 * i + j];
+                U[row + NB + j] = mag_used ? -GbNb[3 * i + j] : 0.0;
+            }
+    }
+    congruence(U, Q, P);
+    for (int i = 0; i < CN; i++)
+        for (int j = 0; j < CN; j++)
+            Pout[i * CN + j] = 0.5 * (P[i * CN + j] + P[j * CN + i]);
+}
+
+static PyObject *py_cov_propagate(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 13) {
+        PyErr_SetString(PyExc_TypeError,
+                        "cov_propagate(P_in, consts, P_out, dt, s, gamma, heading_gain, wx, wy, "
+                        "wz, lowpass, mag_used, new)");
+        return NULL;
+    }
+    double d[7];
+    for (int i = 0; i < 7; i++)
+        d[i] = PyFloat_AsDouble(args[3 + i]);
+    int flags[3];
+    for (int i = 0; i < 3; i++)
+        flags[i] = PyObject_IsTrue(args[10 + i]);
+    if (PyErr_Occurred() || flags[0] < 0 || flags[1] < 0 || flags[2] < 0)
+        return NULL;
+    Py_buffer v[3];
+    if (get_doubles(args[0], &v[0], 0, CN * CN, "P_in") < 0)
+        return NULL;
+    if (get_doubles(args[1], &v[1], 0, COV_LEN, "consts") < 0) {
+        PyBuffer_Release(&v[0]);
+        return NULL;
+    }
+    if (get_doubles(args[2], &v[2], 1, CN * CN, "P_out") < 0) {
+        PyBuffer_Release(&v[0]);
+        PyBuffer_Release(&v[1]);
+        return NULL;
+    }
+    if (v[2].buf == v[0].buf) {
+        PyErr_SetString(PyExc_ValueError, "P_out must not be P_in");
+    } else {
+        cov_propagate((const double *)v[0].buf, (const double *)v[1].buf, (double *)v[2].buf,
+                      d[0], d[1], d[2], d[3], d + 4, flags[0], flags[1], flags[2]);
+    }
+    for (int i = 0; i < 3; i++)
+        PyBuffer_Release(&v[i]);
+    if (PyErr_Occurred())
+        return NULL;
+    Py_RETURN_NONE;
+}
+
 static PyMethodDef methods[] = {
     {"step", (PyCFunction)(void (*)(void))py_step, METH_FASTCALL,
      "step(S, P, dt, g, a, m, compensated) -> flags (0 no mag, 1 mag used, 2 disturbed)"},
     {"run", (PyCFunction)(void (*)(void))py_run, METH_FASTCALL,
      "run(S, P, t, g, a, m, max_dt, t_prev, q_out, b_out, flags_out[, hgain_out]) -> "
      "(rejected, t_last)"},
+    {"cov_propagate", (PyCFunction)(void (*)(void))py_cov_propagate, METH_FASTCALL,
+     "cov_propagate(P_in, consts, P_out, dt, s, gamma, heading_gain, wx, wy, wz, lowpass, "
+     "mag_used, new): one RincfCovariance propagation into P_out"},
     {NULL, NULL, 0, NULL},
 };
 
@@ -565,7 +757,8 @@ PyMODINIT_FUNC PyInit__rincf_kernel(void)
         return NULL;
     if (PyModule_AddIntConstant(mod, "S_LEN", S_LEN) < 0
         || PyModule_AddIntConstant(mod, "P_LEN", P_LEN) < 0
-        || PyModule_AddIntConstant(mod, "RUN_HGAIN", 1) < 0) {
+        || PyModule_AddIntConstant(mod, "RUN_HGAIN", 1) < 0
+        || PyModule_AddIntConstant(mod, "COV_LEN", COV_LEN) < 0) {
         Py_DECREF(mod);
         return NULL;
     }

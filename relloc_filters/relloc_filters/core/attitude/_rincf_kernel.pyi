@@ -30,3 +30,21 @@ def run(
     flags_out: Any,
     hgain_out: Any | None = None,
 ) -> tuple[int, float]: ...
+
+COV_LEN: int
+
+def cov_propagate(
+    P_in: Any,
+    consts: Any,
+    P_out: Any,
+    dt: float,
+    s: float,
+    gamma: float,
+    heading_gain: float,
+    wx: float,
+    wy: float,
+    wz: float,
+    lowpass: bool,
+    mag_used: bool,
+    new: bool,
+) -> None: ...

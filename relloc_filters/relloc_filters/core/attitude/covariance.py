@@ -58,7 +58,7 @@ from numpy.typing import ArrayLike
 from relloc_filters.core.attitude.gains import RincfDesign, rincf_matrices
 from relloc_filters.core.attitude.model import AttitudeNoise, FloatArray, initial_attitude
 from relloc_filters.core.attitude.rincf import gain_blocks
-from relloc_filters.core.attitude.rincf_fast import _rotate
+from relloc_filters.core.attitude.rincf_fast import _rincf_kernel, _rotate
 from relloc_filters.geometry import (
     quat_wxyz_conjugate,
     quat_wxyz_log,
@@ -66,6 +66,9 @@ from relloc_filters.geometry import (
     so3_exp,
 )
 
+#: the compiled propagation (``_rincf_kernel.cov_propagate``, the numpy one's arithmetic
+#: summed in index order), when the kernel is built and has it
+_COV_KERNEL = getattr(_rincf_kernel, "cov_propagate", None) if _rincf_kernel is not None else None
 #: the 3x3 identity (read-only): one array instead of an ``np.eye(3)`` per use in the
 #: propagation (a twelfth of its cost; the same values, so the same result bit for bit)
 _I3 = np.eye(3)
@@ -176,6 +179,9 @@ class RincfCovariance:
         acc_lowpass_tau: [s] the filter's accelerometer low-pass (None: none).
         bias_std0: [rad/s] std of the initial gyro bias per axis.
         period: [s] propagation interval (default Δt_nom).
+        compiled: propagate with the compiled ``cov_propagate`` of ``_rincf_kernel`` (the
+            same matrices, products summed in index order: equal to the numpy form to
+            rounding, ~1e-16 relative); None = when it is built; False = numpy.
     """
 
     def __init__(
@@ -188,7 +194,11 @@ class RincfCovariance:
         acc_lowpass_tau: float | None = None,
         bias_std0: float = DEFAULT_BIAS_STD0,
         period: float | None = None,
+        compiled: bool | None = None,
     ) -> None:
+        if compiled and _COV_KERNEL is None:
+            raise ValueError("compiled=True but _rincf_kernel.cov_propagate is not built")
+        self.kernel = _COV_KERNEL if compiled is not False else None
         if not (math.isfinite(bias_std0) and bias_std0 >= 0.0):
             raise ValueError(f"bias_std0 must be finite and >= 0, got {bias_std0}")
         self.noise = noise
@@ -227,6 +237,11 @@ class RincfCovariance:
         self._r_b1 = (n.mag_noise_density / n.mag_field_norm) ** 2
         self._q_mu = 0.25 * n.gyro_noise_density**2
         self._q_beta = n.gyro_bias_random_walk**2
+        # the compiled propagation's constants (layout COV_* of _rincf_kernel.c)
+        self._consts = np.concatenate(
+            [np.ravel(m) for m in (K_a, K_b, K_acc, self.C_a, self.C_b, self.N_a, self.N_b)]
+            + [np.array([self._r_b1, self._q_mu, self._q_beta, self._r_a1])]
+        ).astype(float)
 
     def initialise(self, acc: ArrayLike, mag: ArrayLike | None, *, keep_bias: bool = False) -> None:
         """P at the filter's initialisation from ``acc``/``mag`` (attitude block of
@@ -346,6 +361,31 @@ class RincfCovariance:
         s = dt / self.dt_nominal
         lowpass = self.tau is not None and not compensated
         gamma = math.exp(-dt / self.tau) if lowpass else 0.0  # type: ignore[operator]
+        if self.kernel is not None:
+            P_new = np.empty((_N, _N))
+            self.kernel(
+                self.P_aug, self._consts, P_new, dt, s, gamma, heading_gain, wx, wy, wz,
+                lowpass, mag_used, new,
+            )  # fmt: skip
+            self.P_aug = P_new
+            self._cov = _capped_heading(4.0 * P_new[_MU, _MU])
+            return
+        self._propagate_py(dt, s, gamma, lowpass, mag_used, new, heading_gain, wx, wy, wz)
+
+    def _propagate_py(
+        self,
+        dt: float,
+        s: float,
+        gamma: float,
+        lowpass: bool,
+        mag_used: bool,
+        new: bool,
+        heading_gain: float,
+        wx: float,
+        wy: float,
+        wz: float,
+    ) -> None:
+        """The propagation in numpy (what the compiled ``cov_propagate`` computes)."""
         # -- prediction Φ, noise W -----------------------------------------------------
         Phi = self._Phi
         Phi[_MU, _BETA] = Phi[_LAG, _BETA] = -0.5 * dt * _I3
