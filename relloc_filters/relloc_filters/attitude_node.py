@@ -450,13 +450,25 @@ class AttitudeNode(Node):
         F[:, 16:25] = self._const[:9]
         F[:, 28:37] = self._const[9:]
         F[:, 25:28] = run.acc  # the samples' own values (validated floats of m.v2)
-        publish = self.pub.publish
         tf = self.tf
-        for j, i in enumerate(run.indices):
-            t, m = kept[i]
-            publish(cdr.imu_head(m.sec, m.nanosec, m.frame_id) + F[j].tobytes())
-            if tf is not None:
-                tf.send([self._stabilized_transform(t, q[j])])
+        head = cdr.imu_head
+        handle: Any = getattr(self.pub, "handle", None)
+        publish_raw = getattr(handle, "publish_raw", None)
+        if publish_raw is None or tf is not None:  # rclpy's Publisher.publish per message
+            publish = self.pub.publish
+            for j, i in enumerate(run.indices):
+                t, m = kept[i]
+                publish(head(m.sec, m.nanosec, m.frame_id) + F[j].tobytes())
+                if tf is not None:
+                    tf.send([self._stabilized_transform(t, q[j])])
+            return
+        # what Publisher.publish does with bytes (publish_raw under the handle), the
+        # handle taken once for the run
+        rows = F.tobytes()
+        with handle:
+            for j, i in enumerate(run.indices):
+                m = kept[i][1]
+                publish_raw(head(m.sec, m.nanosec, m.frame_id) + rows[296 * j : 296 * j + 296])
 
     def _publish_one(self, t: float, m: cdr.Sample, gyro: Any, est: Any) -> None:
         """imu/data for one estimate (checked finite here; a non-finite state resets)."""

@@ -137,6 +137,16 @@ def imu_head(sec: int, nanosec: int, frame_id: str) -> bytes:
     """The bytes of a serialized sensor_msgs/Imu before its 37 float64 fields
     (encapsulation, header, padding to 8): :func:`imu_bytes` is this + the fields
     (little-endian float64, e.g. a row of a ``<f8`` array's ``tobytes()``)."""
-    frame = frame_id.encode() + b"\x00"
-    head = _ENCAPSULATION_LE + _HEAD.pack(sec, nanosec, len(frame)) + frame
-    return head + b"\x00" * ((-(len(head) - 4)) % 8)
+    tail = _FRAME_TAILS.get(frame_id)
+    if tail is None:
+        frame = frame_id.encode() + b"\x00"
+        # the frame bytes and the padding to 8 after them (the header before is 12 bytes)
+        tail = len(frame), frame + b"\x00" * ((-(12 + len(frame))) % 8)
+        if len(_FRAME_TAILS) < 64:
+            _FRAME_TAILS[frame_id] = tail
+    return _ENCAPSULATION_LE + _HEAD.pack(sec, nanosec, tail[0]) + tail[1]
+
+
+#: frame_id -> (its CDR length, its bytes and padding) for :func:`imu_head` (a node sees
+#: one or a few frame names)
+_FRAME_TAILS: dict[str, tuple[int, bytes]] = {}

@@ -363,17 +363,7 @@ class InputStreams:
         self.taken_at = now = self._now()
         try:
             for entry in self._inputs:
-                s = entry.sub
-                with s.handle:
-                    for _ in range(DRAIN_MAX):
-                        got = s.handle.take_message(s.msg_type, s.raw)
-                        if got is None:
-                            break
-                        msg, parsed = self._parsed(entry, got[0])
-                        info = got[1]
-                        key = self._record(entry, parsed, info, now)
-                        pending.append((key, _arrival(info, n), entry, msg))
-                        n += 1
+                n = self._take_from(entry, pending, n, now)
         except InvalidHandle:  # node being destroyed
             return pending
         except (AttributeError, TypeError) as exc:  # take API of another rclpy
@@ -381,6 +371,55 @@ class InputStreams:
             self.node.get_logger().warning(f"inputs not taken in stamp order (rclpy API: {exc})")
         self.drained += len(pending)
         return pending
+
+    def _take_from(self, entry: _Input, pending: list[_Pending], n: int, now: float) -> int:
+        """Take every waiting message of ``entry`` (at most :data:`DRAIN_MAX`) into
+        ``pending`` (take order from ``n``; returns the next), as :meth:`_parsed` and
+        :meth:`_record` one message at a time would, the monitor fed once
+        (:meth:`StreamMonitor.record_many`) and the wall clock of the delays read once
+        per subscription (its messages are taken within a fraction of a millisecond)."""
+        s = entry.sub
+        parse, stamp_of = entry.parse, entry.stamp
+        stamps: list[float | None] = []
+        seqs: list[int | None] = []
+        delays: list[float | None] = []
+        wall = time.time()
+        isfinite = math.isfinite
+        append = pending.append
+        try:
+            with s.handle:
+                take, msg_type, raw = s.handle.take_message, s.msg_type, s.raw
+                for _ in range(DRAIN_MAX):
+                    got = take(msg_type, raw)
+                    if got is None:
+                        break
+                    msg, info = got
+                    parsed = msg
+                    if parse is not None:
+                        try:
+                            msg = parsed = parse(msg)
+                        except ValueError:
+                            parsed = _UNPARSED
+                    t: float | None = None
+                    if stamp_of is not None and parsed is not _UNPARSED:
+                        try:
+                            t = stamp_of(parsed)
+                        except (AttributeError, TypeError, ValueError):
+                            t = None
+                    stamps.append(t)
+                    rx = 0
+                    if info:
+                        seqs.append(info.get("publication_sequence_number"))
+                        src = info.get("source_timestamp")
+                        delays.append(wall - 1e-9 * float(src) if src else None)
+                        rx = info.get("received_timestamp") or 0
+                    key = t if t is not None and isfinite(t) else -math.inf
+                    append((key, (int(rx), n), entry, msg))
+                    n += 1
+        finally:
+            if stamps:
+                self.monitor.record_many(entry.topic, stamps, now, seqs, delays)
+        return n
 
     def _apply(self, pending: list[_Pending]) -> None:
         if not _has_time_jump(p[0] for p in pending):

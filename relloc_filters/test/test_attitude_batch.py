@@ -40,12 +40,30 @@ pytestmark = pytest.mark.skipif(
 
 
 class _Capture:
+    """Stands for the imu/data publisher: Publisher.publish, and its handle's publish_raw
+    (the node's path for a compiled run), both record the bytes."""
+
     def __init__(self) -> None:
         self.msgs: list[bytes] = []
+        self.raw = 0  # messages given to handle.publish_raw
 
     def publish(self, msg: Any) -> None:
         assert isinstance(msg, bytes)
         self.msgs.append(msg)
+
+    @property
+    def handle(self) -> _Capture:
+        return self
+
+    def __enter__(self) -> None:
+        pass
+
+    def __exit__(self, *exc: object) -> None:
+        pass
+
+    def publish_raw(self, msg: bytes) -> None:
+        self.raw += 1
+        self.publish(msg)
 
 
 @pytest.fixture(scope="module")
@@ -190,6 +208,9 @@ def _run(ctx: Context, batch: bool, per_drain_s: float = 0.01, spoil: int | None
         finally:
             if spoil is not None:
                 rincf_fast.RincfFast.steps = f_steps  # type: ignore[method-assign]
+        # a compiled run publishes through the handle's publish_raw, one message through
+        # Publisher.publish
+        assert (node.pub.raw > 0) == batch
         status = node.service.status()
         guard = dict(callback_guard(node).counter.counts)
         return list(node.pub.msgs), status, guard, runs, node.service.resets

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import time
 
+import numpy as np
 import pytest
 
 from relloc_filters.core.streams import StreamMonitor
@@ -195,3 +196,38 @@ def test_a_lagging_stream_is_no_time_jump_but_two_timelines_are() -> None:
     assert not _has_time_jump(lagging)
     assert _has_time_jump([100.0, 100.1, 0.0, 0.1])
     assert not _has_time_jump([5.0, -math.inf, 5.1])  # unstamped inputs do not count
+
+
+def test_record_many_equals_record_one_at_a_time() -> None:
+    """StreamMonitor.record_many (the input layer's drain) keeps what record() per message
+    keeps: counts, lags, delays, losses over two interleaved publishers and a restart."""
+    rng = np.random.default_rng(5)
+    a, b = StreamMonitor(window=50), StreamMonitor(window=50)
+    seq_a, seq_b = 0, 100
+    for _ in range(40):
+        stamps: list[float | None] = []
+        seqs: list[int | None] = []
+        delays: list[float | None] = []
+        for _ in range(int(rng.integers(0, 12))):
+            if rng.random() < 0.5:
+                seq_a += int(rng.integers(1, 3))
+                seqs.append(seq_a)
+            else:
+                seq_b += 1
+                seqs.append(seq_b if rng.random() < 0.95 else 1)
+            stamps.append(None if rng.random() < 0.1 else float(rng.uniform(0.0, 1.0)))
+            delays.append(None if rng.random() < 0.1 else float(rng.uniform(0.0, 0.01)))
+        now = float(rng.uniform(0.5, 1.5))
+        for t, q, d in zip(stamps, seqs, delays, strict=True):
+            a.record("x", t, now, q, d)
+        b.record_many("x", stamps, now, seqs, delays)
+    sa, sb = a.stream("x"), b.stream("x")
+    assert (sa.received, sa.lost, sa.lag_max, sa.delay_max, sa.tails) == (
+        sb.received,
+        sb.lost,
+        sb.lag_max,
+        sb.delay_max,
+        sb.tails,
+    )
+    assert list(sa.lags) == list(sb.lags) and list(sa.delays) == list(sb.delays)
+    assert a.values() == b.values()

@@ -114,6 +114,46 @@ class StreamMonitor:
         if sequence is not None and sequence > 0:
             s.lost += self._sequence(s, int(sequence))
 
+    def record_many(
+        self,
+        name: str,
+        stamps: list[float | None],
+        receive_time: float | None,
+        sequences: list[int | None],
+        delays: list[float | None],
+    ) -> None:
+        """:meth:`record` for messages of stream ``name`` taken together (one receive
+        time), in order: the same counters, lags and sequence bookkeeping, one call."""
+        s = self.stream(name)
+        s.received += len(stamps)
+        isfinite = math.isfinite
+        lags, lag_max = s.lags, s.lag_max
+        if receive_time is not None:
+            for stamp in stamps:
+                if stamp is not None:
+                    lag = receive_time - stamp
+                    if isfinite(lag):
+                        lags.append(lag)
+                        if lag > lag_max:
+                            lag_max = lag
+        s.lag_max = lag_max
+        ds, delay_max = s.delays, s.delay_max
+        for delay in delays:
+            if delay is not None and isfinite(delay):
+                ds.append(delay)
+                if delay > delay_max:
+                    delay_max = delay
+        s.delay_max = delay_max
+        tails = s.tails
+        for seq in sequences:
+            if seq is not None and seq > 0:
+                seq = int(seq)
+                if seq - 1 in tails:  # _sequence's first case, inline
+                    tails.remove(seq - 1)
+                    tails.append(seq)
+                else:
+                    s.lost += self._sequence(s, seq)
+
     def _sequence(self, s: StreamStats, seq: int) -> int:
         """Charge ``seq`` to a publisher tail; the number of messages it skipped."""
         tails = s.tails
