@@ -371,7 +371,12 @@ class AttitudeNode(Node):
         guard = callback_guard(self)
         parsed: list[tuple[str, cdr.Sample]] = []
         n_kind = {"imu": 0, "mag": 0}
+        Sample = cdr.Sample
         for tag, msg in msgs:
+            if type(msg) is Sample:  # parsed by the input layer (as _sample returns it)
+                parsed.append((tag, msg))
+                n_kind[tag] += 1
+                continue
             try:
                 parsed.append(
                     (tag, _sample(cdr.imu_sample if tag == "imu" else cdr.mag_sample, msg))
@@ -395,11 +400,15 @@ class AttitudeNode(Node):
             seen[tag] += 1
             if seen[tag] > n_ok[tag]:
                 continue
-            try:
-                t = stamp_seconds(m.sec, m.nanosec, "stamp")
-            except validation.Rejected as exc:
-                guard.reject(tag, exc)
-                continue
+            sec, ns = m.sec, m.nanosec
+            if type(sec) is int and type(ns) is int and sec > 0 and 0 <= ns < 1_000_000_000:
+                t = float(sec) + 1e-9 * float(ns)  # stamp_seconds of a well-formed stamp
+            else:
+                try:
+                    t = stamp_seconds(sec, ns, "stamp")
+                except validation.Rejected as exc:
+                    guard.reject(tag, exc)
+                    continue
             kept.append((t, m))
             if tag == "imu":
                 items.append((t, m.v1, m.v2))

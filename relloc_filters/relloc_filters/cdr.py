@@ -51,6 +51,23 @@ class Sample(NamedTuple):
     v2: tuple[float, ...] = ()
 
 
+#: angular_velocity (3 float64), its covariance skipped (9), linear_acceleration (3)
+_IMU_GYRO_ACC = struct.Struct("<3d72x3d")
+#: decoded frame_id bytes (a node sees one or a few frame names)
+_FRAMES: dict[bytes, str] = {}
+
+
+def _frame_name(raw: bytes) -> str | None:
+    """``raw`` decoded (and remembered, up to 64 names), None if it is not UTF-8."""
+    try:
+        frame = raw.decode()
+    except UnicodeDecodeError:
+        return None
+    if len(_FRAMES) < 64:
+        _FRAMES[raw] = frame
+    return frame
+
+
 def _doubles_start(buf: bytes) -> tuple[int, int, int, str] | None:
     """(sec, nanosec, offset of the float64 block, frame_id) of a CDR-LE buffer, or None."""
     if len(buf) < 16 or buf[:4] != _ENCAPSULATION_LE:
@@ -68,6 +85,20 @@ def _doubles_start(buf: bytes) -> tuple[int, int, int, str] | None:
 
 def imu_sample(msg: Any) -> Sample:
     """The :class:`Sample` of a sensor_msgs/Imu: serialized bytes or a message object."""
+    if type(msg) is bytes:  # what a raw subscription takes: the checks below, fewer calls
+        n = len(msg)
+        if n >= 16 and msg[:4] == _ENCAPSULATION_LE:
+            sec, nsec, k = _HEAD.unpack_from(msg, 4)
+            end = 16 + k
+            at = 4 + ((end - 4 + 7) & ~7)
+            if k >= 1 and at + _IMU_DOUBLES.size <= n and msg[end - 1] == 0:
+                raw = msg[16 : end - 1]
+                frame = _FRAMES.get(raw)
+                if frame is None:
+                    frame = _frame_name(raw)
+                if frame is not None:
+                    v = _IMU_GYRO_ACC.unpack_from(msg, at + _IMU_GYRO)
+                    return Sample(sec, nsec, frame, v[:3], v[3:])
     if isinstance(msg, bytes | bytearray | memoryview):
         buf = bytes(msg)
         got = _doubles_start(buf)

@@ -308,19 +308,35 @@ class RincfCovariance:
         out: list[FloatArray] = []
         append = out.append
         period = self.period
+        # the pending sums in locals, written back before each propagation (which reads
+        # and clears them) and at the end
+        pdt, pmode = self._pending_dt, self._pending_mode
+        pnew, phg = self._pending_new, self._pending_hg
+        cov = self._cov
+        modes = {True: (True, acc_compensated), False: (False, acc_compensated)}
         for k in range(len(dt)):
             d = dt[k]
             used = mag_used[k]
-            mode = (used, acc_compensated)
-            if self._pending_mode is not None and mode != self._pending_mode:
+            mode = modes[used]
+            if pmode is not None and mode != pmode:
+                self._pending_dt, self._pending_mode = pdt, pmode
+                self._pending_new, self._pending_hg = pnew, phg
                 self._propagate(q_wxyz[k], omega_body[k])
-            self._pending_dt += d
-            self._pending_mode = mode
-            self._pending_new = self._pending_new or (used and mag_new[k])
-            self._pending_hg += heading_gain[k] * d
-            if self._pending_dt >= period:
+                pdt, pmode, pnew, phg = 0.0, None, False, 0.0
+                cov = self._cov
+            pdt += d
+            pmode = mode
+            pnew = pnew or (used and mag_new[k])
+            phg += heading_gain[k] * d
+            if pdt >= period:
+                self._pending_dt, self._pending_mode = pdt, pmode
+                self._pending_new, self._pending_hg = pnew, phg
                 self._propagate(q_wxyz[k], omega_body[k])
-            append(self._cov)
+                pdt, pmode, pnew, phg = 0.0, None, False, 0.0
+                cov = self._cov
+            append(cov)
+        self._pending_dt, self._pending_mode = pdt, pmode
+        self._pending_new, self._pending_hg = pnew, phg
         return out
 
     def state(self) -> tuple[object, ...]:

@@ -517,6 +517,9 @@ class AttitudeService:
         M: list[list[float] | None] = []
         MT: list[float] = []  # the stamp of the freshest magnetometer sample at each row
         t_last = f.t
+        # StampGuard.check's accepting case inline (a finite float stamp in the clock
+        # window, not before the last one): the same verdict and state, else check() itself
+        g_future, g_age = guard.max_future, guard.max_age
         tail: tuple[int, float, list[float], list[float], bool] | None = None
         mag_tail: tuple[int, float, list[float]] | None = None
         n = len(items)
@@ -559,7 +562,19 @@ class AttitudeService:
                         a = vector3(a_in, "accelerometer", a_max, nonzero=True)
                 else:
                     a = vector3(a_in, "accelerometer", a_max, nonzero=True)
-                verdict = guard.check(t, now)
+                g_last = guard.last
+                if (
+                    type(t) is float
+                    and isfinite(t)
+                    and (now is None or not (t - now > g_future or now - t > g_age))
+                    and (g_last is None or not t < g_last)
+                ):
+                    if guard._pending:
+                        guard._pending.clear()
+                    guard.last = t
+                    verdict = "ok"
+                else:
+                    verdict = guard.check(t, now)
             except validation.Rejected as e:
                 rejected.append(f"imu_{e.reason}")
                 k += 1
@@ -653,13 +668,15 @@ class AttitudeService:
         fl = flags.tolist()
         fused = self._mag_fused_t
         for i, t in enumerate(T):
-            dts.append(min(t - t_prev, max_dt))
+            d = t - t_prev
+            dts.append(max_dt if max_dt < d else d)  # min(d, max_dt)
             t_prev = t
             u = fl[i] == 1
             used.append(u)
-            new.append(MT[i] != fused)
+            mt = MT[i]
+            new.append(mt != fused)
             if u:
-                fused = MT[i]
+                fused = mt
         covs = cov.update_many(dts, used, new, hgain.tolist(), False, q, rate)
         last = None
         for c in covs:
@@ -672,13 +689,13 @@ class AttitudeService:
         self.accepted += len(T)
         self.mag_accepted += m_used
         self.mag_disturbed_count += fl.count(2)
+        tp, ema = self._t_prev, self._dt_ema
         for t in T:
-            if self._t_prev is not None:
-                dt = t - self._t_prev
-                self._dt_ema = (
-                    dt if self._dt_ema is None else self._dt_ema + 0.05 * (dt - self._dt_ema)
-                )
-            self._t_prev = t
+            if tp is not None:
+                dt = t - tp
+                ema = dt if ema is None else ema + 0.05 * (dt - ema)
+            tp = t
+        self._t_prev, self._dt_ema = tp, ema
         est = f.estimate(T[-1], mag_used=fl[-1] == 1, mag_disturbed=fl[-1] == 2)
         object.__setattr__(est, "covariance", covs[-1])
         self.last = est
