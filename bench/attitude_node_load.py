@@ -8,9 +8,9 @@ A feeder (this process) publishes ``imu/data_raw`` at ``--rate`` Hz and ``imu/ma
 reads the node's own count of processed samples (``samples_accepted`` of its 1 Hz
 ``/diagnostics``). Measured between the first diagnostics message after the warm-up and
 the last one: the node process' CPU time (user + system, psutil) per wall second — the
-fraction of one core it uses — and per processed sample; ``cpu_at_1khz`` = CPU per sample
-x 1000/s, the load at 1 kHz even when a loaded machine drops messages (best-effort QoS)
-or the feeder falls behind.
+fraction of one core it uses, also split by thread — and per processed sample;
+``cpu_at_1khz`` = CPU per sample x 1000/s, the load at 1 kHz even when a loaded machine
+drops messages (best-effort QoS) or the feeder falls behind.
 """
 
 from __future__ import annotations
@@ -24,6 +24,15 @@ from typing import Any
 
 import numpy as np
 from common import fmt, table, write_result
+
+
+def _thread_name(pid: int, tid: int) -> str:
+    """The name (``comm``) of thread ``tid`` of process ``pid``; "" where /proc has none."""
+    try:
+        with open(f"/proc/{pid}/task/{tid}/comm") as fh:
+            return fh.read().strip()
+    except OSError:
+        return ""
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -68,8 +77,10 @@ def main(argv: list[str] | None = None) -> int:
     gyro = rng.normal(0.0, 0.005, (n_pre, 3)).tolist()
     acc = (np.array([0.0, 0.0, 9.81]) + rng.normal(0.0, 0.05, (n_pre, 3))).tolist()
     mag = (np.array([0.0, 20e-6, -40e-6]) + rng.normal(0.0, 0.5e-6, (n_pre, 3))).tolist()
-    # (wall time, node CPU time, samples_accepted) at every diagnostics message
-    diag: list[tuple[float, float, int]] = []
+    # (wall time, node CPU time, samples_accepted, CPU time per thread) at every
+    # diagnostics message
+    diag: list[tuple[float, float, int, dict[int, float]]] = []
+    names: dict[int, str] = {}  # thread id -> its name (/proc comm)
     with ProcessGroup(a.domain_id) as pg, ros_context(a.domain_id) as ctx:
         from relloc_filters.core.attitude.service import node_yaml_path
 
@@ -92,8 +103,12 @@ def main(argv: list[str] | None = None) -> int:
                     kv = {v.key: v.value for v in st.values}
                     if ps is not None and "samples_accepted" in kv:
                         c = ps.cpu_times()
+                        th = {t.id: t.user_time + t.system_time for t in ps.threads()}
+                        for tid in th:
+                            if tid not in names:
+                                names[tid] = _thread_name(ps.pid, tid)
                         diag.append(
-                            (time.monotonic(), c.user + c.system, int(kv["samples_accepted"]))
+                            (time.monotonic(), c.user + c.system, int(kv["samples_accepted"]), th)
                         )
 
         node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
@@ -149,8 +164,15 @@ def main(argv: list[str] | None = None) -> int:
     if len(window) < 2:
         print("too few diagnostics messages in the window", file=sys.stderr)
         return 1
-    (w0, c0, n0), (w1, c1, n1) = window[0], window[-1]
+    (w0, c0, n0, th0), (w1, c1, n1, th1) = window[0], window[-1]
     wall, cpu, n_out = w1 - w0, c1 - c0, n1 - n0
+    # per thread: the main thread (rclpy's executor), Fast DDS's (named dds.*), the rest
+    # (the input layer's draining thread; Python does not name OS threads)
+    parts = {"main": 0.0, "dds": 0.0, "other": 0.0}
+    for tid, t1 in th1.items():
+        comm = names.get(tid, "")
+        kind = "main" if tid == proc.popen.pid else "dds" if comm.startswith("dds.") else "other"
+        parts[kind] += t1 - th0.get(tid, 0.0)
     res = {
         "rate_target_hz": a.rate,
         "window_s": wall,
@@ -159,6 +181,7 @@ def main(argv: list[str] | None = None) -> int:
         "node_cpu_fraction": cpu / wall,
         "node_cpu_per_estimate_us": cpu / max(n_out, 1) * 1e6,
         "cpu_at_1khz": cpu / max(n_out, 1) * 1000.0,
+        "thread_cpu_fraction": {k: v / wall for k, v in parts.items()},
         "node_alive": alive,
         "parameter_overrides": {k: str(v) for k, v in overrides.items()},
         "load_average_at_end": list(os.getloadavg()),
@@ -174,6 +197,7 @@ def main(argv: list[str] | None = None) -> int:
                     "node CPU [% of a core]",
                     "CPU per estimate [µs]",
                     "projected at 1 kHz [% of a core]",
+                    "main / Fast DDS / other threads [% of a core]",
                 ],
                 [
                     [
@@ -182,12 +206,15 @@ def main(argv: list[str] | None = None) -> int:
                         fmt(100 * res["node_cpu_fraction"], 1),
                         fmt(res["node_cpu_per_estimate_us"], 1),
                         fmt(100 * res["cpu_at_1khz"], 1),
+                        " / ".join(fmt(100 * parts[k] / wall, 1) for k in ("main", "dds", "other")),
                     ]
                 ],
             ),
             "",
             "CPU per estimate includes the node's message conversion, checks, filter update,"
             " publish and DDS work; the projected figure scales it to 1000 estimates/s."
+            " Threads: rclpy's executor (main), Fast DDS's (receive, events), the others"
+            " (the input layer's draining thread, which takes, filters and publishes)."
             + (
                 " Parameter overrides: "
                 + ", ".join(f"`{k}: {v}`" for k, v in overrides.items())
