@@ -42,7 +42,7 @@
     publish_tf: false               # /tf base_frame -> stabilized_frame once per estimate
     input_poll_period: 0.02         # [s] inputs taken (by a thread) and filtered together this
                                     #   often: adds at most this much delay to imu/data, the
-                                    #   estimates are the same. 20 ms keeps a 1 kHz IMU under 10 %
-                                    #   of a core on a loaded 2-core machine (10 ms: 10.6-13 %;
-                                    #   bench/results/attitude_node_load.md); 0 = one executor
-                                    #   wake-up per message, ~4x the CPU
+                                    #   estimates are the same. 20 ms: a 1 kHz IMU costs 6.8-9.2 %
+                                    #   of a core on the loaded 2-core machine (10 ms: 12.0 %, 40 ms:
+                                    #   7.2 %; bench/results/attitude_node_load_interleaved.md);
+                                    #   0 = one executor wake-up per message, ~4x the CPU

@@ -179,9 +179,10 @@ PARAMS: dict[str, tuple[int, Any, str, tuple[float, float] | None]] = {
         None,
     ),
     "publish_tf": (_B, False, "broadcast base_frame -> stabilized_frame on /tf", None),
-    # 20 ms: a 1 kHz IMU then costs < 10 % of a core on the loaded 2-core bench machine
-    # (bench/results/attitude_node_load.md: 10 ms gave 10.6-13 % there); the estimates do
-    # not depend on it (every sample filtered, stamps kept), only imu/data's delay does
+    # 20 ms: a 1 kHz IMU then costs 6.8-9.2 % of a core on the loaded 2-core bench machine
+    # (bench/results/attitude_node_load_interleaved.md: 10 ms 12.0 %, 40 ms 7.2 %); the
+    # estimates do not depend on it (every sample filtered, stamps kept), only imu/data's
+    # delay does
     "input_poll_period": (
         _D,
         0.02,
