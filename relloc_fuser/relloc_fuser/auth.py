@@ -69,7 +69,7 @@ import secrets
 import stat
 import struct
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Protocol
@@ -293,7 +293,12 @@ class TrackListVerifier:
     ``key``: the team key, or None when the team runs unsigned (then every
     list is accepted as far as authentication goes, and only the
     replay/freshness/session rules apply). ``max_age`` / ``max_future`` [s]:
-    the freshness window around the receiver's clock. ``require_echo``: a new
+    the freshness window around the receiver's clock; ``data_clock``, when given,
+    returns the receiver's data time (its newest own input stamp, None before
+    any) and a list is stale when older than ``max_age`` before the earlier of
+    the two: a receiver whose inputs lag its clock (a stalled process, a
+    simulator slower than real time) judges peers' lists against the time of
+    its own data, as it fuses them, instead of refusing them all. ``require_echo``: a new
     session of a sender is confirmed only by a list echoing ``session`` (the
     module docstring); False accepts a new session on freshness and stamp
     order alone (weaker: see the README's security section). ``max_peers``:
@@ -309,6 +314,7 @@ class TrackListVerifier:
     max_future: float = 1.0
     require_echo: bool = False
     max_peers: int = 64
+    data_clock: Callable[[], float | None] | None = None
     session: int = field(default_factory=new_session)
     peers: dict[int, PeerState] = field(default_factory=dict)
     #: sessions heard per sender: {sender: {session: receiver clock when heard}}
@@ -338,7 +344,8 @@ class TrackListVerifier:
         peer = self.peers.get(int(sender_id))
         if peer is not None and stamp <= peer.last_stamp:
             return "replayed"
-        if now - stamp > self.max_age:
+        t_data = self.data_clock() if self.data_clock is not None else None
+        if min(now, t_data if t_data is not None else now) - stamp > self.max_age:
             return "stale"
         if stamp - now > self.max_future:
             return "future"

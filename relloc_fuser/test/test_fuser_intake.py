@@ -188,3 +188,23 @@ def test_intake_rejects_oversized_and_invalid_lists_before_the_fuser() -> None:
         "bad_robot_id": 1,
     }
     assert intake.accepted == Counter({5: 1})
+
+
+def test_freshness_is_judged_against_the_receivers_data_time_when_it_lags_its_clock() -> None:
+    """A receiver whose own inputs lag its clock by 6 s (a stalled process; in test_partition
+    three simulators at 0.7-0.8x real time) judges a peer's list against its data time, as
+    the fuser fuses it: a list stamped at that time is accepted (it was refused as stale,
+    64 lists of robot 1 in one run, so the team never converged); one older than
+    ``max_age`` before the data time is still stale, and a future stamp is judged
+    against the clock."""
+    f1, f2 = Fuser(1), Fuser(2)
+    for k in range(21):
+        for f in (f1, f2):
+            f.odometry(9.0 + 0.05 * k, np.array([0.1, 0.0, 0.0]), 0.0)
+    intake = TrackListIntake(f1, KEY, max_age=2.0, require_echo=False)
+    clock = 16.0  # the receiver's clock; its data time f1.t is 10.0
+    assert f1.t == 10.0
+    lst = f2.track_list(10.0)
+    assert intake.receive(seal(replace(lst, stamp=7.5), KEY), clock).reason == "stale"
+    assert intake.receive(seal(replace(lst, stamp=17.5), KEY), clock).reason == "future"
+    assert intake.receive(seal(lst, KEY), clock).accepted

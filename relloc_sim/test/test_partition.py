@@ -239,11 +239,13 @@ def _node(bed: netns.Testbed, r: int, pkg: str, exe: str, params: dict[str, Any]
 @pytest.mark.xfail(
     strict=False,
     reason=(
-        "flaky under load, open in issue 15: idle it passed 3 of 4 runs (alone 2 of 2); "
-        "a fresh clone's full suite failed once (isolated MAV 0.31 m against 0.25 m). "
-        "At load 10-15 after the input fixes of round 5 phase 1 converges (8.6-9.5 s) "
-        "but the asserted list counts of the cut fall short (7 of >= 8 lists in 12 s "
-        "from robot 1) and robot 3's estimates were 1.9 s old once"
+        "flaky under load, open in issue 15. The three simulators run on the wall clock and "
+        "fall behind it under load at different rates (0.6-0.9x real time at load 8-12), "
+        "so each robot's data lags the wall clock by 2-6 s and by different amounts: round 9 "
+        "fixed two faults this exposed (peer lists refused as stale against the wall clock, "
+        "64 in one run; relay estimates reported TRACKING 3.1 rad off); of 4 runs since, 1 "
+        "passed, 2 missed the 0.2 rad heading bound in phase 1 (a UGV pair on CI-level "
+        "sigma 0.1-0.15 rad, consistent), 1 had the isolated MAV 0.32 m off (bound 0.25)"
     ),
 )
 def test_partition_isolated_robot_keeps_local_estimates_and_rejoins() -> None:

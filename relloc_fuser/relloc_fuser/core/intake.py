@@ -201,7 +201,7 @@ class TrackListIntake:
         self.max_tracks = max_tracks
         self.verifier = TrackListVerifier(
             key, max_age=max_age, max_future=max_future, require_echo=require_echo,
-            max_peers=max_peers,
+            max_peers=max_peers, data_clock=lambda: fuser.t,
         )  # fmt: skip
         self.peer_rate = float(peer_rate)
         self._peer_limits: dict[int, RateLimiter] = {}
