@@ -72,9 +72,16 @@ _PARAMETERS: list[tuple[str, Any, str, Any]] = [
     ("q_omega", 2.4e-4, "odometry yaw-rate noise PSD at rest [rad^2/s]", _POS),
     ("q_v_per_m", 6.4e-3, "growth of the q_v PSD with |v| [m^2/m]: q_v + k |v|", _NONNEG),
     ("q_omega_per_rad", 7.1e-3, "growth of the q_omega PSD with |omega| [rad^2/rad]", _NONNEG),
-    ("sigma_range", 0.58, "range noise sigma_0 [m] (sigma_r^2 = s0^2 + (k r)^2)", _POS),
-    ("range_sigma_per_m", 0.29, "range noise growth k [m/m]", _NONNEG),
+    ("sigma_range", 0.00053, "range noise sigma_0 [m] (sigma_r^2 = s0^2 + (k r)^2)", _POS),
+    ("range_sigma_per_m", 0.078, "range noise growth k [m/m]", _NONNEG),
     ("sigma_bearing", 0.031, "bearing noise [rad]", _POS),
+    (
+        "range_bias",
+        [0.034, -0.0034, -0.46],
+        "camera range bias over the measured bearing a: r_meas = r (1 + c0 + c1 a + c2 a^2); "
+        "[c0, c1 [1/rad], c2 [1/rad^2]], divided out of every range ([0, 0, 0]: none)",
+        None,
+    ),
     ("gate_probability", 0.999, "P_G of the chi^2_2 gate against misread identities", _PROB),
     ("odom_latency", 0.2, "[s] odometry describes the motion this much later", _NONNEG),
     ("scale_prior_std", 0.2, "prior sigma of the odometry scale errors", _NONNEG),
@@ -112,6 +119,7 @@ class SelfLocNode(Node):
             sigma_range=float(g("sigma_range").value),
             range_sigma_per_m=float(g("range_sigma_per_m").value),
             sigma_bearing=float(g("sigma_bearing").value),
+            range_bias=tuple(float(v) for v in g("range_bias").value),  # type: ignore[arg-type]
             gate_probability=float(g("gate_probability").value),
             scale_prior_std=float(g("scale_prior_std").value),
             seed=int(g("seed").value),

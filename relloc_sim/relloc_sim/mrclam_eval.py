@@ -162,6 +162,12 @@ class Calibration:
     lm_rho_frame_range: float = 0.0
     lm_rho_frame_bearing: float = 0.0
     lm_frame_size: float = 1.0
+    #: (c₀, c₁, c₂) of the landmark range bias over the measured bearing
+    #: (cal.range_bearing_bias; 0 in records without it: no correction); the
+    #: landmark figures above are those of the corrected ranges
+    lm_range_bias0: float = 0.0
+    lm_range_bias1: float = 0.0
+    lm_range_bias2: float = 0.0
 
     def psd(self, v: float, omega: float) -> tuple[float, float]:
         """(q_v [m²/s], q_ω [rad²/s]) of the odometry noise at input (v [m/s], ω [rad/s])."""
@@ -191,6 +197,7 @@ class Calibration:
             sigma_range=self.lm_sigma_range0 * fr,
             range_sigma_per_m=self.lm_range_per_m * fr,
             sigma_bearing=self.lm_sigma_bearing * fb,
+            range_bias=(self.lm_range_bias0, self.lm_range_bias1, self.lm_range_bias2),
             gate_probability=gate_probability,
             seed=seed,
         )
@@ -223,11 +230,11 @@ SHIPPED_CALIBRATION = Calibration(
     q_v=2.859e-4,
     q_omega=7.228e-4,
     odometry_window=5.0,
-    lm_sigma_range0=0.07482,
-    lm_range_per_m=0.03711,
-    lm_sigma_bearing=0.01135,
-    lm_rho_range=0.9529,
-    lm_rho_bearing=0.6343,
+    lm_sigma_range0=0.0001,
+    lm_range_per_m=0.01484,
+    lm_sigma_bearing=0.01134,
+    lm_rho_range=0.8844,
+    lm_rho_bearing=0.6344,
     rr_sigma_range0=0.05615,
     rr_range_per_m=0.03330,
     rr_sigma_bearing=0.008992,
@@ -237,9 +244,12 @@ SHIPPED_CALIBRATION = Calibration(
     q_v_per_m=0.006409,
     q_omega0=2.402e-4,
     q_omega_per_rad=0.007136,
-    lm_rho_frame_range=0.4766,
-    lm_rho_frame_bearing=0.7798,
-    lm_frame_size=1.904,
+    lm_rho_frame_range=0.7669,
+    lm_rho_frame_bearing=0.7791,
+    lm_frame_size=1.905,
+    lm_range_bias0=0.03403,
+    lm_range_bias1=-0.003425,
+    lm_range_bias2=-0.4596,
 )
 #: [s, Unix] recording start of the shipped figures' source (MRCLAM dataset 6): a dataset
 #: with this start is the calibration source, scored by the half split instead
@@ -386,6 +396,14 @@ def calibrate(ds: Any, odometry_window: float = 5.0) -> Calibration:
     out: dict[str, float] = {}
     for kind, pre in (("landmarks", "lm"), ("robots", "rr")):
         res = compute_residuals(ds, kind)
+        if pre == "lm":  # the bearing-dependent range bias first, the rest on corrected ranges
+            ok = ~outlier_mask(res)
+            bias = cal.range_bearing_bias(
+                res.range_true[ok], res.range_true[ok] + res.range_res[ok], res.bearing_meas[ok]
+            )
+            r_corr = cal.correct_range(res.range_true + res.range_res, res.bearing_meas, bias)
+            res = replace(res, range_res=np.asarray(r_corr) - res.range_true)
+            out.update(lm_range_bias0=bias[0], lm_range_bias1=bias[1], lm_range_bias2=bias[2])
         ok = ~outlier_mask(res)
         s0, k = cal.range_noise_model(res.range_true[ok], res.range_res[ok])
         key = (res.observer[ok] * 1000 + res.target[ok]).astype(float)  # one stream per pair

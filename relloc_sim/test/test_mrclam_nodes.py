@@ -101,6 +101,7 @@ def test_nodes_reproduce_the_evaluation(fusion):
                     P("sigma_range", value=slp.sigma_range),
                     P("range_sigma_per_m", value=slp.range_sigma_per_m),
                     P("sigma_bearing", value=slp.sigma_bearing),
+                    P("range_bias", value=list(slp.range_bias)),
                     P("odom_latency", value=calib.latency),
                     P("seed", value=settings.seed),
                     P("max_input_rate", value=1e5),  # the replay runs faster than real time

@@ -58,6 +58,7 @@ def test_selfloc_node_publishes_pose_and_survives_malformed_input(tmp_path):
         "sigma_range": 0.05,
         "range_sigma_per_m": 0.0,
         "sigma_bearing": 0.01,
+        "range_bias": [0.0, 0.0, 0.0],  # the synthetic camera reads ranges unbiased
         "odom_latency": 0.0,
         "scale_prior_std": 0.05,
         "use_sim_time": True,

@@ -17,6 +17,15 @@ record; none is chosen by looking at the filter's final error.
   with the motion (Thrun et al., Probabilistic Robotics §5.4):
   E[e²] = q₀ T + α ∫|u| dt per window, a robust non-negative least-squares
   fit; the filters then use the PSD q₀ + α|u| (``SelfLocParams.psd``).
+* :func:`range_bearing_bias` — the camera's range error that depends on
+  where the target is in the image: (r_meas − r)/r = c₀ + c₁ α + c₂ α², a
+  robust least-squares fit over the measured bearing α. On MRCLAM 6 a target
+  at the edge of the field of view (|α| ≈ 0.5 rad) reads 8-10 % short, one in
+  the centre 3-4 % long (c₂ ≈ −0.46, c₀ ≈ 0.033, the same on either half and
+  for every robot): the largest part of the "correlated" range error (the
+  relative range error's spread 4.4 % → 1.5 % once it is removed). The
+  filters divide it out of every measured range (``SelfLocParams.range_bias``,
+  :func:`correct_range`); the other figures are fitted to corrected ranges.
 * :func:`range_noise_model` — σ_r(r)² = σ₀² + (k r)², a least-squares fit of
   the variance of range residuals binned by true range.
 * :func:`ar1_inflation` — errors that are correlated from one sighting to the
@@ -216,6 +225,39 @@ def odometry_noise_model(
     qv0, av = _fit_growth(np.concatenate(es), np.concatenate(ms), window)
     qw0, aw = _fit_growth(np.concatenate(eth), np.concatenate(mth), window)
     return OdometryNoise(qv0, av, qw0, aw)
+
+
+def range_bearing_bias(
+    range_true: FloatArray, range_meas: FloatArray, bearing: FloatArray, k: float = 5.0
+) -> tuple[float, float, float]:
+    """(c₀, c₁ [1/rad], c₂ [1/rad²]) of (r_meas − r_true)/r_true = c₀ + c₁ α + c₂ α².
+
+    α is the *measured* bearing (what a filter has). Least squares, three
+    passes leaving out residuals beyond ``k`` robust σ (misreads, occlusions).
+    """
+    r = np.asarray(range_true, float)
+    e = (np.asarray(range_meas, float) - r) / r
+    a = np.asarray(bearing, float)
+    X = np.column_stack([np.ones(a.size), a, a * a])
+    keep = np.isfinite(e) & np.isfinite(a)
+    if int(keep.sum()) < 10:
+        return 0.0, 0.0, 0.0
+    coef = np.zeros(3)
+    for _ in range(3):
+        coef, *_ = np.linalg.lstsq(X[keep], e[keep], rcond=None)
+        res = e - X @ coef
+        med = float(np.median(res[keep]))
+        s = MAD_TO_SIGMA * float(np.median(np.abs(res[keep] - med)))
+        keep = np.isfinite(res) & (np.abs(res - med) <= k * max(s, 1e-12))
+    return float(coef[0]), float(coef[1]), float(coef[2])
+
+
+def correct_range(
+    r: float | FloatArray, bearing: float | FloatArray, bias: Sequence[float]
+) -> float | FloatArray:
+    """Measured range r [m] at measured bearing α [rad] divided by 1 + c₀ + c₁ α + c₂ α²."""
+    c0, c1, c2 = bias
+    return r / (1.0 + c0 + c1 * bearing + c2 * bearing * bearing)
 
 
 def range_noise_model(

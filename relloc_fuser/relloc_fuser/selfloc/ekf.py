@@ -19,6 +19,14 @@ thesis eq. 5.4, Joseph form)::
 
     ν = z − h(g, m_j),  S = H P Hᵀ + R,  K = P Hᵀ S⁻¹
 
+Range bias of the camera (issue 14): every measured range is first divided
+by 1 + c₀ + c₁ α + c₂ α² (``SelfLocParams.range_bias``, α the measured
+bearing). MRCLAM's cameras read a target at the edge of the image 8-10 %
+short and one in its centre 3-4 % long; left in, that error follows the
+target across the image for seconds, is shared by the landmarks of one frame
+and pulled the known-map pose 0.2-0.4 m off while the filter, averaging it as
+noise, reported σ 0.05-0.07 m.
+
 Gating against misread identities: a sighting whose squared Mahalanobis
 distance νᵀS⁻¹ν exceeds the χ²₂ quantile at ``gate_probability`` is rejected
 (reason ``gate``) and counted, never fused. On MRCLAM this catches a robot's
@@ -95,8 +103,18 @@ class SelfLocParams:
             with range: σ_r(r) = sqrt(σ₀² + (k r)²) (a monocular camera's
             range comes from the apparent size of the target, so its error
             grows with distance; on MRCLAM 6 it rises from 7 cm at 1.5 m to
-            22 cm at 6.5 m).
+            22 cm at 6.5 m before the bearing-dependent bias ``range_bias`` is
+            removed, 2-10 cm after).
         sigma_bearing: standard deviation [rad] of a landmark bearing.
+        range_bias: (c₀, c₁ [1/rad], c₂ [1/rad²]) of the camera's relative
+            range error as a function of the measured bearing α: a measured
+            range r_m reads r (1 + c₀ + c₁ α + c₂ α²); the filters use
+            r_m / (1 + c₀ + c₁ α + c₂ α²) (:func:`.calibration.correct_range`).
+            On MRCLAM 6 about (0.033, 0.0, −0.46): 8-10 % short at the edge of
+            the field of view, 3-4 % long in its centre. (0, 0, 0): none.
+        range_bias_max_bearing: [rad] bearings beyond ±this use the bias at it
+            (the fitted field of view: MRCLAM's cameras see ±0.6 rad; a wider
+            sensor is not extrapolated into a quadratic it was never fit to).
         gate_probability: P_G of the χ²₂ gate against misread identities.
         max_dt: longest prediction step [s]; longer gaps are split.
         max_gap: odometry gaps longer than this [s] are counted (``odom_gap``);
@@ -139,6 +157,8 @@ class SelfLocParams:
     sigma_range: float = 0.15
     range_sigma_per_m: float = 0.0
     sigma_bearing: float = 0.02
+    range_bias: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    range_bias_max_bearing: float = 0.7
     gate_probability: float = 0.999
     max_dt: float = 0.1
     max_gap: float = 1.0
@@ -173,12 +193,23 @@ class SelfLocParams:
                 raise ValueError(f"{name} must be finite and ≥ 0, got {v}")
         if not (math.isfinite(self.range_sigma_per_m) and self.range_sigma_per_m >= 0.0):
             raise ValueError("range_sigma_per_m must be finite and ≥ 0")
+        b = tuple(float(v) for v in self.range_bias)
+        if len(b) != 3 or not all(math.isfinite(v) for v in b):
+            raise ValueError(f"range_bias must be 3 finite numbers, got {self.range_bias}")
+        object.__setattr__(self, "range_bias", b)
         if self.init_min_inliers < 2 or self.init_min_landmarks < 2:
             raise ValueError("init_min_inliers and init_min_landmarks must be ≥ 2")
 
     def psd(self, v: float, omega: float) -> tuple[float, float]:
         """(q_v [m²/s], q_ω [rad²/s]) of the odometry noise at input (v [m/s], ω [rad/s])."""
         return self.q_v + self.q_v_per_m * abs(v), self.q_omega + self.q_omega_per_rad * abs(omega)
+
+    def corrected_range(self, r: float, alpha: float) -> float:
+        """Measured range r [m] at bearing α [rad] with :attr:`range_bias` divided out."""
+        c0, c1, c2 = self.range_bias
+        a = min(max(alpha, -self.range_bias_max_bearing), self.range_bias_max_bearing)
+        f = 1.0 + c0 + c1 * a + c2 * a * a
+        return r / f if f > 0.1 else math.nan  # a bias of -90 % or worse: unusable
 
     def R(self, r: float) -> FloatArray:
         """(2, 2) covariance of one (r, α) sighting at range r [m]."""
@@ -332,11 +363,18 @@ class _PlanarFilter:
             return "non_finite"
         if not 0.0 < r <= self.params.max_range:
             return "bad_range"
+        if not math.isfinite(self.params.corrected_range(r, float(wrap_angle(alpha)))):
+            return "bad_range"
         if landmark_id <= 0:
             return "bad_id"
         if not self._advance(t):
             return "stale"
         return None
+
+    def _measurement(self, r: float, alpha: float) -> FloatArray:
+        """z = (r, α) with the camera's bearing-dependent range bias divided out."""
+        a = float(wrap_angle(alpha))
+        return np.array([self.params.corrected_range(float(r), a), a])
 
     # -- output ----------------------------------------------------------
     def pose(self) -> tuple[FloatArray, FloatArray]:
@@ -477,7 +515,7 @@ class LandmarkEKF(_PlanarFilter):
         if landmark_id not in self.map:
             self.rejected["unknown_landmark"] += 1
             return Outcome(REJECTED, "unknown_landmark")
-        z = np.array([r, float(wrap_angle(alpha))])
+        z = self._measurement(r, alpha)
         if not self._init:
             return self._try_initialize(Sighting(float(t), int(landmark_id), z, self._d.copy()))
         return self._update(landmark_id, z)
@@ -581,8 +619,8 @@ class EkfSlam(_PlanarFilter):
         if reason is not None:
             self.rejected[reason] += 1
             return Outcome(REJECTED, reason)
-        z = np.array([r, float(wrap_angle(alpha))])
-        R = self.params.R(float(r))
+        z = self._measurement(r, alpha)
+        R = self.params.R(float(z[0]))
         if landmark_id not in self.index:
             return self._candidate(landmark_id, z, R)
         k = self.index[landmark_id]

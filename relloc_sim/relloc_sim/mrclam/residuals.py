@@ -38,7 +38,8 @@ class Residuals:
 
     Attributes:
         t: measurement time [s]; observer, target: subject numbers;
-        range_true [m]; range_res e_r [m]; bearing_res e_α [rad] in (-π, π].
+        range_true [m]; range_res e_r [m]; bearing_res e_α [rad] in (-π, π];
+        bearing_meas: the measured bearing α [rad] (where the target was in the image).
     """
 
     t: NDArray[np.float64]
@@ -47,6 +48,7 @@ class Residuals:
     range_true: NDArray[np.float64]
     range_res: NDArray[np.float64]
     bearing_res: NDArray[np.float64]
+    bearing_meas: NDArray[np.float64]
 
     def __len__(self) -> int:
         return int(self.t.size)
@@ -122,6 +124,7 @@ def compute_residuals(ds: MrclamDataset, kind: str = 'robots', max_gap: float = 
         cols['range_true'].append(r_true[ok])
         cols['range_res'].append(obs.meas_range[sel][ok] - r_true[ok])
         cols['bearing_res'].append(wrap_angle(obs.meas_bearing[sel][ok] - a_true[ok]))
+        cols['bearing_meas'].append(wrap_angle(obs.meas_bearing[sel][ok]))
     arrays: dict[str, Any] = {k: np.concatenate(v) if v else np.zeros(0) for k, v in cols.items()}
     order = np.argsort(arrays['t'], kind='stable')
     return Residuals(**{k: v[order] for k, v in arrays.items()})
