@@ -7,6 +7,7 @@ dataset's monocular camera (Leung et al., IJRR 2011).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 from pathlib import Path
@@ -138,7 +139,7 @@ def test_outlier_gate_flags_injected_outliers(dataset):
     idx = rng.choice(np.flatnonzero(~base), size=50, replace=False)
     bad = res.bearing_res.copy()
     bad[idx] = wrap_angle(bad[idx] + 0.5)
-    res2 = type(res)(res.t, res.observer, res.target, res.range_true, res.range_res, bad)
+    res2 = dataclasses.replace(res, bearing_res=bad)
     assert outlier_mask(res2)[idx].all()
 
 
