@@ -1071,6 +1071,9 @@ class FuserNode(Node):
         kv.append(KeyValue(key="quarantined_peers", value=",".join(str(r) for r in q)))
         for name, n in sorted(self.fuser.shared.counters.items()):
             kv.append(KeyValue(key=f"shared_frame_{name}", value=str(n)))
+        if self.fuser.relay is not None:  # increments fused, late (replayed), too late
+            for name, n in sorted(self.fuser.relay.counters.items()):  # (dropped), ...
+                kv.append(KeyValue(key=f"relay_{name}", value=str(n)))
         for rid, n in sorted(self.fuser.quarantines.items()):
             kv.append(KeyValue(key=f"quarantines_robot{rid}", value=str(n)))
         for rid, n in sorted(self.intake.accepted.items()):

@@ -71,6 +71,11 @@ def test_relay_packets_out_and_in(node: FuserNode) -> None:
     assert relay is not None and relay.counters["increment_fused"] == 3
     node._on_increments(msg)  # the same packet again (second path, or a replay)
     assert relay.counters["increment_fused"] == 3 and relay.counters["increment_duplicate"] == 3
+    diags: list[Any] = []
+    node.diag_pub.publish = diags.append  # type: ignore[method-assign]
+    node._diagnostics()
+    kv = {v.key: v.value for st in diags[-1].status for v in st.values}
+    assert kv["relay_increment_fused"] == "3" and kv["relay_increment_duplicate"] == "3"
     node._on_increments(increments_to_msg(pkt, "robot2/base_stabilized"))
     forged = increments_to_msg(pkt, "robot2/base_stabilized", SECRET, KEY.key_id)
     forged.values[0] = 9.0

@@ -33,9 +33,11 @@ from typing import Any
 
 #: rejection counters that mean "received, but too late to be placed"; not
 #: fuser_node's ``measurement_late``: such a fix was applied at its own stamp (the
-#: fuser's out-of-sequence update, counted among its rejections for the record)
+#: fuser's out-of-sequence update, counted among its rejections for the record); and
+#: the relay filter's ``increment_too_late`` (dropped; its ``increment_late`` were replayed)
 LATE_KEY = re.compile(
-    r"^rejected_(?!measurement_late$).*(too_old|stale|time_backwards|late_clamped|late)\b"
+    r"^(rejected_(?!measurement_late$).*(too_old|stale|time_backwards|late_clamped|late)"
+    r"|relay_increment_too_late)\b"
 )
 #: an achieved real-time factor below this fraction of the requested one is reported
 RATE_NOTE = 0.9

@@ -27,3 +27,14 @@ def test_fixes_placed_out_of_sequence_are_not_an_overload() -> None:
     )
     rep = summarize([lost])
     assert rep.overloaded and rep.lost == 4 and "4 inputs lost" in warning_text(rep)
+
+
+def test_relay_increments_dropped_as_too_late_are_an_overload() -> None:
+    """The relay filter drops increments stamped more than relay_max_delay before its
+    newest one (relay_increment_too_late: lost information, reported); those it replayed
+    in their place (relay_increment_late) are used, not an overload."""
+    replayed = _status("relloc_fuser: robot1", relay_increment_late="5")
+    assert not summarize([replayed]).overloaded
+    dropped = _status("relloc_fuser: robot1", relay_increment_too_late="7")
+    rep = summarize([dropped])
+    assert rep.overloaded and rep.late == {"relloc_fuser: robot1 relay_increment_too_late": 7}
