@@ -14,7 +14,7 @@ multi-rate 3.00, two-hop 3.11, dropout 3.64, two paths 3.11 in [2.07, 6.56].
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import numpy as np
 import pytest
@@ -40,6 +40,15 @@ def _rel(g1: np.ndarray, g2: np.ndarray) -> np.ndarray:
     """True x^{1,r} pose (4,) of r in robot 1's frame from planar poses (x, y, θ)."""
     d = rot_z(g1[2]).T @ np.array([*(g2[:2] - g1[:2]), 0.0])
     return np.array([d[0], d[1], 0.0, wrap_angle(g2[2] - g1[2])])
+
+
+def _sightings(
+    g: dict[int, np.ndarray], ids: Sequence[int], rng: np.random.Generator
+) -> list[tuple[int, int, np.ndarray]]:
+    """(observer, target, noisy relative position (3,), σ 1 cm) of every ordered pair."""
+    return [
+        (a, b, _rel(g[a], g[b])[:3] + rng.normal(0.0, 0.01, 3)) for a in ids for b in ids if a != b
+    ]
 
 
 def _run(
@@ -91,13 +100,9 @@ def _run(
                 cen.set_input(r, us[r][:3], us[r][3], Q_ODOM)
         sights = []
         if k % 2 == 0:
-            for a in ids:
-                for b in ids:
-                    if a != b:
-                        d = rot_z(g[a][2]).T @ np.array([*(g[b][:2] - g[a][:2]), 0.0])
-                        z = d + rng.normal(0.0, 0.01, 3)
-                        f[a].own_sighting(t, b, z, 1e-4 * np.eye(3))
-                        sights.append((a, b, z))
+            for a, b, z in _sightings(g, ids, rng):
+                f[a].own_sighting(t, b, z, 1e-4 * np.eye(3))
+                sights.append((a, b, z))
         if cen is not None:
             for a, b, z in sights:
                 cen.correct(a, b, z, 1e-4 * np.eye(3))
@@ -433,12 +438,8 @@ def _team_increments(
             u = v + rng.normal(0.0, 1.0, 4) * np.sqrt([1e-4, 1e-4, 1e-4, 1e-6])
             src[r].own_odometry(t + 1e-3 * r, u, Q_ODOM)
         if k % 2 == 0:
-            for a in ids:
-                for b in ids:
-                    if a != b:
-                        d = rot_z(g[a][2]).T @ np.array([*(g[b][:2] - g[a][:2]), 0.0])
-                        z = d + rng.normal(0.0, 0.01, 3)
-                        src[a].own_sighting(t + 1e-3 * a, b, z, 1e-4 * np.eye(3))
+            for a, b, z in _sightings(g, ids, rng):
+                src[a].own_sighting(t + 1e-3 * a, b, z, 1e-4 * np.eye(3))
         if k in clutter:
             src[2].own_sighting(t + 2.5e-3, 3, np.array([3.0, -3.0, 0.0]), 1e-4 * np.eye(3))
     own = list(src[1].take_outgoing())

@@ -42,6 +42,31 @@ def _node_pids(text: str) -> list[int]:
     return [int(w.split(",")[0]) for w in text.split("(pid ")[1:]]
 
 
+def _robot_sh(
+    tmp_path: Path, robot_id: int, nodes: str, *extra: str, new_session: bool = True
+) -> subprocess.Popen[str]:
+    """scripts/robot.sh for robot ``robot_id`` with ``--nodes nodes`` on domain 139, logs
+    in ``tmp_path``, output captured."""
+    return subprocess.Popen(
+        [
+            str(ROOT / "scripts/robot.sh"),
+            "--id",
+            str(robot_id),
+            "--nodes",
+            nodes,
+            *extra,
+            "--domain",
+            "139",
+            "--log-dir",
+            str(tmp_path),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=new_session,
+    )
+
+
 def test_team_script_runs_and_leaves_nothing(tmp_path: Path) -> None:
     proc = subprocess.Popen(
         [
@@ -143,23 +168,7 @@ def test_demo_refuses_a_misspelled_scenario_in_one_line(tmp_path: Path) -> None:
 
 
 def test_robot_script_stops_all_nodes_on_sigterm(tmp_path: Path) -> None:
-    proc = subprocess.Popen(
-        [
-            str(ROOT / "scripts/robot.sh"),
-            "--id",
-            "9",
-            "--nodes",
-            "attitude,relpose",
-            "--domain",
-            "139",
-            "--log-dir",
-            str(tmp_path),
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-        start_new_session=True,
-    )
+    proc = _robot_sh(tmp_path, 9, "attitude,relpose")
     logs = tmp_path / "attitude_node.log"
     assert wait_for(lambda: logs.exists() and "attitude_node" in logs.read_text(), 30)
     seen: dict[int, psutil.Process] = {}
@@ -173,22 +182,7 @@ def test_robot_script_stops_all_nodes_on_sigterm(tmp_path: Path) -> None:
 
 
 def test_robot_script_stops_the_rest_when_a_node_dies(tmp_path: Path) -> None:
-    proc = subprocess.Popen(
-        [
-            str(ROOT / "scripts/robot.sh"),
-            "--id",
-            "8",
-            "--nodes",
-            "attitude,relpose",
-            "--domain",
-            "139",
-            "--log-dir",
-            str(tmp_path),
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-    )
+    proc = _robot_sh(tmp_path, 8, "attitude,relpose", new_session=False)
     log = tmp_path / "relative_pose_node.log"
     assert wait_for(lambda: log.exists() and log.read_text().strip() != "", 30)
     time.sleep(1.0)
@@ -213,25 +207,7 @@ def test_robot_script_wires_the_fuser_to_selfloc(tmp_path: Path) -> None:
     file before the user's --params, so the user's file still overrides it."""
     user = tmp_path / "mine.yaml"
     user.write_text("/**:\n  ros__parameters:\n    p_d: 0.9\n")
-    proc = subprocess.Popen(
-        [
-            str(ROOT / "scripts/robot.sh"),
-            "--id",
-            "7",
-            "--nodes",
-            "fuser,selfloc",
-            "--params",
-            str(user),
-            "--domain",
-            "139",
-            "--log-dir",
-            str(tmp_path),
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-        start_new_session=True,
-    )
+    proc = _robot_sh(tmp_path, 7, "fuser,selfloc", "--params", str(user))
     try:
 
         def fuser_cmdline() -> list[str] | None:

@@ -466,15 +466,20 @@ class AttitudeService:
         k = 0
         while k < n:
             if not self._batchable():
-                it = items[k]
-                if len(it) == 2:
-                    self.on_mag(it[0], it[1], now)
-                    yield ImuOne(k, None)
-                else:
-                    yield ImuOne(k, self.on_imu(it[0], it[1], it[2], now))
+                yield self._one(items, k, now)
                 k += 1
                 continue
             k = yield from self._imu_run(items, k, now)
+
+    def _one(self, items: Sequence[tuple[Any, ...]], j: int, now: float | None) -> ImuOne:
+        """Item ``j`` of an :meth:`on_imu_batch` on the per-sample path: a magnetometer
+        item ``(t, mag)`` through :meth:`on_mag` (no result), an IMU item through
+        :meth:`on_imu`."""
+        it = items[j]
+        if len(it) == 2:
+            self.on_mag(it[0], it[1], now)
+            return ImuOne(j, None)
+        return ImuOne(j, self.on_imu(it[0], it[1], it[2], now))
 
     def _imu_run(
         self, items: Sequence[tuple[Any, ...]], k0: int, now: float | None
@@ -607,12 +612,7 @@ class AttitudeService:
                 cov.restore(cstate)  # type: ignore[arg-type]
                 stop = tail[0] + 1 if tail is not None else mag_tail[0] + 1 if mag_tail else k
                 for j in range(k0, stop):
-                    it = items[j]
-                    if len(it) == 2:
-                        self.on_mag(it[0], it[1], now)
-                        yield ImuOne(j, None)
-                    else:
-                        yield ImuOne(j, self.on_imu(it[0], it[1], it[2], now))
+                    yield self._one(items, j, now)
                 return stop
             for r in rejected:
                 self.rejected[r] += 1
